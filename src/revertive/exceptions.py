@@ -1,0 +1,17 @@
+"""Exceptions shared by every part of revertive."""
+
+
+class RevertiveError(Exception):
+    """Base class of revertive's own errors."""
+
+
+class ValidationError(RevertiveError, ValueError):
+    """Bad user input: the message names the offending item, its shape and the problem."""
+
+
+class NotFittedError(RevertiveError, AttributeError):
+    """An estimator was used before `fit` (or `load`)."""
+
+
+class FileFormatError(RevertiveError, ValueError):
+    """A model, library or dataset file is corrupted, truncated, foreign or of an unknown version."""

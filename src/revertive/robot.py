@@ -1,0 +1,97 @@
+"""The small robot interface the executor talks to.
+
+Simulated and real robots implement `Robot`; nothing here imports a simulator.
+Data flows one way: robot -> `Observation` -> introspection -> executor -> `Command` -> robot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Protocol, runtime_checkable
+
+import numpy as np
+
+#: Names of the 13 channels of one sample, in order: end-effector position (m, robot base
+#: frame), orientation quaternion (x, y, z, w), wrist force (N) and torque (N m) in the sensor frame.
+CHANNELS: tuple[str, ...] = (
+    "x", "y", "z", "qx", "qy", "qz", "qw", "fx", "fy", "fz", "tx", "ty", "tz",
+)
+N_CHANNELS = len(CHANNELS)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One synchronized sample: time (s since reset), pose (7,) and wrench (6,)."""
+
+    t: float
+    pose: np.ndarray
+    wrench: np.ndarray
+
+    def __post_init__(self) -> None:
+        pose = np.asarray(self.pose, dtype=float).reshape(-1)
+        wrench = np.asarray(self.wrench, dtype=float).reshape(-1)
+        if pose.shape != (7,):
+            raise ValueError(f"Observation.pose has shape {pose.shape}, expected (7,)")
+        if wrench.shape != (6,):
+            raise ValueError(f"Observation.wrench has shape {wrench.shape}, expected (6,)")
+        object.__setattr__(self, "pose", pose)
+        object.__setattr__(self, "wrench", wrench)
+        object.__setattr__(self, "t", float(self.t))
+
+    def as_array(self) -> np.ndarray:
+        """The 13-D sample (pose then wrench), the layout every model is trained on."""
+        return np.concatenate([self.pose, self.wrench])
+
+    @classmethod
+    def from_array(cls, t: float, x: np.ndarray) -> Observation:
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.shape != (N_CHANNELS,):
+            raise ValueError(f"sample has shape {x.shape}, expected ({N_CHANNELS},)")
+        return cls(t, x[:7], x[7:])
+
+
+@dataclass(frozen=True)
+class Command:
+    """A set-point for the robot's low-level controller.
+
+    `pose`: desired end-effector pose (7,) (position, quaternion x y z w); None keeps the current one.
+    `gripper`: "open", "close" or None (no change). `stiffness`: optional translational stiffness
+    (N/m) for compliant controllers; None keeps the controller's default.
+    """
+
+    pose: np.ndarray | None = None
+    gripper: Literal["open", "close"] | None = None
+    stiffness: float | None = None
+    info: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.pose is not None:
+            pose = np.asarray(self.pose, dtype=float).reshape(-1)
+            if pose.shape != (7,) or not np.all(np.isfinite(pose)):
+                raise ValueError(f"Command.pose must be 7 finite numbers, got shape {pose.shape}")
+            object.__setattr__(self, "pose", pose)
+        if self.gripper not in (None, "open", "close"):
+            raise ValueError(f"Command.gripper must be 'open', 'close' or None, got {self.gripper!r}")
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """What the executor needs of a robot, simulated or real.
+
+    `observe()` returns the *next* sample: a real robot blocks until it arrives; a simulator
+    advances physics by one sample period. `command()` only sets the controller's set-point and
+    returns at once. `stop()` holds the current pose. `perceive()` returns the poses (7,) of the
+    objects of interest by name (the goals that skills re-read when re-executed).
+    """
+
+    def reset(self, rng: np.random.Generator) -> Observation: ...
+
+    def observe(self) -> Observation: ...
+
+    def command(self, target: Command) -> None: ...
+
+    def stop(self) -> None: ...
+
+    def time(self) -> float: ...
+
+    def perceive(self) -> dict[str, np.ndarray]: ...
