@@ -1,0 +1,39 @@
+"""Command-line interface: parses arguments and calls the library, nothing more.
+
+Each area registers its commands from its own module in this package.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import typer
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="revertive: robot introspection and revertive recovery.",
+)
+
+
+@app.callback()
+def _main() -> None:
+    """revertive: robot introspection and revertive recovery."""
+
+
+@app.command()
+def version() -> None:
+    """Print the installed version."""
+    from revertive import __version__
+
+    typer.echo(__version__)
+
+
+# Modules that define commands with `@app.command()` on the app above.
+_COMMAND_MODULES = ("run", "data", "experiments")
+for _name in _COMMAND_MODULES:
+    try:
+        importlib.import_module(f"revertive.cli.{_name}")
+    except ModuleNotFoundError as exc:  # a module not written yet, never a missing dependency
+        if exc.name != f"revertive.cli.{_name}":
+            raise

@@ -1,0 +1,79 @@
+"""`Recording`: one executed trial, the same type whether it comes from the simulator or a robot."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from revertive.exceptions import ValidationError
+from revertive.robot import CHANNELS
+
+
+@dataclass
+class Recording:
+    """Samples of one trial.
+
+    `t` (T,) seconds, strictly increasing; `X` (T, n_channels) with `channels` naming the columns
+    (the 13-D pose + wrench layout by default); `skill` (T,) the node name running at each sample
+    ("" where none runs). `events` lists dicts with at least "t" and "type" (disturbances with their
+    ground truth: onset, node, kind, magnitude, link; reverts; verdicts). `metadata`: robot, task,
+    units, source, rate.
+    """
+
+    t: np.ndarray
+    X: np.ndarray
+    skill: np.ndarray
+    events: list[dict] = field(default_factory=list)
+    metadata: dict = field(default_factory=dict)
+    channels: tuple[str, ...] = CHANNELS
+
+    def __post_init__(self) -> None:
+        self.t = np.asarray(self.t, dtype=float).reshape(-1)
+        self.X = np.asarray(self.X, dtype=float)
+        self.skill = np.asarray(self.skill, dtype=str).reshape(-1)
+        self.channels = tuple(self.channels)
+        n = self.t.shape[0]
+        if self.X.ndim != 2 or self.X.shape != (n, len(self.channels)):
+            raise ValidationError(
+                f"Recording.X has shape {self.X.shape}, expected ({n}, {len(self.channels)}) "
+                f"for {n} timestamps and channels {self.channels}"
+            )
+        if self.skill.shape != (n,):
+            raise ValidationError(f"Recording.skill has shape {self.skill.shape}, expected ({n},)")
+        if n > 1 and not np.all(np.diff(self.t) > 0):
+            i = int(np.argmax(~(np.diff(self.t) > 0)))
+            raise ValidationError(
+                f"Recording.t is not strictly increasing at row {i + 1} ({self.t[i]} -> {self.t[i + 1]})"
+            )
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def skills(self) -> list[str]:
+        """Skill names in order of first appearance (the empty label excluded)."""
+        seen: dict[str, None] = {}
+        for s in self.skill:
+            if s and s not in seen:
+                seen[s] = None
+        return list(seen)
+
+    def segments(self) -> list[tuple[str, int, int]]:
+        """Contiguous runs of one skill label as (skill, start, stop) with stop exclusive."""
+        out = []
+        if len(self) == 0:
+            return out
+        change = np.flatnonzero(self.skill[1:] != self.skill[:-1]) + 1
+        bounds = np.concatenate([[0], change, [len(self)]])
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            if self.skill[a]:
+                out.append((str(self.skill[a]), int(a), int(b)))
+        return out
+
+    def by_skill(self) -> dict[str, list[np.ndarray]]:
+        """Samples grouped by skill: each contiguous execution of a skill is one sequence."""
+        groups: dict[str, list[np.ndarray]] = {}
+        for name, a, b in self.segments():
+            groups.setdefault(name, []).append(self.X[a:b])
+        return groups
