@@ -1,0 +1,92 @@
+"""The paper's experimental conditions (section VII) and campaign plans built from them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from revertive.exceptions import ValidationError
+from revertive.experiments.campaign import TrialSpec
+
+#: Condition key -> the paper's label.
+CONDITIONS: dict[str, str] = {
+    "nominal": "(i) no anomalies",
+    "no_recovery": "(ii) anomalies without recovery",
+    "one_per_node": "(iii) one anomaly per node",
+    "many_per_node": "(iv) multiple anomalies per node",
+}
+TASKS = ("pick_and_place", "drawer")
+DISTURBANCES = ("human", "tool")
+MODELS = ("hmm", "shdp")
+
+#: Trial counts of the paper (section VII). Conditions (i) and (ii) are the paper's baselines; it
+#: gives no counts for them, so we use its 10-trial batches.
+PAPER_TRIALS: dict[tuple[str, str, str], int] = {
+    ("pick_and_place", "human", "nominal"): 10,
+    ("pick_and_place", "human", "no_recovery"): 10,
+    ("pick_and_place", "human", "one_per_node"): 27,
+    ("pick_and_place", "human", "many_per_node"): 42,
+    ("drawer", "human", "nominal"): 10,
+    ("drawer", "human", "no_recovery"): 10,
+    ("drawer", "human", "one_per_node"): 24,
+    ("drawer", "human", "many_per_node"): 30,
+    # Tool collisions: pick-and-place only, one row in Table I (its 88.89 % = 24/27).
+    ("pick_and_place", "tool", "no_recovery"): 10,
+    ("pick_and_place", "tool", "one_per_node"): 27,
+}
+
+
+@dataclass(frozen=True)
+class CampaignPlan:
+    """Which tasks, disturbance types, conditions and models to run, and how many trials each."""
+
+    tasks: tuple[str, ...] = TASKS
+    models: tuple[str, ...] = MODELS
+    trials: dict[tuple[str, str, str], int] = field(default_factory=lambda: dict(PAPER_TRIALS))
+    anomalies_per_node: int = 5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for task in self.tasks:
+            if task not in TASKS:
+                raise ValidationError(f"unknown task {task!r}; known: {list(TASKS)}")
+        for (task, dist, cond), n in self.trials.items():
+            if task not in TASKS or dist not in DISTURBANCES or cond not in CONDITIONS:
+                raise ValidationError(
+                    f"bad campaign cell {(task, dist, cond)}: task in {TASKS}, disturbance in "
+                    f"{DISTURBANCES}, condition in {list(CONDITIONS)}"
+                )
+            if not isinstance(n, int) or n < 0:
+                raise ValidationError(
+                    f"trial count for {(task, dist, cond)} must be >= 0, got {n!r}"
+                )
+        if self.anomalies_per_node < 1:
+            raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
+
+    def scaled(self, factor: float, minimum: int = 1) -> CampaignPlan:
+        """The same plan with every trial count multiplied by `factor` (at least `minimum`)."""
+        trials = {k: max(minimum, round(n * factor)) for k, n in self.trials.items() if n > 0}
+        return CampaignPlan(self.tasks, self.models, trials, self.anomalies_per_node, self.seed)
+
+    def specs(self) -> list[TrialSpec]:
+        """One `TrialSpec` per trial. Both models see the same seeds (paired comparison)."""
+        out = []
+        for (task, dist, cond), n in sorted(self.trials.items()):
+            if task not in self.tasks:
+                continue
+            key = (TASKS.index(task), DISTURBANCES.index(dist), list(CONDITIONS).index(cond))
+            for model in self.models:
+                for i in range(n):
+                    out.append(
+                        TrialSpec(
+                            trial_id=f"{task}/{dist}/{cond}/{model}/{i:03d}",
+                            task=task,
+                            model=model,
+                            disturbance=dist if cond != "nominal" else "none",
+                            condition=cond,
+                            index=i,
+                            campaign_seed=self.seed,
+                            seed_key=(*key, i),
+                            params={"anomalies_per_node": self.anomalies_per_node},
+                        )
+                    )
+        return out

@@ -1,0 +1,340 @@
+"""Campaign reports: the trial table (Parquet), Table I beside the paper's numbers, figures, and a
+self-contained HTML page (figures embedded), from a results directory of trial records."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from revertive.experiments.campaign import load_records, write_json_atomic
+from revertive.experiments.conditions import CONDITIONS
+from revertive.experiments.scoring import CellScores, score_campaign
+
+#: Table I of the paper: (disturbance, task, condition) -> model -> (F, micro R, micro P, macro R,
+#: macro P), in percent.
+PAPER_TABLE: dict[tuple[str, str, str], dict[str, tuple[float, ...]]] = {
+    ("human", "pick_and_place", "one_per_node"): {
+        "hmm": (88.00, 88.00, 95.65, 88.00, 96.67),
+        "shdp": (82.00, 81.48, 100, 82.00, 100),
+    },
+    ("human", "pick_and_place", "many_per_node"): {
+        "hmm": (84.06, 82.93, 97.14, 83.50, 97.14),
+        "shdp": (85.00, 84.09, 94.87, 85.06, 95.28),
+    },
+    ("human", "drawer", "one_per_node"): {
+        "hmm": (80.00, 80.00, 100, 80.00, 100),
+        "shdp": (91.67, 90.00, 81.82, 90.00, 85.33),
+    },
+    ("human", "drawer", "many_per_node"): {
+        "hmm": (72.34, 71.79, 100, 72.34, 100),
+        "shdp": (93.33, 93.33, 100, 93.33, 100),
+    },
+    ("tool", "pick_and_place", "one_per_node"): {
+        "hmm": (71.43, 71.43, 100, 71.43, 100),
+        "shdp": (88.89, 100, 88.89, 100, 88.89),
+    },
+}
+TASK_LABEL = {"pick_and_place": "Pick & Place", "drawer": "Open Drawer"}
+COND_SHORT = {
+    "one_per_node": "1 An. / skill",
+    "many_per_node": "Mult. An. / skill",
+    "nominal": "no anomaly",
+    "no_recovery": "no recovery",
+}
+MODEL_LABEL = {"hmm": "HMM", "shdp": "sHDP-HMM", "envelope": "envelope"}
+
+
+def _pct(x: float) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
+
+
+def trial_rows(records: Sequence[dict]) -> list[dict]:
+    """One flat row per trial record (the Parquet table)."""
+    rows = []
+    for r in records:
+        s, res = r["spec"], r.get("result", {})
+        rows.append(
+            {
+                "trial_id": s["trial_id"],
+                "task": s["task"],
+                "model": s["model"],
+                "disturbance": s["disturbance"],
+                "condition": s["condition"],
+                "index": s["index"],
+                "seed": int(
+                    np.random.SeedSequence(
+                        s["campaign_seed"], spawn_key=tuple(s["seed_key"])
+                    ).generate_state(1, dtype=np.uint32)[0]
+                ),
+                "status": r["status"],
+                "success": bool(res.get("success", False)),
+                "outcome": str(res.get("outcome", "")),
+                "n_disturbances": len(res.get("disturbances", [])),
+                "n_flags": len(res.get("flags", [])),
+                "n_reverts": len(res.get("reverts", [])),
+                "duration_s": float(res.get("duration_s", 0.0)),
+                "wall_s": float(r.get("runtime", {}).get("wall_s", float("nan"))),
+            }
+        )
+    return rows
+
+
+def write_trial_table(records: Sequence[dict], path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rows = trial_rows(records)
+    if not rows:
+        return
+    table = pa.Table.from_pylist(rows)
+    pq.write_table(table, path)
+
+
+def table_one_markdown(cells: Sequence[CellScores]) -> str:
+    """Table I in the paper's layout: ours, with the paper's value in parentheses."""
+    by_key = {(c.disturbance, c.task, c.condition, c.model): c for c in cells}
+    models = [m for m in ("hmm", "shdp") if any(c.model == m for c in cells)]
+    head = (
+        "| | "
+        + " | ".join(
+            f"{MODEL_LABEL[m]} {col}"
+            for m in models
+            for col in ("F (recovery)", "micro R", "micro P", "macro R", "macro P")
+        )
+        + " |"
+    )
+    lines = [head, "|" + "---|" * (1 + 5 * len(models))]
+    for dist, task, cond in PAPER_TABLE:
+        if not any((dist, task, cond, m) in by_key for m in models):
+            continue
+        label = f"{dist} collision, {TASK_LABEL[task]} ({COND_SHORT[cond]})"
+        vals = []
+        for m in models:
+            c = by_key.get((dist, task, cond, m))
+            paper = PAPER_TABLE[(dist, task, cond)][m]
+            ours = (
+                (None,) * 5
+                if c is None
+                else (
+                    c.recovery_rate,
+                    c.micro_recall,
+                    c.micro_precision,
+                    c.macro_recall,
+                    c.macro_precision,
+                )
+            )
+            vals += [
+                f"{_pct(o) if o is not None else '-'} ({p:.1f}%)"
+                for o, p in zip(ours, paper, strict=True)
+            ]
+        lines.append(f"| {label} | " + " | ".join(vals) + " |")
+    return "\n".join(lines)
+
+
+def all_cells_markdown(cells: Sequence[CellScores]) -> str:
+    """Every cell, every condition: recovery, detection and false-alarm figures."""
+    lines = [
+        "| task | disturbance | condition | model | trials | recovery | detection F | micro R | micro P "
+        "| median delay (s) | trials w/o false alarm | false alarms / nominal min |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in cells:
+        lines.append(
+            f"| {c.task} | {c.disturbance} | {CONDITIONS[c.condition]} | {MODEL_LABEL.get(c.model, c.model)} "
+            f"| {c.n_trials} | {_pct(c.recovery_rate)} | {_pct(c.detection_f)} | {_pct(c.micro_recall)} "
+            f"| {_pct(c.micro_precision)} | "
+            f"{'-' if math.isnan(c.median_delay_s) else f'{c.median_delay_s:.3f}'} "
+            f"| {_pct(c.trials_without_false_alarm)} | "
+            f"{'-' if math.isnan(c.false_alarms_per_minute) else f'{c.false_alarms_per_minute:.2f}'} |"
+        )
+    return "\n".join(lines)
+
+
+def _figures(
+    records: Sequence[dict], cells: Sequence[CellScores], fig_dir: Path
+) -> list[tuple[str, Path]]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    out: list[tuple[str, Path]] = []
+    disturbed = [c for c in cells if c.condition in ("one_per_node", "many_per_node")]
+    if disturbed:
+        fig, axes = plt.subplots(
+            1, len({c.task for c in disturbed}), figsize=(11, 3.6), squeeze=False
+        )
+        for ax, task in zip(axes[0], sorted({c.task for c in disturbed}), strict=True):
+            sub = [c for c in disturbed if c.task == task]
+            nodes = sorted({n for c in sub for n in c.per_node_recovery})
+            width = 0.8 / max(1, len(sub))
+            for j, c in enumerate(sub):
+                ax.bar(
+                    np.arange(len(nodes)) + j * width,
+                    [100 * c.per_node_recovery.get(n, np.nan) for n in nodes],
+                    width,
+                    label=f"{MODEL_LABEL.get(c.model, c.model)} {c.disturbance} {COND_SHORT[c.condition]}",
+                )
+            ax.set_xticks(np.arange(len(nodes)) + 0.4 - width / 2, nodes, rotation=20, fontsize=8)
+            ax.set_ylim(0, 105)
+            ax.set_ylabel("recovery rate (%)")
+            ax.set_title(f"{TASK_LABEL[task]}: recovery by disturbed node")
+            ax.legend(fontsize=6)
+        fig.tight_layout()
+        p = fig_dir / "recovery_per_node.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        out.append(("Recovery rate per disturbed node", p))
+    delays = {}
+    for r in records:
+        res = r.get("result", {})
+        for d in res.get("detections", []):
+            delays.setdefault(MODEL_LABEL.get(r["spec"]["model"], r["spec"]["model"]), []).append(d)
+    if delays:
+        fig, ax = plt.subplots(figsize=(6, 3.4))
+        for name, ds in sorted(delays.items()):
+            ax.hist(1000 * np.asarray(ds), bins=30, alpha=0.6, label=f"{name} (n={len(ds)})")
+        ax.set_xlabel("detection delay (ms)")
+        ax.set_ylabel("detections")
+        ax.legend()
+        fig.tight_layout()
+        p = fig_dir / "delay_histogram.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        out.append(("Detection delay histogram", p))
+    sample = next(
+        (
+            r
+            for r in records
+            if r.get("result", {}).get("timeline") and r["result"].get("disturbances")
+        ),
+        None,
+    )
+    if sample is not None:
+        p = fig_dir / "trial_timeline.png"
+        plot_timeline(sample, p)
+        out.append((f"Timeline of trial {sample['spec']['trial_id']}", p))
+    return out
+
+
+def plot_timeline(record: dict, path: Path) -> None:
+    """One trial: node segments (reverts hatched), disturbances, flags."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    res = record["result"]
+    segs = res["timeline"]
+    names = list(dict.fromkeys(s["node"] for s in segs))
+    fig, ax = plt.subplots(figsize=(10, 0.45 * len(names) + 1.6))
+    cmap = plt.get_cmap("tab10")
+    for s in segs:
+        y = names.index(s["node"])
+        ax.barh(
+            y,
+            s["t_end"] - s["t_start"],
+            left=s["t_start"],
+            color=cmap(y % 10),
+            hatch="//" if s.get("kind") == "revert" else None,
+            edgecolor="k",
+            linewidth=0.4,
+        )
+    for d in res.get("disturbances", []):
+        ax.axvline(d["t"], color="red", lw=1.2)
+    for f in res.get("flags", []):
+        ax.axvline(f["t"], color="black", ls="--", lw=1)
+    ax.set_yticks(range(len(names)), names, fontsize=8)
+    ax.set_xlabel("time (s)  -  red: disturbance onset, dashed: anomaly flag, hatched: revert")
+    ax.set_title(f"{record['spec']['trial_id']}: success={res.get('success')}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _img_tag(path: Path, caption: str) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return (
+        f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
+        f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+    )
+
+
+def _md_table_to_html(md: str) -> str:
+    rows = [r.strip().strip("|").split("|") for r in md.splitlines() if r.strip()]
+    head, body = rows[0], rows[2:]
+    th = "".join(f"<th>{html.escape(c.strip())}</th>" for c in head)
+    trs = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(c.strip())}</td>" for c in r) + "</tr>" for r in body
+    )
+    return f"<table><thead><tr>{th}</tr></thead><tbody>{trs}</tbody></table>"
+
+
+def write_report(
+    results_dir: str | Path,
+    extra_figures: Sequence[tuple[str, Path]] = (),
+    provenance: dict | None = None,
+) -> dict:
+    """Score all records in `results_dir`; write trials.parquet, scores.json, report.md, report.html."""
+    results_dir = Path(results_dir)
+    records = load_records(results_dir)
+    cells = score_campaign(records)
+    write_trial_table(records, results_dir / "trials.parquet")
+    meta_path = results_dir / "campaign.json"
+    provenance = dict(
+        provenance or (json.loads(meta_path.read_text()) if meta_path.is_file() else {})
+    )
+    summary = {
+        "provenance": provenance,
+        "cells": [c.as_row() for c in cells],
+        "n_records": len(records),
+    }
+    write_json_atomic(results_dir / "scores.json", summary)
+    figures = list(extra_figures) + _figures(records, cells, results_dir / "figures")
+    t1, tall = table_one_markdown(cells), all_cells_markdown(cells)
+    prov = "\n".join(f"- {k}: `{v}`" for k, v in provenance.items())
+    md = (
+        "# revertive campaign report\n\n"
+        + (prov + "\n\n" if prov else "")
+        + "## Table I (ours, paper in parentheses)\n\nF is the recovery success rate (the physical "
+        "success check at the end of each disturbed trial), as in the paper's Table I.\n\n"
+        + t1
+        + "\n\n## All conditions\n\n"
+        + tall
+        + "\n\n## Figures\n\n"
+        + "\n".join(
+            f"![{c}](figures/{p.name})" if p.parent == results_dir / "figures" else f"![{c}]({p})"
+            for c, p in figures
+        )
+        + "\n"
+    )
+    (results_dir / "report.md").write_text(md)
+    style = (
+        "body{font-family:sans-serif;max-width:1200px;margin:2em auto;}table{border-collapse:"
+        "collapse;font-size:12px;margin:1em 0}td,th{border:1px solid #999;padding:3px 6px}"
+        "th{background:#eee}img{max-width:100%}figure{margin:1em 0}"
+    )
+    page = (
+        f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>revertive report</title>"
+        f"<style>{style}</style></head><body><h1>revertive campaign report</h1>"
+        + "".join(
+            f"<p><b>{html.escape(str(k))}</b>: {html.escape(str(v))}</p>"
+            for k, v in provenance.items()
+        )
+        + "<h2 id='table1'>Table I (ours, paper in parentheses)</h2>"
+        + _md_table_to_html(t1)
+        + "<h2>All conditions</h2>"
+        + _md_table_to_html(tall)
+        + "<h2>Figures</h2>"
+        + "".join(_img_tag(p, c) for c, p in figures)
+        + "</body></html>"
+    )
+    (results_dir / "report.html").write_text(page)
+    return summary

@@ -1,0 +1,107 @@
+"""The campaign runner: order-free seeding, resume without loss or duplicates, executor equality."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from revertive.experiments.campaign import (
+    TrialSpec,
+    load_records,
+    record_path,
+    run_campaign,
+    strip_runtime,
+)
+from revertive.experiments.conditions import CampaignPlan
+
+
+def noisy_trial(spec: TrialSpec, context: dict) -> dict:
+    """A cheap stand-in for a simulated trial: a pure function of the spec's random stream."""
+    rng = spec.rng()
+    draws = rng.normal(size=context.get("n", 8))
+    if spec.index in context.get("fail_indices", ()):
+        raise RuntimeError(f"scripted failure of trial {spec.index}")
+    return {"draws": draws.tolist(), "success": bool(draws[0] > 0)}
+
+
+def _plan(n: int = 3) -> CampaignPlan:
+    return CampaignPlan(
+        tasks=("pick_and_place",),
+        models=("hmm", "shdp"),
+        trials={("pick_and_place", "human", "one_per_node"): n},
+        seed=7,
+    )
+
+
+def test_seeds_are_paired_across_models_and_independent_of_order():
+    specs = _plan().specs()
+    by_id = {s.trial_id: s for s in specs}
+    hmm = by_id["pick_and_place/human/one_per_node/hmm/001"]
+    shdp = by_id["pick_and_place/human/one_per_node/shdp/001"]
+    assert hmm.seed() == shdp.seed()
+    assert np.array_equal(hmm.rng().normal(size=4), shdp.rng().normal(size=4))
+    assert hmm.seed() != by_id["pick_and_place/human/one_per_node/hmm/002"].seed()
+    assert [s.seed() for s in reversed(specs)] == [s.seed() for s in specs][::-1]
+
+
+def test_inline_and_process_pool_give_identical_records(tmp_path):
+    specs = _plan().specs()
+    run_campaign(specs, noisy_trial, tmp_path / "a", n_workers=1, progress=False)
+    run_campaign(specs, noisy_trial, tmp_path / "b", n_workers=2, progress=False)
+    a, b = load_records(tmp_path / "a"), load_records(tmp_path / "b")
+    assert len(a) == len(specs)
+    assert strip_runtime(a) == strip_runtime(b)
+
+
+def test_resume_loses_nothing_and_duplicates_nothing(tmp_path):
+    specs = _plan(4).specs()
+    out = tmp_path / "r"
+    # First run: two trials fail (as if killed), a third record is damaged on disk afterwards.
+    prog = run_campaign(
+        specs, noisy_trial, out, context={"fail_indices": (1, 3)}, n_workers=1, progress=False
+    )
+    assert prog.failed == 4 and prog.done == 4  # indices 1 and 3, for both models
+    damaged = record_path(out, specs[0].trial_id)
+    damaged.write_text(damaged.read_text()[:20])
+    before = {p.name: p.read_text() for p in (out / "trials").glob("*.json") if p != damaged}
+    prog = run_campaign(specs, noisy_trial, out, n_workers=1, progress=False)
+    assert prog.skipped == 3 and prog.done == 5 and prog.failed == 0
+    records = load_records(out)
+    assert sorted(r["spec"]["trial_id"] for r in records) == sorted(s.trial_id for s in specs)
+    for name, text in before.items():  # finished records were not redone
+        assert (out / "trials" / name).read_text() == text
+    fresh = tmp_path / "fresh"
+    run_campaign(specs, noisy_trial, fresh, n_workers=1, progress=False)
+    assert strip_runtime(records) == strip_runtime(load_records(fresh))
+
+
+def test_duplicate_trial_ids_are_rejected(tmp_path):
+    spec = _plan(1).specs()[0]
+    with pytest.raises(ValueError, match="duplicate trial ids"):
+        run_campaign([spec, spec], noisy_trial, tmp_path, progress=False)
+
+
+def test_records_are_plain_json(tmp_path):
+    specs = _plan(1).specs()
+    run_campaign(specs, noisy_trial, tmp_path, n_workers=1, progress=False)
+    rec = json.loads(record_path(tmp_path, specs[0].trial_id).read_text())
+    assert rec["status"] == "ok" and rec["spec"]["trial_id"] == specs[0].trial_id
+
+
+def test_ray_executor_matches_local(tmp_path):
+    ray = pytest.importorskip("ray")
+    # Ray workers cannot import this test module by name: ship its functions by value.
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    specs = _plan(2).specs()
+    run_campaign(specs, noisy_trial, tmp_path / "local", n_workers=1, progress=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        run_campaign(specs, noisy_trial, tmp_path / "ray", executor="ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert strip_runtime(load_records(tmp_path / "local")) == strip_runtime(
+        load_records(tmp_path / "ray")
+    )

@@ -1,0 +1,121 @@
+"""Scoring against ground truth and the report (Markdown, Parquet, HTML opened in a real browser)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from revertive.experiments.campaign import TrialSpec, write_json_atomic, record_path
+from revertive.experiments.report import write_report
+from revertive.experiments.scoring import score_campaign
+
+
+def _record(trial_id, model, condition, disturbances, flags, success, duration=20.0):
+    task, dist = "pick_and_place", "human" if disturbances else "none"
+    spec = TrialSpec(trial_id, task, model, dist, condition, 0, 0, (0, 0, 0, 0))
+    timeline = [
+        {"node": "pre_pick", "t_start": 0.0, "t_end": 5.0, "kind": "skill"},
+        {"node": "pick", "t_start": 5.0, "t_end": 8.0, "kind": "skill"},
+        {"node": "revert:pre_pick", "t_start": 8.0, "t_end": 9.0, "kind": "revert"},
+        {"node": "pre_pick", "t_start": 9.0, "t_end": duration, "kind": "skill"},
+    ]
+    return {
+        "spec": spec.to_dict(), "status": "ok", "error": None, "runtime": {"wall_s": 1.0},
+        "result": {
+            "success": success, "disturbances": disturbances, "flags": flags,
+            "reverts": [{"t": f["t"], "from": f["node"], "to": "pre_pick"} for f in flags],
+            "duration_s": duration, "timeline": timeline,
+            "detections": [0.05] * len(flags),
+        },
+    }
+
+
+def _records():
+    d = lambda t, node: {"t": t, "node": node, "kind": "human", "magnitude": 80.0}  # noqa: E731
+    f = lambda t, node: {"t": t, "node": node}  # noqa: E731
+    return [
+        # trial a: two disturbances, both detected (one flag arrives in the next node: still its TP)
+        _record("a", "shdp", "one_per_node", [d(2.0, "pre_pick"), d(7.9, "pick")],
+                [f(2.05, "pre_pick"), f(8.2, "revert:pre_pick")], True),
+        # trial b: one detected, one missed, one false alarm in pick
+        _record("b", "shdp", "one_per_node", [d(2.0, "pre_pick"), d(6.0, "pick")],
+                [f(2.1, "pre_pick"), f(4.0, "pre_pick")], False),
+        # nominal trial with one false alarm over 20 s
+        _record("c", "shdp", "nominal", [], [f(3.0, "pick")], True),
+        _record("d", "shdp", "nominal", [], [], True),
+    ]
+
+
+def test_scores_follow_the_matching_rule():
+    cells = {c.condition: c for c in score_campaign(_records())}
+    c = cells["one_per_node"]
+    assert (c.n_tp, c.n_fp, c.n_fn) == (3, 1, 1)
+    assert c.micro_recall == pytest.approx(3 / 4) and c.micro_precision == pytest.approx(3 / 4)
+    assert c.recovery_rate == pytest.approx(0.5)
+    assert c.per_node_recall == {"pre_pick": 1.0, "pick": 0.5}
+    assert c.macro_recall == pytest.approx(0.75)
+    assert c.median_delay_s == pytest.approx(0.1)
+    n = cells["nominal"]
+    assert n.trials_without_false_alarm == pytest.approx(0.5)
+    assert n.false_alarms_per_minute == pytest.approx(1 / (40 / 60))
+
+
+def test_report_files(tmp_path):
+    for r in _records():
+        write_json_atomic(record_path(tmp_path, r["spec"]["trial_id"]), r)
+    summary = write_report(tmp_path, provenance={"command": "test"})
+    assert summary["n_records"] == 4
+    md = (tmp_path / "report.md").read_text()
+    assert "Table I" in md and "(82.0%)" in md  # the paper's sHDP value beside ours
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(tmp_path / "trials.parquet")
+    assert table.num_rows == 4 and set(table.column("trial_id").to_pylist()) == {"a", "b", "c", "d"}
+    scores = json.loads((tmp_path / "scores.json").read_text())
+    assert {c["condition"] for c in scores["cells"]} == {"one_per_node", "nominal"}
+
+
+def _chromium() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+def test_html_report_renders_in_headless_browser(tmp_path):
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("no chromium on PATH (.ci/run installs Debian's chromium)")
+    for r in _records():
+        write_json_atomic(record_path(tmp_path, r["spec"]["trial_id"]), r)
+    write_report(tmp_path)
+    page = (tmp_path / "report.html").read_text()
+    # A probe script: records script errors and images that failed to decode into the DOM.
+    probe = (
+        "<script>window.__errors=[];window.onerror=function(m){window.__errors.push(m)};"
+        "window.addEventListener('load',function(){var bad=[].filter.call(document.images,"
+        "function(i){return !(i.complete&&i.naturalWidth>0)}).length;"
+        "document.body.setAttribute('data-probe','images='+document.images.length+';broken='+bad+"
+        "';errors='+window.__errors.length);});</script>"
+    )
+    probe_page = tmp_path / "probe.html"
+    probe_page.write_text(page.replace("<head>", "<head>" + probe, 1))
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=5000"]
+    dom = subprocess.run([browser, *flags, "--dump-dom", probe_page.as_uri()], capture_output=True,
+                         text=True, timeout=120).stdout
+    assert 'data-probe="images=' in dom, dom[:500]
+    probe_val = dom.split('data-probe="', 1)[1].split('"', 1)[0]
+    counts = dict(kv.split("=") for kv in probe_val.split(";"))
+    assert int(counts["images"]) >= 2 and counts["broken"] == "0" and counts["errors"] == "0"
+    assert "<table>" in dom and "Table I" in dom
+    shot = tmp_path / "shot.png"
+    subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1280,2000",
+                    (tmp_path / "report.html").as_uri()], capture_output=True, timeout=120)
+    import matplotlib.image
+
+    img = matplotlib.image.imread(shot)
+    ink = np.mean(np.any(img[..., :3] < 0.5, axis=-1))
+    assert 0.01 < ink < 0.9, f"screenshot looks blank or black (ink fraction {ink:.3f})"
