@@ -1,1 +1,51 @@
-"""revertive.introspection"""
+"""revertive.introspection: is the running skill still nominal, and which skill is it?
+
+Detectors fitted on nominal executions of one skill (`F1Threshold`, `F2Threshold`,
+`GradientThreshold` on L-curves; the model-free `EnvelopeDetector` on raw samples), calibrated by
+leave-one-out; `SkillLibrary` (one model + detector per skill), `OnlineMonitor` (one `Verdict` per
+sample), `SkillIdentifier`; `metrics`, `figures` and `synthetic` data.
+"""
+
+from revertive.introspection.calibration import (
+    Fold,
+    calibrate_curve_detector,
+    calibrate_envelope,
+    leave_one_out_folds,
+)
+from revertive.introspection.envelope import EnvelopeDetector
+from revertive.introspection.identify import IdentificationReport, SkillIdentifier
+from revertive.introspection.library import (
+    DETECTORS,
+    SkillLibrary,
+    UnknownSkillError,
+    make_detector,
+)
+from revertive.introspection.monitor import OnlineMonitor
+from revertive.introspection.thresholds import (
+    F1Threshold,
+    F2Threshold,
+    GradientThreshold,
+    threshold_for_false_alarm,
+)
+from revertive.introspection.verdict import Monitor, Verdict
+
+__all__ = [
+    "DETECTORS",
+    "EnvelopeDetector",
+    "F1Threshold",
+    "F2Threshold",
+    "Fold",
+    "GradientThreshold",
+    "IdentificationReport",
+    "Monitor",
+    "OnlineMonitor",
+    "SkillIdentifier",
+    "SkillLibrary",
+    "UnknownSkillError",
+    "Verdict",
+    "calibrate_curve_detector",
+    "calibrate_envelope",
+    "leave_one_out_folds",
+    "make_detector",
+    "threshold_for_false_alarm",
+]

@@ -16,6 +16,8 @@ class Verdict(NamedTuple):
     (their meaning depends on the detector: L itself for F1, d|L - F1|/dt for F2, ...). `log_lik` is
     the cumulative log-likelihood L of the current skill's model since `start`. `reason` is
     "nominal", "threshold" (the detector fired), "dropout" (too many missing samples) or "warmup".
+    `OnlineMonitor` also uses "missing" (this sample was missing; not yet a dropout) and
+    "unmonitored" (the library has no model for this skill and was built to tolerate that).
     """
 
     t: float
@@ -29,7 +31,8 @@ class Verdict(NamedTuple):
 
 @runtime_checkable
 class Monitor(Protocol):
-    """What the executor needs of introspection: one verdict per observation of the running skill."""
+    """What the executor needs of introspection: one verdict per observation of the running
+    skill."""
 
     def start(self, skill: str) -> None: ...
 

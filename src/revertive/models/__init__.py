@@ -1,1 +1,51 @@
-"""revertive.models"""
+"""revertive.models: introspection models of nominal skill signals.
+
+- `GaussianHMM`: the baseline HMM (fitted by hmmlearn);
+- `StickyHDPHMM`: the sticky HDP-HMM with Gaussian or autoregressive emissions, fitted by memoized
+  variational inference with birth, merge and delete moves;
+- one interface (`BaseHMM`): `fit`, `score`, `score_samples`, `cumulative_log_likelihood`,
+  `decode`/`predict`, `filter()` (`OnlineFilter`), `BatchFilter`, `save` / `load_model`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from revertive.exceptions import ValidationError
+from revertive.models.base import (
+    BaseHMM,
+    BatchFilter,
+    FilterStep,
+    OnlineFilter,
+    load_model,
+    model_from_arrays,
+)
+from revertive.models.hmm import GaussianHMM
+from revertive.models.shdp import StickyHDPHMM
+from revertive.models.synthetic import SyntheticData, make_synthetic
+
+__all__ = [
+    "BaseHMM",
+    "BatchFilter",
+    "FilterStep",
+    "GaussianHMM",
+    "OnlineFilter",
+    "StickyHDPHMM",
+    "SyntheticData",
+    "load_model",
+    "make_model",
+    "make_synthetic",
+    "model_from_arrays",
+]
+
+
+def make_model(kind: str, **params: Any) -> BaseHMM:
+    """Build an unfitted model: `kind` "hmm" (`GaussianHMM`) or "shdp" (`StickyHDPHMM`)."""
+    kinds = {"hmm": GaussianHMM, "shdp": StickyHDPHMM}
+    if kind not in kinds:
+        raise ValidationError(f"unknown model kind {kind!r}; expected one of {sorted(kinds)}")
+    cls = kinds[kind]
+    try:
+        return cls(**params)
+    except TypeError as exc:
+        raise ValidationError(f"bad parameters for {cls.__name__}: {exc}") from None

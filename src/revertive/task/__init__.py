@@ -1,1 +1,46 @@
-"""revertive.task"""
+"""revertive.task: task graphs, the dependency chart, the recovery executor and its policies."""
+
+from revertive.task.episode import OUTCOMES, Episode
+from revertive.task.executor import REVERT_PREFIX, Executor, revert_skill_name
+from revertive.task.graph import (
+    DependencyChart,
+    Near,
+    TaskGraph,
+    TaskNode,
+    load_task,
+    parse_task,
+    revert_target,
+)
+from revertive.task.policies import (
+    LearnedRevertPolicy,
+    RecoveryPolicy,
+    RetryPolicy,
+    RevertPolicy,
+    candidate_targets,
+)
+from revertive.task.spec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
+
+__all__ = [
+    "OUTCOMES",
+    "REVERT_PREFIX",
+    "DependencyChart",
+    "Episode",
+    "Executor",
+    "GoalSpec",
+    "LearnedRevertPolicy",
+    "Near",
+    "NodeSpec",
+    "RecoveryPolicy",
+    "RetryPolicy",
+    "RevertPolicy",
+    "TaskGraph",
+    "TaskNode",
+    "TaskSpec",
+    "candidate_targets",
+    "load_task",
+    "load_task_spec",
+    "parse_task",
+    "parse_task_spec",
+    "revert_skill_name",
+    "revert_target",
+]

@@ -1,0 +1,81 @@
+"""`revertive demo`, `revertive reproduce`, `revertive report`."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import typer
+
+from revertive.cli import app
+
+
+def _print_summary(results: Path, as_json: bool, summary: dict) -> None:
+    from revertive.experiments.reproduce import summary_json
+
+    if as_json:
+        typer.echo(summary_json(summary))
+        return
+    text = (results / "report.md").read_text()
+    typer.echo(text.split("## Figures")[0].strip())
+    typer.echo(f"\nreport: {results / 'report.html'}  (Markdown: {results / 'report.md'})")
+
+
+@app.command()
+def demo(
+    out: Path = typer.Option(Path("results/demo"), help="Results directory (reused: resumable)."),
+    seed: int = typer.Option(0, help="Campaign seed."),
+    n_demos: int = typer.Option(6, help="Demonstrations (and nominal training runs) per task."),
+    workers: int = typer.Option(0, help="Worker processes (0: all cores)."),
+    as_json: bool = typer.Option(False, "--json", help="Print machine-readable results."),
+) -> None:
+    """A small end-to-end run on the simulator: train, disturb, recover, report."""
+    from revertive.experiments.reproduce import demo_plan, run_reproduction
+
+    t0 = time.perf_counter()
+    summary = run_reproduction(out, demo_plan(seed), n_demos=n_demos, n_workers=workers or None,
+                               progress=not as_json, command="revertive demo")
+    summary["wall_s"] = time.perf_counter() - t0
+    _print_summary(out, as_json, summary)
+    if not as_json:
+        typer.echo(f"demo finished in {summary['wall_s']:.0f} s")
+
+
+@app.command()
+def reproduce(
+    out: Path = typer.Option(Path("results/reproduce"), help="Results directory (resumable)."),
+    task: list[str] = typer.Option(None, "--task", help="Restrict to these tasks (repeatable)."),
+    quick: bool = typer.Option(False, help="About a fifth of the paper's trial counts."),
+    seed: int = typer.Option(0, help="Campaign seed."),
+    n_demos: int = typer.Option(10, help="Demonstrations per task (the paper's 10-trial batches)."),
+    executor: str = typer.Option("local", help="local (process pool) or ray."),
+    address: str = typer.Option(None, help="Ray cluster address (with --executor ray)."),
+    workers: int = typer.Option(0, help="Local worker processes (0: all cores)."),
+    as_json: bool = typer.Option(False, "--json", help="Print machine-readable results."),
+) -> None:
+    """The paper's full campaign (Table I): both tasks, all conditions, HMM and sHDP-HMM."""
+    from revertive.experiments.conditions import CampaignPlan
+    from revertive.experiments.reproduce import quick_plan, run_reproduction
+
+    plan = quick_plan(seed, tuple(task) if task else None) if quick else CampaignPlan(seed=seed)
+    if task and not quick:
+        plan = CampaignPlan(tuple(task), plan.models, plan.trials, plan.anomalies_per_node, seed)
+    summary = run_reproduction(out, plan, n_demos=n_demos, executor=executor,
+                               n_workers=workers or None, address=address, progress=not as_json,
+                               command="revertive reproduce" + (" --quick" if quick else ""))
+    _print_summary(out, as_json, summary)
+
+
+@app.command()
+def report(
+    results: Path = typer.Argument(..., help="A results directory written by demo/reproduce."),
+    as_json: bool = typer.Option(False, "--json", help="Print machine-readable results."),
+) -> None:
+    """Re-score a results directory and rewrite its report."""
+    from revertive.experiments.report import write_report
+
+    if not (results / "trials").is_dir():
+        typer.echo(f"error: {results} holds no trial records (no trials/ folder)", err=True)
+        raise typer.Exit(code=1)
+    summary = write_report(results)
+    _print_summary(results, as_json, summary)

@@ -1,0 +1,47 @@
+"""`revertive run`: one trial in the simulator, through the executor, from learned skills."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from revertive.cli import app
+
+
+@app.command()
+def run(
+    task: str = typer.Argument(..., help="Task name: pick_and_place or drawer."),
+    library: Annotated[Path | None, typer.Option(
+        help="A saved SkillLibrary directory (default: cached, trained on first use under "
+             "$REVERTIVE_CACHE or ~/.cache/revertive).")] = None,
+    seed: int = typer.Option(0, help="Trial seed."),
+    disturb: Annotated[list[str] | None, typer.Option(
+        "--disturb", help="NODE:human or NODE:tool (repeatable).")] = None,
+    policy: str = typer.Option("revert", help="Recovery policy: revert, retry or learned."),
+    model: str = typer.Option("hmm", help="Model of the cached library: hmm or shdp."),
+    no_recovery: bool = typer.Option(False, "--no-recovery", help="Stop at the first anomaly."),
+    as_json: bool = typer.Option(False, "--json", help="Print the episode as JSON."),
+    samples: bool = typer.Option(False, help="With --json: include the full sample stream."),
+) -> None:
+    """Run one episode and print its log."""
+    from revertive.exceptions import RevertiveError
+    from revertive.task.trial import run_trial
+
+    try:
+        episode = run_trial(task, library=library, seed=seed, disturb=disturb or (), policy=policy,
+                            model=model, recovery=not no_recovery)
+    except RevertiveError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    if as_json:
+        typer.echo(episode.to_json(samples=samples))
+        return
+    for e in episode.events:
+        extra = {k: v for k, v in e.items() if k not in ("t", "type", "node", "goal", "revert_pose")}
+        detail = " ".join(f"{k}={v}" for k, v in extra.items())
+        typer.echo(f"{e['t']:8.3f}  {e['type']:<26} {e['node'] or '':<18} {detail}")
+    s = episode.summary()
+    typer.echo(f"\n{s['task']}: {s['outcome']} (success={s['success']}), {s['anomalies']} anomalies, "
+               f"{s['reverts']} reverts ({s['recovered']} recovered), {s['duration']:.1f} s simulated")

@@ -1,0 +1,192 @@
+"""The per-task pipeline of the reproduction, on the simulator.
+
+1. Record `n_demos` demonstrations with the scripted expert (the paper's kinesthetic teaching).
+2. Learn each node's motion from them (`MotionLibrary`: DMPs or interpolation, per the task file).
+3. Record the nominal training executions of those learned skills with the executor: `n_demos`
+   undisturbed runs, plus `n_revert_runs` runs in which a `ScheduledFlagMonitor` raises one
+   scripted flag in every node (no physical disturbance): these give nominal executions of the
+   revert motions ("revert:<target>") and of nodes re-executed after a revert, which the paper
+   never modelled (it switched introspection off during reverts).
+4. Train and calibrate (leave-one-out) one `SkillLibrary` per model on those executions.
+
+Everything is written under one directory (demos and training runs as `revertive.io.Dataset`s,
+motions and libraries in their pickle-free formats) and reused when it already exists.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from revertive.exceptions import ValidationError
+from revertive.introspection import SkillLibrary
+from revertive.introspection.verdict import Verdict
+from revertive.io import Dataset
+from revertive.recording import Recording
+from revertive.robot import Observation
+from revertive.skills.library import MotionLibrary
+from revertive.task import Executor, TaskGraph, load_task
+
+#: Default model hyperparameters per model kind used by the campaigns (documented, not tuned per seed).
+DEFAULT_MODEL_PARAMS: dict[str, dict] = {"hmm": {}, "shdp": {}}
+
+
+class ScheduledFlagMonitor:
+    """A monitor that raises one scripted flag per node, at a random fraction of its duration.
+
+    Used only to *record nominal revert motions* for training (no physical disturbance happens);
+    every other sample gets a nominal verdict.
+    """
+
+    def __init__(self, durations: dict[str, float], rng: np.random.Generator,
+                 window: tuple[float, float] = (0.2, 0.8)) -> None:
+        self._at = {n: float(rng.uniform(*window)) * d for n, d in durations.items()}
+        self._fired: set[str] = set()
+        self._skill: str | None = None
+        self._t0 = 0.0
+
+    def start(self, skill: str) -> None:
+        self._skill, self._t0 = skill, float("nan")
+
+    def update(self, obs: Observation | np.ndarray) -> Verdict:
+        t = float(obs.t) if isinstance(obs, Observation) else float("nan")
+        if self._t0 != self._t0:  # first sample of this skill
+            self._t0 = t
+        skill = self._skill or ""
+        fire = (skill in self._at and skill not in self._fired
+                and t - self._t0 >= self._at[skill])
+        if fire:
+            self._fired.add(skill)
+        return Verdict(t, skill, fire, float(fire), 0.5, 0.0, "threshold" if fire else "nominal")
+
+    def stop(self) -> None:
+        self._skill = None
+
+
+@dataclass(frozen=True)
+class PreparedTask:
+    """Paths of everything the trials of one task need."""
+
+    task: str
+    root: Path
+    motions: Path
+    libraries: dict[str, Path]
+
+    def graph(self) -> TaskGraph:
+        return load_task(self.task).with_motions(MotionLibrary.load(self.motions))
+
+    def to_dict(self) -> dict:
+        return {"task": self.task, "root": str(self.root), "motions": str(self.motions),
+                "libraries": {k: str(v) for k, v in self.libraries.items()}}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PreparedTask:
+        return cls(d["task"], Path(d["root"]), Path(d["motions"]),
+                   {k: Path(v) for k, v in d["libraries"].items()})
+
+
+def _seed(base: int, *key: int) -> int:
+    return int(np.random.SeedSequence(base, spawn_key=key).generate_state(1, dtype=np.uint32)[0])
+
+
+def _dataset(path: Path, task: str) -> Dataset:
+    return Dataset.create(path, metadata={"task": task, "source": "revertive.sim"}, exist_ok=True)
+
+
+def record_demonstrations(task: str, out: Path, n: int, seed: int) -> list[Recording]:
+    """`n` successful expert demonstrations (failed ones are retried with the next seed, counted)."""
+    from revertive.sim import make
+
+    ds = _dataset(out, task)
+    recs = []
+    for attempt in range(3 * n):
+        if len(recs) == n:
+            break
+        name = f"demo_{attempt:03d}"  # named by seed index: a failed attempt leaves a gap
+        if name in ds:
+            recs.append(ds.load(name))
+            continue
+        env = make(task, seed=_seed(seed, 0, attempt))
+        rec = env.demonstrate()
+        if env.success():
+            ds.add(rec, name=name)
+            recs.append(rec)
+    if len(recs) < n:
+        raise RuntimeError(f"{task}: the scripted expert succeeded only {len(recs)} times in {3 * n}")
+    return recs
+
+
+def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int, n_revert: int,
+                         seed: int) -> list[Recording]:
+    """Nominal executions of the learned skills (and of revert motions) for training introspection."""
+    from revertive.sim import make
+
+    ds = _dataset(out, task)
+    have = set(ds.names)
+    durations = {node.name: node.duration for node in graph}
+    recs = []
+    for kind, count in (("nominal", n_nominal), ("revert", n_revert)):
+        for i in range(count):
+            name = f"{kind}_{i:03d}"
+            if name in have:
+                recs.append(ds.load(name))
+                continue
+            key = (1 if kind == "nominal" else 2, i)
+            env = make(task, seed=_seed(seed, *key))
+            rng = np.random.default_rng(_seed(seed, *key, 1))
+            monitor = None if kind == "nominal" else ScheduledFlagMonitor(durations, rng)
+            episode = Executor(max_recoveries_per_node=2, max_recoveries=2 * len(durations)).run(
+                graph, env, monitor, rng=rng)
+            if not env.success():
+                continue  # an unsuccessful execution is not nominal: left out, and counted below
+            rec = episode.recording
+            ds.add(rec, name=name)
+            recs.append(rec)
+    if len(recs) < 3:
+        raise RuntimeError(f"{task}: only {len(recs)} of {n_nominal + n_revert} training runs succeeded")
+    return recs
+
+
+def prepare_task(
+    task: str,
+    root: str | Path,
+    *,
+    models: tuple[str, ...] = ("hmm", "shdp"),
+    n_demos: int = 10,
+    n_revert_runs: int | None = None,
+    seed: int = 0,
+    detector: str = "f2",
+    target_false_alarm: float = 0.01,
+    model_params: dict[str, dict] | None = None,
+    n_jobs: int = 1,
+) -> PreparedTask:
+    """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`."""
+    root = Path(root) / task
+    root.mkdir(parents=True, exist_ok=True)
+    if n_demos < 3:
+        raise ValidationError(f"n_demos must be >= 3 (leave-one-out calibration), got {n_demos}")
+    n_revert_runs = n_demos if n_revert_runs is None else n_revert_runs
+    demos = record_demonstrations(task, root / "demos", n_demos, seed)
+    motions_path = root / "motions.json"
+    base = load_task(task)
+    if not motions_path.is_file():
+        MotionLibrary.from_recordings(demos, kinds={n.name: n.motion for n in base}).save(motions_path)
+    graph = base.with_motions(MotionLibrary.load(motions_path))
+    runs = record_training_runs(task, graph, root / "training", n_demos, n_revert_runs, seed)
+    libraries = {}
+    params = {**DEFAULT_MODEL_PARAMS, **(model_params or {})}
+    for model in models:
+        path = root / "libraries" / f"{model}-{detector}"
+        if not (path / "library.json").is_file() and not (path / "manifest.json").is_file():
+            lib = SkillLibrary(model=model, detector=detector, target_false_alarm=target_false_alarm,
+                               random_state=seed, model_params=params.get(model) or None,
+                               n_jobs=n_jobs, cache_dir=root / "loo-cache")
+            lib.fit(runs)
+            lib.save(path)
+        libraries[model] = path
+    prepared = PreparedTask(task, root, motions_path, libraries)
+    (root / "prepared.json").write_text(json.dumps(prepared.to_dict(), indent=1))
+    return prepared

@@ -1,0 +1,98 @@
+"""The paper's whole reproduction, and the small demo, as library calls (the CLI only parses)."""
+
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+from revertive.experiments.campaign import run_campaign, write_json_atomic
+from revertive.experiments.conditions import CampaignPlan
+from revertive.experiments.pipeline import prepare_task
+from revertive.experiments.report import write_report
+from revertive.experiments.trial import simulated_trial
+
+
+def provenance(command: str, plan: CampaignPlan, n_demos: int) -> dict:
+    """What made a results directory: command, seed, versions, commit."""
+    import mujoco
+    import numpy
+
+    import revertive
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, cwd=Path(__file__).parent, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return {
+        "command": command, "seed": plan.seed, "n_demos": n_demos,
+        "anomalies_per_node": plan.anomalies_per_node,
+        "revertive": revertive.__version__, "commit": commit or "unknown",
+        "python": sys.version.split()[0], "numpy": numpy.__version__, "mujoco": mujoco.__version__,
+        "platform": platform.platform(),
+    }
+
+
+def run_reproduction(
+    out_dir: str | Path,
+    plan: CampaignPlan,
+    *,
+    n_demos: int = 10,
+    executor: str = "local",
+    n_workers: int | None = None,
+    address: str | None = None,
+    progress: bool = True,
+    command: str = "revertive reproduce",
+) -> dict:
+    """Prepare every task of `plan` (cached under `out_dir/artefacts`), run its trials, report.
+
+    Resumable: artefacts and finished trial records already in `out_dir` are reused.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    prov = provenance(command, plan, n_demos)
+    write_json_atomic(out / "campaign.json", prov)
+    prepared = {}
+    for task in plan.tasks:
+        p = prepare_task(task, out / "artefacts", models=plan.models, n_demos=n_demos,
+                         seed=plan.seed, n_jobs=n_workers or -1)
+        prepared[task] = p.to_dict()
+    specs = [s for s in plan.specs() if s.task in prepared]
+    prog = run_campaign(specs, simulated_trial, out, context={"prepared": prepared},
+                        executor=executor, n_workers=n_workers, address=address, progress=progress)
+    summary = write_report(out, provenance=prov)
+    summary["progress"] = {"total": prog.total, "skipped": prog.skipped, "done": prog.done,
+                           "failed": prog.failed}
+    return summary
+
+
+def demo_plan(seed: int = 0) -> CampaignPlan:
+    """A small campaign touching every condition of the pick-and-place task, both models."""
+    return CampaignPlan(
+        tasks=("pick_and_place",),
+        models=("hmm", "shdp"),
+        trials={
+            ("pick_and_place", "human", "nominal"): 2,
+            ("pick_and_place", "human", "no_recovery"): 2,
+            ("pick_and_place", "human", "one_per_node"): 3,
+            ("pick_and_place", "human", "many_per_node"): 2,
+            ("pick_and_place", "tool", "one_per_node"): 2,
+        },
+        anomalies_per_node=3,
+        seed=seed,
+    )
+
+
+def quick_plan(seed: int = 0, tasks: tuple[str, ...] | None = None) -> CampaignPlan:
+    """Every cell of the paper's campaign with about a fifth of its trials."""
+    plan = CampaignPlan(seed=seed).scaled(0.2, minimum=2)
+    if tasks:
+        plan = CampaignPlan(tuple(tasks), plan.models, plan.trials, plan.anomalies_per_node, seed)
+    return plan
+
+
+def summary_json(summary: dict) -> str:
+    return json.dumps(summary, indent=1, default=str)

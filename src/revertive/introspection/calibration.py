@@ -1,0 +1,220 @@
+"""Leave-one-out calibration of detector thresholds for a target false-alarm rate.
+
+For each nominal training execution i of a skill, the skill model is refitted on the others; the
+fold yields the in-sample L-curves of the others (which define the fold's F1 band) and the
+held-out L-curve of i. The fold's detector, fitted on the in-sample curves, scores the held-out
+curve; its peak score is what a new nominal execution would look like to the final detector.
+The threshold is chosen from those held-out peaks (`threshold_for_false_alarm`): a held-out
+execution counts as a false alarm iff its peak exceeds the threshold. Reported: the leave-one-out
+false-alarm rate (`loo_false_alarm_rate_`) and the margin (`margin_` = threshold - largest held-out
+peak, in score units; negative means some held-out execution would have raised an alarm).
+
+Refits run in a process pool (`n_jobs`) and are deterministic: fold i's model gets the seed
+`SeedSequence([random_state, i])`, whatever the pool's scheduling. Finished folds are cached on
+disk (`cache_dir`) as .npz files keyed by a hash of the data, the model and its parameters.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import multiprocessing
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from revertive._validation import check_scalar
+from revertive.exceptions import ValidationError
+from revertive.introspection.envelope import EnvelopeDetector
+from revertive.introspection.thresholds import threshold_for_false_alarm
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "Fold",
+    "calibrate_curve_detector",
+    "calibrate_envelope",
+    "fit_skill_model",
+    "fold_seed",
+    "leave_one_out_folds",
+    "set_calibrated_threshold",
+]
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One leave-one-out fold: in-sample L-curves of the training executions, held-out L-curve."""
+
+    heldout: int
+    train_curves: tuple[np.ndarray, ...]
+    heldout_curve: np.ndarray
+
+
+def fold_seed(random_state: int, fold: int) -> int:
+    """The model seed of one fold, independent of scheduling."""
+    return int(np.random.SeedSequence([int(random_state), int(fold)]).generate_state(1)[0])
+
+
+def fit_skill_model(model: str, params: dict, seed: int, sequences: list[np.ndarray],
+                    n_attempts: int = 3) -> tuple[Any, list[np.ndarray]]:
+    """Fit `make_model(model, **params)` and return it with its in-sample L-curves.
+
+    EM or variational fits occasionally end in a degenerate state (a covariance that is not
+    positive definite, NaN weights) for an unlucky initialisation; such a fit is retried with the
+    next derived seed (`SeedSequence([seed, attempt])`, deterministic) up to `n_attempts` times,
+    with a logged warning. The last error is raised if every attempt fails.
+    """
+    from revertive.models import make_model
+
+    last: Exception | None = None
+    for attempt in range(n_attempts):
+        s = seed if attempt == 0 else fold_seed(seed, attempt)
+        try:
+            est = make_model(model, random_state=s, **params).fit(sequences)
+            curves = [np.asarray(est.cumulative_log_likelihood(X), dtype=float) for X in sequences]
+        except (ValidationError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            if "bad parameters" in str(exc):  # a user error, not an unlucky start
+                raise
+            logger.warning("%s fit failed with seed %d (%s); retrying", model, s, exc)
+            last = exc
+            continue
+        if all(np.all(np.isfinite(c)) for c in curves):
+            return est, curves
+        last = ValidationError(f"{model} fit with seed {s} gives non-finite training L-curves")
+        logger.warning("%s; retrying", last)
+    raise ValidationError(f"{model} fit failed {n_attempts} times; last error: {last}")
+
+
+def _fit_fold(model: str, params: dict, seed: int, train: list[np.ndarray], heldout: np.ndarray
+              ) -> tuple[list[np.ndarray], np.ndarray]:
+    est, curves = fit_skill_model(model, params, seed, train)
+    return curves, np.asarray(est.cumulative_log_likelihood(heldout), dtype=float)
+
+
+def _fold_key(model: str, params: dict, seed: int, train: list[np.ndarray], heldout: np.ndarray
+              ) -> str:
+    h = hashlib.sha256()
+    h.update(json.dumps({"model": model, "params": params, "seed": seed}, sort_keys=True,
+                        default=str).encode())
+    for X in [*train, heldout]:
+        h.update(str(X.shape).encode())
+        h.update(np.ascontiguousarray(X, dtype=np.float64).tobytes())
+    return h.hexdigest()[:32]
+
+
+def _load_cached(path: Path, n_train: int) -> tuple[list[np.ndarray], np.ndarray] | None:
+    try:
+        with np.load(path) as f:
+            curves = [f[f"train_{j}"] for j in range(n_train)]
+            return curves, f["heldout"]
+    except (OSError, KeyError, ValueError):  # unreadable or partial cache entry: recompute
+        return None
+
+
+def leave_one_out_folds(
+    sequences: Sequence[np.ndarray],
+    model: str,
+    model_params: dict[str, Any] | None = None,
+    *,
+    random_state: int = 0,
+    n_jobs: int | None = 1,
+    cache_dir: str | os.PathLike | None = None,
+) -> list[Fold]:
+    """Refit `make_model(model, **model_params)` once per held-out execution.
+
+    Parameters
+    ----------
+    sequences : list of (n_i, n_features) arrays, at least 2.
+    model, model_params : passed to `revertive.models.make_model`.
+    random_state : int, base seed of the folds.
+    n_jobs : processes for the refits (1 = in this process, None or -1 = all CPUs).
+    cache_dir : directory for cached folds (created if needed), or None.
+
+    Returns
+    -------
+    list of `Fold`, in the order of `sequences`.
+    """
+    seqs = list(sequences)
+    if len(seqs) < 2:
+        raise ValidationError(
+            f"leave-one-out calibration needs at least 2 nominal executions, got {len(seqs)}"
+        )
+    params = dict(model_params or {})
+    if n_jobs is None or n_jobs == -1:
+        n_jobs = os.cpu_count() or 1
+    check_scalar(n_jobs, "n_jobs", kind=int, min_val=1)
+    cache = Path(cache_dir) if cache_dir is not None else None
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+
+    jobs = []
+    results: dict[int, tuple[list[np.ndarray], np.ndarray]] = {}
+    paths: dict[int, Path] = {}
+    for i in range(len(seqs)):
+        train = seqs[:i] + seqs[i + 1:]
+        seed = fold_seed(random_state, i)
+        if cache is not None:
+            paths[i] = cache / f"fold-{_fold_key(model, params, seed, train, seqs[i])}.npz"
+            hit = _load_cached(paths[i], len(train)) if paths[i].exists() else None
+            if hit is not None:
+                results[i] = hit
+                continue
+        jobs.append((i, (model, params, seed, train, seqs[i])))
+
+    if n_jobs == 1 or len(jobs) <= 1:
+        for i, args in jobs:
+            results[i] = _fit_fold(*args)
+    else:
+        # "spawn": a forked child can inherit a locked OpenMP/BLAS or numba thread pool and hang
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)), mp_context=context) as pool:
+            futures = {i: pool.submit(_fit_fold, *args) for i, args in jobs}
+            for i, fut in futures.items():
+                results[i] = fut.result()
+
+    if cache is not None:
+        for i, _ in jobs:
+            curves, held = results[i]
+            tmp = paths[i].with_suffix(".tmp.npz")
+            np.savez(tmp, heldout=held, **{f"train_{j}": c for j, c in enumerate(curves)})
+            os.replace(tmp, paths[i])  # atomic: a crashed run never leaves a half-written entry
+    return [Fold(i, tuple(results[i][0]), results[i][1]) for i in range(len(seqs))]
+
+
+def set_calibrated_threshold(detector: Any, peaks: np.ndarray, target_false_alarm: float) -> Any:
+    """Set `threshold_`, `loo_peaks_`, `loo_false_alarm_rate_`, `margin_` from held-out peaks."""
+    peaks = np.asarray(peaks, dtype=float)
+    detector.threshold_ = threshold_for_false_alarm(peaks, target_false_alarm)
+    detector.loo_peaks_ = peaks
+    detector.loo_false_alarm_rate_ = float(np.mean(peaks > detector.threshold_))
+    detector.margin_ = float(detector.threshold_ - np.max(peaks))
+    detector.calibrated_ = True
+    return detector
+
+
+def calibrate_curve_detector(detector: Any, folds: Sequence[Fold], target_false_alarm: float
+                             ) -> Any:
+    """Calibrate a fitted F1/F2/gradient detector on leave-one-out folds (in place; returns it)."""
+    peaks = []
+    for fold in folds:
+        fold_detector = detector.clone().fit(list(fold.train_curves))
+        peaks.append(float(np.max(fold_detector.score_curve(fold.heldout_curve))))
+    return set_calibrated_threshold(detector, np.array(peaks), target_false_alarm)
+
+
+def calibrate_envelope(detector: EnvelopeDetector, sequences: Sequence[np.ndarray],
+                       target_false_alarm: float) -> EnvelopeDetector:
+    """Calibrate a fitted envelope detector by leave-one-out on the raw executions (no model)."""
+    seqs = list(sequences)
+    if len(seqs) < 2:
+        raise ValidationError(
+            f"leave-one-out calibration needs at least 2 nominal executions, got {len(seqs)}"
+        )
+    peaks = [detector._peak_on(seqs[:i] + seqs[i + 1:], seqs[i]) for i in range(len(seqs))]
+    return set_calibrated_threshold(detector, np.array(peaks), target_false_alarm)

@@ -1,0 +1,194 @@
+"""The time-aligned envelope detector (issue 8): a model-free yardstick for introspection.
+
+Nominal executions of a skill are aligned by sample index from the skill start; the detector keeps
+the per-index mean and spread of every channel. A sample x_t is scored by its largest normalised
+deviation max_c |x_c - mean_{s,c}| / spread_{s,c}, minimised over the indices s within +-`max_shift`
+of t (the best match, which tolerates small time shifts). It flags when that score exceeds
+`threshold_` (initially `k`; leave-one-out calibration replaces it). Cost per sample:
+(2 max_shift + 1) * n_channels operations, whatever the sample index.
+
+Executions shorter than the longest are held at their last sample before the statistics are
+taken; past the longest training execution (`n_support_` samples) the last mean and spread are
+held: the robot is expected to stay where the skill ended.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from revertive._validation import check_is_fitted, check_scalar, check_sequences
+from revertive.exceptions import FileFormatError
+from revertive.introspection.thresholds import aligned_stats
+
+__all__ = ["EnvelopeDetector"]
+
+
+class EnvelopeDetector:
+    """Per-time-step, per-channel envelope of nominal executions.
+
+    Parameters
+    ----------
+    k : float, default 4.0
+        Threshold on the normalised deviation before calibration.
+    max_shift : int, default 5
+        The best match is searched within +-max_shift samples of the current index.
+    relative_floor : float, default 0.25
+        The spread of a channel is floored at this fraction of its median spread over time, so
+        indices where all executions agree exactly do not make the detector fire on sensor noise.
+    min_spread : float, default 1e-6
+        Absolute floor on the spread (channel units).
+
+    Attributes
+    ----------
+    mean_, spread_ : arrays of shape (n_support_, n_channels)
+    threshold_ : float
+    """
+
+    metric_name = "deviation"
+    _kind = "envelope"
+    _param_names = ("k", "max_shift", "relative_floor", "min_spread")
+
+    def __init__(
+        self,
+        k: float = 4.0,
+        *,
+        max_shift: int = 5,
+        relative_floor: float = 0.25,
+        min_spread: float = 1e-6,
+    ) -> None:
+        self.k = k
+        self.max_shift = max_shift
+        self.relative_floor = relative_floor
+        self.min_spread = min_spread
+
+    @property
+    def threshold(self) -> float:
+        return self.k
+
+    def get_params(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self._param_names}
+
+    def clone(self) -> EnvelopeDetector:
+        return type(self)(**self.get_params())
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"EnvelopeDetector({args})"
+
+    def fit(self, sequences: Sequence[np.ndarray], lengths: Sequence[int] | None = None
+            ) -> EnvelopeDetector:
+        """Fit the envelope on nominal executions ((n_i, n_channels) arrays). Returns self."""
+        check_scalar(self.k, "k", min_val=0.0)
+        check_scalar(self.max_shift, "max_shift", kind=int, min_val=0)
+        check_scalar(self.relative_floor, "relative_floor", min_val=0.0)
+        check_scalar(self.min_spread, "min_spread", min_val=0.0, include_min=False)
+        seqs = check_sequences(sequences, lengths)
+        support = max(s.shape[0] for s in seqs)
+        # shorter executions are held at their last sample (the robot rests where the skill
+        # ended), so the envelope does not jump where an execution ends
+        held = [np.concatenate([s, np.repeat(s[-1:], support - s.shape[0], axis=0)]) for s in seqs]
+        mean, std, _ = aligned_stats(held)
+        floor = np.maximum(self.relative_floor * np.median(std, axis=0), self.min_spread)
+        self.mean_ = mean
+        self.spread_ = np.maximum(std, floor)
+        self.n_support_ = support
+        self.n_features_in_ = mean.shape[1]
+        self.n_sequences_ = len(seqs)
+        self.threshold_ = float(self.k)
+        self.calibrated_ = False
+        return self
+
+    def _check_X(self, X: np.ndarray) -> np.ndarray:
+        return check_sequences([X], n_features=self.n_features_in_, name="X")[0]
+
+    def score_curve(self, X: np.ndarray) -> np.ndarray:
+        """Best-match normalised deviation of every sample of one execution, shape (n,)."""
+        check_is_fitted(self, "mean_")
+        X = self._check_X(X)
+        n = X.shape[0]
+        best = np.full(n, np.inf)
+        t = np.arange(n)
+        for shift in range(-self.max_shift, self.max_shift + 1):
+            idx = np.clip(t + shift, 0, self.n_support_ - 1)
+            dev = np.max(np.abs(X - self.mean_[idx]) / self.spread_[idx], axis=1)
+            best = np.minimum(best, dev)
+        return best
+
+    def decision_curve(self, X: np.ndarray) -> np.ndarray:
+        """Boolean flags (score > threshold_), shape (n,)."""
+        return self.score_curve(X) > self.threshold_
+
+    def stream(self) -> _EnvelopeStream:
+        """Online scorer: `update(x) -> (score, metric, threshold)`, constant time per sample."""
+        check_is_fitted(self, "mean_")
+        return _EnvelopeStream(self)
+
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        check_is_fitted(self, "mean_")
+        meta = {
+            "kind": self._kind,
+            "params": self.get_params(),
+            "threshold_": self.threshold_,
+            "n_support_": self.n_support_,
+            "n_sequences_": self.n_sequences_,
+            "calibrated_": self.calibrated_,
+        }
+        for name in ("loo_false_alarm_rate_", "margin_"):
+            if hasattr(self, name):
+                meta[name] = getattr(self, name)
+        arrays = {"mean_": self.mean_, "spread_": self.spread_}
+        if hasattr(self, "loo_peaks_"):
+            arrays["loo_peaks_"] = self.loo_peaks_
+        return meta, arrays
+
+    @classmethod
+    def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> EnvelopeDetector:
+        try:
+            det = cls(**meta["params"])
+            det.mean_ = np.asarray(arrays["mean_"], dtype=float)
+            det.spread_ = np.asarray(arrays["spread_"], dtype=float)
+            det.n_support_ = int(meta["n_support_"])
+            det.n_sequences_ = int(meta["n_sequences_"])
+            det.threshold_ = float(meta["threshold_"])
+            det.calibrated_ = bool(meta["calibrated_"])
+        except (KeyError, TypeError) as exc:
+            raise FileFormatError(f"EnvelopeDetector record is missing or has a bad field: {exc}"
+                                  ) from None
+        if det.mean_.ndim != 2 or det.mean_.shape != det.spread_.shape \
+                or det.mean_.shape[0] != det.n_support_:
+            raise FileFormatError(
+                f"EnvelopeDetector arrays have shapes {det.mean_.shape}, {det.spread_.shape}, "
+                f"expected ({det.n_support_}, n_channels) each"
+            )
+        det.n_features_in_ = det.mean_.shape[1]
+        for name in ("loo_false_alarm_rate_", "margin_"):
+            if name in meta:
+                setattr(det, name, float(meta[name]))
+        if "loo_peaks_" in arrays:
+            det.loo_peaks_ = np.asarray(arrays["loo_peaks_"], dtype=float)
+        return det
+
+    # calibration hook shared with the curve detectors
+    def _peak_on(self, train: Sequence[np.ndarray], heldout: np.ndarray) -> float:
+        return float(np.max(self.clone().fit(train).score_curve(heldout)))
+
+
+class _EnvelopeStream:
+    def __init__(self, detector: EnvelopeDetector) -> None:
+        self.detector = detector
+        self._offsets = np.arange(-detector.max_shift, detector.max_shift + 1)
+        self.reset()
+
+    def reset(self) -> None:
+        self.t = 0
+
+    def update(self, x: np.ndarray) -> tuple[float, float, float]:
+        det = self.detector
+        idx = np.clip(self.t + self._offsets, 0, det.n_support_ - 1)
+        dev = np.abs(x - det.mean_[idx]) / det.spread_[idx]  # (2 shift + 1, n_channels)
+        score = float(np.min(np.max(dev, axis=1)))
+        self.t += 1
+        return score, score, det.threshold_

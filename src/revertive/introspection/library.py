@@ -1,0 +1,375 @@
+"""`SkillLibrary`: per skill node, a fitted nominal model and its calibrated detector.
+
+One `fit` call trains a model per skill (`revertive.models.make_model`), fits the chosen detector
+on the skill's nominal training executions and calibrates its threshold by leave-one-out for the
+target false-alarm rate (`revertive.introspection.calibration`). The library hands out online
+monitors (`monitor()`), identifies skills (`identify`) and is saved as one directory.
+
+Directory format (version 1), pickle-free::
+
+    manifest.json          {"format": "revertive-skill-library", "version": 1, "params": {...},
+                            "skills": [{"name", "model_file", "detector_file", "detector", ...}]}
+    skills/000-model.npz   the model of skill 0 (`revertive.models` file: arrays + JSON)
+    skills/000-detector.npz  detector arrays (its JSON description sits in the manifest)
+
+Skill names are free text (revert motions such as "revert:pre_pick" included): files are named by
+the skill's index, never by its name.
+
+Unknown skills: `monitor().start(name)` raises `UnknownSkillError` for a skill the library does not
+know, unless the library was built with `unknown_skill="unmonitored"`: then the monitor runs and
+every verdict says `anomalous=False, reason="unmonitored"` (never a silent "nominal"). Callers can
+ask `name in library` first.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+import zlib
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from revertive._validation import check_is_fitted, check_scalar, check_sequences
+from revertive.exceptions import FileFormatError, ValidationError
+from revertive.introspection.calibration import (
+    calibrate_curve_detector,
+    calibrate_envelope,
+    fit_skill_model,
+    leave_one_out_folds,
+)
+from revertive.introspection.envelope import EnvelopeDetector
+from revertive.introspection.thresholds import CURVE_DETECTORS
+from revertive.recording import Recording
+from revertive.robot import N_CHANNELS
+
+__all__ = ["DETECTORS", "SkillLibrary", "UnknownSkillError", "make_detector"]
+
+FORMAT_NAME = "revertive-skill-library"
+FORMAT_VERSION = 1
+DETECTORS: dict[str, type] = {**CURVE_DETECTORS, "envelope": EnvelopeDetector}
+_UNKNOWN_POLICIES = ("raise", "unmonitored")
+
+
+class UnknownSkillError(ValidationError, KeyError):
+    """A skill name the library has no model for."""
+
+    def __str__(self) -> str:  # KeyError would print the message quoted
+        return str(self.args[0]) if self.args else ""
+
+
+def make_detector(kind: str, **params: Any) -> Any:
+    """An unfitted detector: "f1", "f2", "gradient" or "envelope"."""
+    if kind not in DETECTORS:
+        raise ValidationError(f"unknown detector {kind!r}; expected one of {sorted(DETECTORS)}")
+    try:
+        return DETECTORS[kind](**params)
+    except TypeError as exc:
+        raise ValidationError(f"bad parameters for detector {kind!r}: {exc}") from None
+
+
+def _skill_seed(random_state: int, name: str) -> int:
+    # keyed by the name, so adding a skill never changes the others' models
+    seq = np.random.SeedSequence([int(random_state), zlib.crc32(name.encode("utf-8"))])
+    return int(seq.generate_state(1)[0])
+
+
+def _group_data(data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording]
+                ) -> dict[str, list[np.ndarray]]:
+    if isinstance(data, Mapping):
+        if not data:
+            raise ValidationError("no skills to fit: the mapping is empty")
+        return {str(k): list(v) if not isinstance(v, np.ndarray) else [v] for k, v in data.items()}
+    groups: dict[str, list[np.ndarray]] = {}
+    for i, rec in enumerate(data):
+        if not isinstance(rec, Recording):
+            raise ValidationError(
+                f"item {i} is a {type(rec).__name__}; expected a Recording (or pass a mapping "
+                "{skill: [X, ...]})"
+            )
+        for name, seqs in rec.by_skill().items():
+            groups.setdefault(name, []).extend(seqs)
+    if not groups:
+        raise ValidationError("no labelled skill segments in the recordings")
+    return groups
+
+
+class SkillLibrary:
+    """Nominal models and calibrated detectors for a set of skills.
+
+    Parameters
+    ----------
+    model : {"shdp", "hmm"}, default "shdp"
+        The per-skill model (`revertive.models.make_model`).
+    detector : {"f2", "f1", "gradient", "envelope"}, default "f2"
+    target_false_alarm : float, default 0.01
+        Target fraction of nominal executions that raise at least one false alarm.
+    random_state : int or None, default 0
+        Base seed; each skill's model and each leave-one-out fold get their own derived seed.
+    model_params, detector_params : dict or None
+        Extra parameters of the model and of the detector.
+    n_jobs : int, default 1
+        Processes for the leave-one-out refits (-1: all CPUs).
+    cache_dir : path or None
+        Where leave-one-out folds are cached (reused across fits with the same data and model).
+    unknown_skill : {"raise", "unmonitored"}, default "raise"
+        What a monitor does when started on a skill the library does not know.
+
+    Attributes
+    ----------
+    skills_ : tuple of str
+    models_ : dict skill -> fitted model
+    detectors_ : dict skill -> fitted, calibrated detector
+    calibration_ : dict skill -> {"n_sequences", "loo_false_alarm_rate", "margin", "threshold"}
+    """
+
+    def __init__(
+        self,
+        model: str = "shdp",
+        detector: str = "f2",
+        target_false_alarm: float = 0.01,
+        random_state: int | None = 0,
+        model_params: dict[str, Any] | None = None,
+        detector_params: dict[str, Any] | None = None,
+        *,
+        n_jobs: int = 1,
+        cache_dir: str | os.PathLike | None = None,
+        unknown_skill: str = "raise",
+    ) -> None:
+        self.model = model
+        self.detector = detector
+        self.target_false_alarm = target_false_alarm
+        self.random_state = random_state
+        self.model_params = model_params
+        self.detector_params = detector_params
+        self.n_jobs = n_jobs
+        self.cache_dir = cache_dir
+        self.unknown_skill = unknown_skill
+
+    def get_params(self) -> dict[str, Any]:
+        return {
+            "model": self.model, "detector": self.detector,
+            "target_false_alarm": self.target_false_alarm, "random_state": self.random_state,
+            "model_params": self.model_params, "detector_params": self.detector_params,
+            "n_jobs": self.n_jobs,
+            "cache_dir": None if self.cache_dir is None else os.fspath(self.cache_dir),
+            "unknown_skill": self.unknown_skill,
+        }
+
+    def __repr__(self) -> str:
+        return f"SkillLibrary(model={self.model!r}, detector={self.detector!r}, ...)"
+
+    # ------------------------------------------------------------------------------- fitting
+    def _validate_params(self) -> None:
+        if self.model not in ("shdp", "hmm"):
+            raise ValidationError(f"model must be 'shdp' or 'hmm', got {self.model!r}")
+        if self.detector not in DETECTORS:
+            raise ValidationError(
+                f"detector must be one of {sorted(DETECTORS)}, got {self.detector!r}"
+            )
+        check_scalar(self.target_false_alarm, "target_false_alarm", min_val=0.0, max_val=1.0,
+                     include_min=False, include_max=False)
+        if self.unknown_skill not in _UNKNOWN_POLICIES:
+            raise ValidationError(
+                f"unknown_skill must be one of {_UNKNOWN_POLICIES}, got {self.unknown_skill!r}"
+            )
+        if self.random_state is not None:
+            check_scalar(self.random_state, "random_state", kind=(int, np.integer))
+
+    def fit(self, data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording]) -> SkillLibrary:
+        """Fit every skill's model and detector, calibrated by leave-one-out.
+
+        Parameters
+        ----------
+        data : {skill: [X_i of shape (n_i, 13), ...]} (at least 2 executions per skill), or a
+            list of `Recording`s whose labelled segments are grouped by skill.
+
+        Returns
+        -------
+        self
+        """
+        self._validate_params()
+        groups = _group_data(data)
+        base_seed = (self.random_state if self.random_state is not None
+                     else int(np.random.SeedSequence().generate_state(1)[0]))
+        model_params = dict(self.model_params or {})
+        models, detectors, calibration = {}, {}, {}
+        for name, raw in groups.items():
+            try:
+                seqs = check_sequences(raw, n_features=N_CHANNELS, min_length=2,
+                                       name=f"skill {name!r}")
+            except ValidationError as exc:
+                raise ValidationError(f"skill {name!r}: {exc}") from None
+            if len(seqs) < 2:
+                raise ValidationError(
+                    f"skill {name!r} has {len(seqs)} execution; leave-one-out calibration needs "
+                    "at least 2"
+                )
+            seed = _skill_seed(base_seed, name)
+            det = make_detector(self.detector, **(self.detector_params or {}))
+            try:
+                est, curves = fit_skill_model(self.model, model_params, seed, seqs)
+            except ValidationError as exc:
+                raise ValidationError(f"skill {name!r}: {exc}") from None
+            if isinstance(det, EnvelopeDetector):
+                det.fit(seqs)
+                calibrate_envelope(det, seqs, self.target_false_alarm)
+            else:
+                det.fit(curves)
+                folds = leave_one_out_folds(
+                    seqs, self.model, model_params, random_state=seed, n_jobs=self.n_jobs,
+                    cache_dir=self.cache_dir,
+                )
+                calibrate_curve_detector(det, folds, self.target_false_alarm)
+            models[name] = est
+            detectors[name] = det
+            calibration[name] = {
+                "n_sequences": len(seqs),
+                "loo_false_alarm_rate": det.loo_false_alarm_rate_,
+                "margin": det.margin_,
+                "threshold": det.threshold_,
+            }
+        self.skills_ = tuple(groups)
+        self.models_ = models
+        self.detectors_ = detectors
+        self.calibration_ = calibration
+        return self
+
+    # ------------------------------------------------------------------------------- queries
+    @property
+    def skills(self) -> tuple[str, ...]:
+        """Names of the skills the library knows (in fit order)."""
+        check_is_fitted(self, "skills_")
+        return self.skills_
+
+    def __contains__(self, skill: object) -> bool:
+        return skill in getattr(self, "models_", {})
+
+    def __len__(self) -> int:
+        return len(getattr(self, "skills_", ()))
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.skills)
+
+    def check_skill(self, skill: str) -> None:
+        """Raise `UnknownSkillError` (naming the known skills) unless the skill is known."""
+        check_is_fitted(self, "skills_")
+        if skill not in self.models_:
+            raise UnknownSkillError(
+                f"skill {skill!r} is not in the library; known skills: {list(self.skills_)}"
+            )
+
+    def log_likelihoods(self, X: np.ndarray) -> dict[str, float]:
+        """log p(X | model of each skill), one float per skill."""
+        check_is_fitted(self, "skills_")
+        (X,) = check_sequences([X], n_features=N_CHANNELS, name="X")
+        return {name: self.models_[name].score(X) for name in self.skills_}
+
+    def identify(self, X: np.ndarray) -> str:
+        """The skill whose model explains the whole execution X (n, 13) best."""
+        scores = self.log_likelihoods(X)
+        return max(scores, key=scores.__getitem__)
+
+    def monitor(self, *, debounce: int = 1, max_dropouts: int = 5, warmup: int = 0
+                ) -> OnlineMonitor:
+        """A new `OnlineMonitor` on this library (see its docstring for the parameters)."""
+        check_is_fitted(self, "skills_")
+        return OnlineMonitor(self, debounce=debounce, max_dropouts=max_dropouts, warmup=warmup)
+
+    def identifier(self) -> SkillIdentifier:
+        """A new `SkillIdentifier` over every model of the library."""
+        check_is_fitted(self, "skills_")
+        return SkillIdentifier({name: self.models_[name] for name in self.skills_})
+
+    # ------------------------------------------------------------------------------- files
+    def save(self, directory: str | os.PathLike) -> Path:
+        """Write the library to `directory` (created; existing library files are replaced)."""
+        check_is_fitted(self, "skills_")
+        root = Path(directory)
+        (root / "skills").mkdir(parents=True, exist_ok=True)
+        entries = []
+        for i, name in enumerate(self.skills_):
+            model_file = f"skills/{i:03d}-model.npz"
+            det_file = f"skills/{i:03d}-detector.npz"
+            self.models_[name].save(root / model_file)
+            det_meta, det_arrays = self.detectors_[name].to_arrays()
+            with open(root / det_file, "wb") as fh:
+                np.savez(fh, **det_arrays)
+            entries.append({
+                "name": name, "model_file": model_file, "detector_file": det_file,
+                "detector": det_meta, "calibration": self.calibration_[name],
+            })
+        manifest = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
+                    "params": self.get_params(), "skills": entries}
+        tmp = root / "manifest.json.tmp"
+        tmp.write_text(json.dumps(manifest, indent=1))
+        os.replace(tmp, root / "manifest.json")
+        return root
+
+    @classmethod
+    def load(cls, directory: str | os.PathLike) -> SkillLibrary:
+        """Read a library written by `save`; `FileFormatError` names the missing or bad file."""
+        from revertive.models import load_model
+
+        root = Path(directory)
+        path = root / "manifest.json"
+        if not path.is_file():
+            raise FileFormatError(f"{path}: missing; {root} is not a saved SkillLibrary")
+        try:
+            manifest = json.loads(path.read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise FileFormatError(f"{path}: not valid JSON: {exc}") from None
+        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_NAME:
+            raise FileFormatError(f"{path}: not a revertive skill library manifest")
+        if manifest.get("version") != FORMAT_VERSION:
+            raise FileFormatError(
+                f"{path}: library format version {manifest.get('version')!r} is not supported "
+                f"(this revertive reads version {FORMAT_VERSION})"
+            )
+        try:
+            lib = cls(**manifest["params"])
+            entries = list(manifest["skills"])
+        except (KeyError, TypeError) as exc:
+            raise FileFormatError(f"{path}: bad 'params' or 'skills' field: {exc}") from None
+        models, detectors, calibration = {}, {}, {}
+        for i, entry in enumerate(entries):
+            try:
+                name = str(entry["name"])
+                model_path = root / entry["model_file"]
+                det_path = root / entry["detector_file"]
+                det_meta = entry["detector"]
+                kind = det_meta["kind"]
+            except (KeyError, TypeError) as exc:
+                raise FileFormatError(f"{path}: skill entry {i} lacks field {exc}") from None
+            if kind not in DETECTORS:
+                raise FileFormatError(f"{path}: skill {name!r} has unknown detector kind {kind!r}")
+            for p in (model_path, det_path):
+                if not p.is_file():
+                    raise FileFormatError(f"{p}: missing (listed for skill {name!r} in {path})")
+            models[name] = load_model(model_path)
+            try:
+                with np.load(det_path, allow_pickle=False) as f:
+                    arrays = {k: f[k] for k in f.files}
+            except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+                raise FileFormatError(
+                    f"{det_path}: cannot be read as detector arrays (corrupted or truncated?): "
+                    f"{exc}"
+                ) from None
+            try:
+                detectors[name] = DETECTORS[kind].from_arrays(det_meta, arrays)
+            except FileFormatError as exc:
+                raise FileFormatError(f"{det_path}: {exc}") from None
+            calibration[name] = dict(entry.get("calibration", {}))
+        lib.skills_ = tuple(models)
+        lib.models_ = models
+        lib.detectors_ = detectors
+        lib.calibration_ = calibration
+        return lib
+
+
+# imported last: both modules use SkillLibrary only through duck typing
+from revertive.introspection.identify import SkillIdentifier  # noqa: E402
+from revertive.introspection.monitor import OnlineMonitor  # noqa: E402

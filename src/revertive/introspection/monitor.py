@@ -1,0 +1,141 @@
+"""`OnlineMonitor`: one `Verdict` per observation of the running skill, in constant time.
+
+Lifecycle: `start(skill)` resets the skill model's online filter and the detector's stream (the
+L-curve restarts at every skill, as in the paper), `update(obs)` consumes one sample, `stop()` ends
+monitoring. Starting while a skill runs replaces it. Revert motions are monitored like any skill
+if the library has a model for them.
+
+Missing samples (policy): a sample with any NaN or infinite entry is a dropout. It is skipped as if
+it had not arrived: neither the filter, nor the detector, nor the alignment index advance (a short
+dropout barely shifts the alignment). Its verdict says `reason="missing"` with `anomalous=False`;
+once `max_dropouts` consecutive samples are missing the verdicts become `anomalous=True,
+reason="dropout"` until a valid sample arrives. The count of dropouts since `start` is
+`n_dropouts`. Wrongly shaped input is an error (`ValidationError`), not a dropout.
+
+Debounce: the detector must exceed its threshold on `debounce` consecutive valid samples before a
+verdict is anomalous. During the first `warmup` valid samples a crossing is reported with
+`reason="warmup"` and `anomalous=False`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from revertive._validation import check_scalar
+from revertive.exceptions import ValidationError
+from revertive.introspection.envelope import EnvelopeDetector
+from revertive.introspection.verdict import Verdict
+from revertive.robot import N_CHANNELS, Observation
+
+__all__ = ["OnlineMonitor"]
+
+_NAN = float("nan")
+
+
+class OnlineMonitor:
+    """Online anomaly monitor over a fitted `SkillLibrary`.
+
+    Parameters
+    ----------
+    library : fitted SkillLibrary
+    debounce : int, default 1
+        Consecutive over-threshold samples needed to flag.
+    max_dropouts : int, default 5
+        Consecutive missing samples after which verdicts flag a dropout.
+    warmup : int, default 0
+        Valid samples after `start` during which crossings are not flagged.
+    """
+
+    def __init__(self, library: Any, *, debounce: int = 1, max_dropouts: int = 5,
+                 warmup: int = 0) -> None:
+        check_scalar(debounce, "debounce", kind=int, min_val=1)
+        check_scalar(max_dropouts, "max_dropouts", kind=int, min_val=1)
+        check_scalar(warmup, "warmup", kind=int, min_val=0)
+        self.library = library
+        self.debounce = debounce
+        self.max_dropouts = max_dropouts
+        self.warmup = warmup
+        self._filters: dict[str, Any] = {}  # one filter per skill, reused across starts
+        self.skill: str | None = None
+        self.n_dropouts = 0
+
+    # -------------------------------------------------------------------------- lifecycle
+    def start(self, skill: str) -> None:
+        """Begin monitoring `skill` from its first sample."""
+        lib = self.library
+        self._unmonitored = skill not in lib
+        if self._unmonitored and lib.unknown_skill != "unmonitored":
+            lib.check_skill(skill)  # raises UnknownSkillError naming the known skills
+        self.skill = skill
+        self.n_dropouts = 0
+        self.n_samples = 0  # samples received since start, missing included
+        self._n_valid = 0
+        self._consecutive_missing = 0
+        self._over = 0
+        self._last_metric = _NAN
+        self._last_threshold = _NAN
+        if self._unmonitored:
+            return
+        if skill not in self._filters:
+            self._filters[skill] = lib.models_[skill].filter()
+        self._filter = self._filters[skill]
+        self._filter.reset()
+        self._detector = lib.detectors_[skill]
+        self._raw_input = isinstance(self._detector, EnvelopeDetector)
+        self._stream = self._detector.stream()
+        self._log_lik = 0.0
+
+    def stop(self) -> None:
+        """End monitoring; `update` raises until the next `start`."""
+        self.skill = None
+
+    @property
+    def running(self) -> bool:
+        return self.skill is not None
+
+    # -------------------------------------------------------------------------- samples
+    def update(self, obs: Observation | np.ndarray) -> Verdict:
+        """Consume one sample (an `Observation` or a (13,) array) and return its verdict."""
+        if self.skill is None:
+            raise ValidationError("the monitor is not running: call start(skill) first")
+        if isinstance(obs, Observation):
+            t = obs.t
+            x = obs.as_array()
+        else:
+            x = np.asarray(obs, dtype=float)
+            if x.shape != (N_CHANNELS,):
+                raise ValidationError(f"sample has shape {x.shape}, expected ({N_CHANNELS},)")
+            t = float(self.n_samples)  # no clock: the sample index since start
+        self.n_samples += 1
+        if self._unmonitored:
+            return Verdict(t, self.skill, False, _NAN, _NAN, _NAN, "unmonitored")
+        if not np.all(np.isfinite(x)):
+            self.n_dropouts += 1
+            self._consecutive_missing += 1
+            flagged = self._consecutive_missing >= self.max_dropouts
+            return Verdict(t, self.skill, flagged, self._last_metric, self._last_threshold,
+                           self._log_lik, "dropout" if flagged else "missing")
+        self._consecutive_missing = 0
+        step = self._filter.update(x)
+        self._log_lik = step.cum_log_lik
+        score, metric, threshold = self._stream.update(x if self._raw_input else step.cum_log_lik)
+        self._n_valid += 1
+        self._last_metric, self._last_threshold = metric, threshold
+        over = score > self._detector.threshold_ or math.isnan(score)
+        self._over = self._over + 1 if over else 0
+        if self._over >= self.debounce:
+            if self._n_valid <= self.warmup:
+                return Verdict(t, self.skill, False, metric, threshold, self._log_lik, "warmup")
+            return Verdict(t, self.skill, True, metric, threshold, self._log_lik, "threshold")
+        return Verdict(t, self.skill, False, metric, threshold, self._log_lik, "nominal")
+
+    def run(self, skill: str, X: np.ndarray) -> list[Verdict]:
+        """Monitor a whole execution (n, 13) of `skill` sample by sample (start, updates, stop)."""
+        self.start(skill)
+        try:
+            return [self.update(x) for x in np.asarray(X, dtype=float)]
+        finally:
+            self.stop()

@@ -1,0 +1,170 @@
+"""Evaluate a fitted `SkillLibrary` on a `Dataset` (what `revertive evaluate` calls).
+
+Every labelled execution (contiguous run of one skill label) of a skill the library knows is
+replayed through a fresh `OnlineMonitor` sample by sample. A flag is a rising edge of
+`Verdict.anomalous` (`revertive.introspection.metrics.flag_times`). In a trial without anomaly
+events every flag is a false alarm; in a trial with anomaly events, an execution's onsets are the
+anomalies starting inside it and flags are matched to them with
+`revertive.introspection.metrics.score_detections` (window `tolerance` seconds after an onset).
+Executions of skills the library does not know are counted as unmonitored, never dropped silently.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from revertive.exceptions import ValidationError
+from revertive.io.dataset import Dataset, anomaly_labels
+
+
+def _onset(event: dict) -> float:
+    return float(event.get("onset", event["t"]))
+
+
+def _pooled(rows: list[dict]) -> dict:
+    """False-alarm counts of the nominal executions among `rows`."""
+    nominal = [r for r in rows if r["nominal"]]
+    n_fa = sum(r["n_flags"] for r in nominal)
+    seconds = sum(r["stop"] - r["start"] for r in nominal)
+    return {
+        "n_executions": len(rows),
+        "n_nominal_executions": len(nominal),
+        "n_false_alarms": n_fa,
+        "n_executions_with_false_alarm": sum(r["n_flags"] > 0 for r in nominal),
+        "nominal_seconds": seconds,
+        "false_alarms_per_minute": 60.0 * n_fa / seconds if seconds > 0 else None,
+    }
+
+
+def evaluate_library(
+    library: Any,
+    dataset: Dataset,
+    names: Sequence[str] | None = None,
+    *,
+    tolerance: float = 1.0,
+    debounce: int = 1,
+    warmup: int = 0,
+) -> dict:
+    """False alarms on nominal trials and detection on labelled anomalous ones, per skill.
+
+    Returns a JSON-ready dict: "per_skill" {skill: {n_executions, n_nominal_executions,
+    n_false_alarms, n_executions_with_false_alarm, nominal_seconds, false_alarms_per_minute,
+    n_tp, n_fp, n_fn, precision, recall, f, median_delay}}, "overall" (the same, pooled),
+    "unmonitored" {skill: executions}, "trials" (per execution: trial, skill, start, stop,
+    n_flags, first_flag_t, onsets).
+    """
+    from revertive.introspection.metrics import flag_times, score_detections
+
+    if tolerance <= 0:
+        raise ValidationError(f"tolerance must be > 0 seconds, got {tolerance!r}")
+    chosen = dataset.names if names is None else list(names)
+    monitor = library.monitor(debounce=debounce, warmup=warmup)
+    executions, unmonitored = [], {}
+    for name in chosen:
+        rec = dataset.load(name)
+        anomalies = anomaly_labels(rec)
+        for skill, a, b in rec.segments():
+            if skill not in library:
+                unmonitored[skill] = unmonitored.get(skill, 0) + 1
+                continue
+            verdicts = monitor.run(skill, rec.X[a:b])
+            flags = flag_times([v.anomalous for v in verdicts], rec.t[a:b])
+            t0, t1 = float(rec.t[a]), float(rec.t[b - 1])
+            onsets = [_onset(e) for e in anomalies if t0 <= _onset(e) <= t1]
+            executions.append(
+                {
+                    "trial": name,
+                    "skill": skill,
+                    "start": t0,
+                    "stop": t1,
+                    "nominal": not anomalies,
+                    "n_samples": b - a,
+                    "n_flags": int(len(flags)),
+                    "first_flag_t": float(flags[0]) if len(flags) else None,
+                    "flags": [float(f) for f in flags],
+                    "onsets": onsets,
+                }
+            )
+    if not executions:
+        raise ValidationError(
+            f"no execution of a skill the library knows ({list(library)}) in "
+            f"trials {chosen}; skills there: {dataset.skills(chosen)}"
+        )
+
+    def summarize(rows: list[dict]) -> dict:
+        labelled = [r for r in rows if not r["nominal"]]
+        out = _pooled(rows)
+        if labelled:
+            rep = score_detections([(r["onsets"], r["flags"]) for r in labelled], tolerance)
+            m = rep.micro
+            out.update(
+                n_tp=m.n_tp,
+                n_fp=m.n_fp,
+                n_fn=m.n_fn,
+                precision=m.precision,
+                recall=m.recall,
+                f=m.f,
+                median_delay=None if np.isnan(m.median_delay) else m.median_delay,
+            )
+        else:
+            out.update(
+                n_tp=0, n_fp=0, n_fn=0, precision=None, recall=None, f=None, median_delay=None
+            )
+        return out
+
+    skills = list(dict.fromkeys(r["skill"] for r in executions))
+    return {
+        "per_skill": {s: summarize([r for r in executions if r["skill"] == s]) for s in skills},
+        "overall": summarize(executions),
+        "unmonitored": unmonitored,
+        "trials": executions,
+        "tolerance": tolerance,
+    }
+
+
+def leave_one_out_evaluation(
+    dataset: Dataset, names: Sequence[str] | None = None, **library_params: Any
+) -> dict:
+    """For every trial: fit a `SkillLibrary(**library_params)` on the *nominal* trials among the
+    others and evaluate it on that trial (trials with anomaly labels are never trained on).
+
+    Returns {"folds": [{"test", "train", "result"}], "overall": counts pooled over the folds}.
+    """
+    from revertive.introspection import SkillLibrary
+
+    folds, rows = [], []
+    for split in dataset.leave_one_out(names):
+        train = [n for n in split.train if not dataset.info(n).has_anomalies]
+        if not train:
+            raise ValidationError(f"fold {split.test!r}: no nominal trial left to train on")
+        library = SkillLibrary(**library_params).fit(dataset.samples_by_skill(train))
+        result = evaluate_library(library, dataset, [split.test])
+        folds.append({"test": split.test, "train": train, "result": result})
+        rows += result["trials"]
+    return {"folds": folds, "overall": _pooled(rows)}
+
+
+def format_evaluation(result: dict) -> str:
+    """Text table of `evaluate_library`'s result."""
+    lines = [
+        f"{'skill':<20} {'runs':>5} {'nominal':>7} {'FA':>5} {'runs w/ FA':>10} "
+        f"{'FA/min':>8} {'TP':>4} {'FN':>4} {'recall':>7} {'delay s':>8}"
+    ]
+    rows = list(result["per_skill"].items()) + [("(all)", result["overall"])]
+    for skill, s in rows:
+        fpm = s["false_alarms_per_minute"]
+        rec = s["recall"]
+        delay = s["median_delay"]
+        lines.append(
+            f"{skill:<20} {s['n_executions']:>5} {s['n_nominal_executions']:>7} "
+            f"{s['n_false_alarms']:>5} {s['n_executions_with_false_alarm']:>10} "
+            f"{'-' if fpm is None else f'{fpm:.2f}':>8} {s['n_tp']:>4} {s['n_fn']:>4} "
+            f"{'-' if rec is None or np.isnan(rec) else f'{rec:.2f}':>7} "
+            f"{'-' if delay is None else f'{delay:.3f}':>8}"
+        )
+    if result["unmonitored"]:
+        lines.append(f"unmonitored (skill not in the library): {result['unmonitored']}")
+    return "\n".join(lines)

@@ -1,0 +1,167 @@
+"""`Episode`: the complete log of one executor run, and the only place run state lives."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from revertive.exceptions import FileFormatError
+from revertive.recording import Recording
+from revertive.robot import CHANNELS, Observation
+
+__all__ = ["OUTCOMES", "Episode"]
+
+_FORMAT = "revertive.Episode"
+_VERSION = 1
+
+#: How an episode can end.
+OUTCOMES = (
+    "success",          # every node completed (and the robot's own success check, if any, passed)
+    "task_failed",      # every node completed but the robot's success check failed
+    "recovery_failed",  # a recovery bound was exceeded; the robot was stopped
+    "anomaly_stopped",  # an anomaly with recovery disabled; the robot was stopped
+    "timeout",          # the episode exceeded its time budget
+    "running",          # not finished (only while the executor runs)
+)
+
+
+def _plain(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return v.item()
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
+@dataclass
+class Episode:
+    """What happened in one run.
+
+    Attributes
+    ----------
+    events : list of dict
+        Every transition in order, each with "t" (s, robot clock), "type" and "node"; types:
+        node_start, node_done, anomaly, skill_failed, revert_start, revert_done,
+        introspection_unavailable, recovery_failed, anomaly_stopped, timeout, end.
+    anomalies : list of dict
+        Every verdict that fired (t, node, skill running, metric, threshold, log_lik, reason), and
+        skill failures (reason "skill_failed").
+    reverts : list of dict
+        Each recovery: t, node (where the anomaly happened), skill (running label), target,
+        path (the chart's recursion), revert_pose, outcome ("recovered": the failed node was
+        completed afterwards with no anomaly in between; "interrupted": another anomaly came
+        first; "unresolved": the episode ended before either), t_recovered.
+    outcome, reason, success : the end (see `OUTCOMES`).
+    """
+
+    task: str
+    policy: str = ""
+    recovery_enabled: bool = True
+    metadata: dict = field(default_factory=dict)
+    outcome: str = "running"
+    reason: str = ""
+    success: bool = False
+    events: list[dict] = field(default_factory=list)
+    anomalies: list[dict] = field(default_factory=list)
+    reverts: list[dict] = field(default_factory=list)
+    t: list[float] = field(default_factory=list)
+    X: list[np.ndarray] = field(default_factory=list)
+    labels: list[str] = field(default_factory=list)
+
+    # --- written by the executor ----------------------------------------------------------------
+    def add_sample(self, obs: Observation, label: str) -> None:
+        self.t.append(obs.t)
+        self.X.append(obs.as_array())
+        self.labels.append(label)
+
+    def log(self, t: float, type: str, node: str | None, **info) -> dict:
+        event = {"t": float(t), "type": type, "node": node, **_plain(info)}
+        self.events.append(event)
+        return event
+
+    # --- read ------------------------------------------------------------------------------------
+    @property
+    def n_anomalies(self) -> int:
+        return len(self.anomalies)
+
+    @property
+    def n_reverts(self) -> int:
+        return len(self.reverts)
+
+    @property
+    def recording(self) -> Recording:
+        """The full sample stream with labels (node names, "revert:<target>" for revert motions)."""
+        X = np.vstack(self.X) if self.X else np.zeros((0, len(CHANNELS)))
+        return Recording(
+            t=np.asarray(self.t, dtype=float), X=X, skill=np.asarray(self.labels, dtype=str),
+            events=[dict(e) for e in self.events],
+            metadata={"task": self.task, "source": "revertive.Executor", "policy": self.policy,
+                      **self.metadata},
+        )
+
+    def nodes_completed(self) -> list[str]:
+        return [e["node"] for e in self.events if e["type"] == "node_done"]
+
+    def summary(self) -> dict:
+        """Counts for tables: anomalies, reverts, recovered reverts, per node."""
+        per_node: dict[str, dict[str, int]] = {}
+        for a in self.anomalies:
+            per_node.setdefault(a["node"], {"anomalies": 0, "reverts": 0})["anomalies"] += 1
+        for r in self.reverts:
+            per_node.setdefault(r["node"], {"anomalies": 0, "reverts": 0})["reverts"] += 1
+        return {"task": self.task, "outcome": self.outcome, "success": self.success,
+                "anomalies": self.n_anomalies, "reverts": self.n_reverts,
+                "recovered": sum(r["outcome"] == "recovered" for r in self.reverts),
+                "duration": self.t[-1] - self.t[0] if self.t else 0.0, "per_node": per_node}
+
+    # --- JSON ------------------------------------------------------------------------------------
+    def to_dict(self, samples: bool = True) -> dict:
+        d = {
+            "format": _FORMAT, "version": _VERSION, "task": self.task, "policy": self.policy,
+            "recovery_enabled": self.recovery_enabled, "metadata": _plain(self.metadata),
+            "outcome": self.outcome, "reason": self.reason, "success": self.success,
+            "n_anomalies": self.n_anomalies, "n_reverts": self.n_reverts,
+            "events": _plain(self.events), "anomalies": _plain(self.anomalies),
+            "reverts": _plain(self.reverts),
+        }
+        if samples:
+            d["samples"] = {"channels": list(CHANNELS), "t": [float(v) for v in self.t],
+                            "X": np.asarray(self.X).tolist() if self.X else [], "skill": list(self.labels)}
+        return d
+
+    def to_json(self, samples: bool = True, **kwargs) -> str:
+        """JSON text; `samples=False` leaves out the sample stream (events only)."""
+        return json.dumps(self.to_dict(samples), **kwargs)
+
+    @classmethod
+    def from_json(cls, text: str, source: str = "<string>") -> Episode:
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise FileFormatError(f"{source}: not valid JSON ({exc})") from None
+        if not isinstance(d, dict) or d.get("format") != _FORMAT:
+            raise FileFormatError(f"{source}: not a revertive episode (no format {_FORMAT!r})")
+        if d.get("version") != _VERSION:
+            raise FileFormatError(f"{source}: episode version {d.get('version')!r}, expected {_VERSION}")
+        try:
+            ep = cls(task=d["task"], policy=d["policy"], recovery_enabled=d["recovery_enabled"],
+                     metadata=d["metadata"], outcome=d["outcome"], reason=d["reason"],
+                     success=d["success"], events=d["events"], anomalies=d["anomalies"],
+                     reverts=d["reverts"])
+            s = d.get("samples")
+            if s is not None:
+                X = np.asarray(s["X"], dtype=float).reshape(-1, len(CHANNELS))
+                if not (len(s["t"]) == len(X) == len(s["skill"])):
+                    raise FileFormatError(
+                        f"{source}: samples have {len(s['t'])} times, {len(X)} rows, {len(s['skill'])} labels"
+                    )
+                ep.t, ep.X, ep.labels = list(s["t"]), list(X), list(s["skill"])
+        except KeyError as exc:
+            raise FileFormatError(f"{source}: missing field {exc}") from None
+        return ep

@@ -1,0 +1,359 @@
+"""The executor: runs a task graph on a robot under introspection, reverting on anomalies.
+
+Per sample: ``obs = robot.observe()``; ``verdict = monitor.update(obs)``; on an anomaly the
+running skill is terminated with INVALID, the robot stopped, the event recorded, the policy asked
+for a target, and the REVERT MOTION executed: an interpolated motion back to the goal pose that
+precedes the target node (the goal its predecessor last reached; the home pose for the start
+node). Introspection stays on during reverts, under the skill name ``"revert:<target>"``. Goals
+are then re-perceived and execution resumes at the target. Recoveries are bounded per node and
+per episode. All run state lives in the returned `Episode`.
+
+Monitors that do not know a skill name (e.g. no model was trained for a revert motion): if the
+monitor supports ``name in monitor`` and the name is absent, or if ``monitor.start(name)`` raises
+a `KeyError`/`LookupError`/`ValueError`, that segment runs without introspection and an
+"introspection_unavailable" event is logged; the next segment tries again.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from revertive._validation import check_random_state, check_scalar
+from revertive.exceptions import ValidationError
+from revertive.introspection.verdict import Monitor, Verdict
+from revertive.robot import Observation, Robot
+from revertive.skills.motion import InterpolatedMotion
+from revertive.skills.skill import Skill, Status
+from revertive.task.episode import Episode
+from revertive.task.graph import EE_FRAME, TaskGraph, TaskNode
+from revertive.task.policies import RevertPolicy, candidate_targets
+
+__all__ = ["Executor", "REVERT_PREFIX", "revert_skill_name"]
+
+REVERT_PREFIX = "revert:"
+
+
+def revert_skill_name(target: str) -> str:
+    """The label (and introspection model name) of the revert motion towards `target`."""
+    return f"{REVERT_PREFIX}{target}"
+
+
+class Executor:
+    """Runs tasks with revertive recovery.
+
+    Parameters
+    ----------
+    max_recoveries_per_node : int
+        Anomalies handled per node (an anomaly during a revert towards X counts for X); one more
+        ends the episode as "recovery_failed".
+    max_recoveries : int
+        Anomalies handled per episode.
+    recovery : bool
+        False: the condition "anomalies without recovery" (the first anomaly stops the episode,
+        outcome "anomaly_stopped").
+    max_duration : float
+        Time budget (s of robot time) of one episode; beyond it the outcome is "timeout".
+    hold_after_anomaly : float
+        Seconds the robot holds still (stopped, no skill, no introspection, samples labelled "")
+        after an anomaly before the policy is asked and the revert starts: a push lasting longer
+        than one sample would otherwise flag the revert motion at once. The world is perceived
+        at the end of the hold.
+    revert_speed, min_revert_duration : float
+        The revert motion lasts max(min_revert_duration, distance / revert_speed) seconds.
+    skill_params : dict, optional
+        Keyword arguments for every node's `Skill` (gripper_time, goal_tolerance, ...).
+    reset : bool
+        Call `robot.reset(rng)` at the start (else the first sample is `robot.observe()`).
+    """
+
+    def __init__(
+        self,
+        max_recoveries_per_node: int = 5,
+        max_recoveries: int = 20,
+        *,
+        recovery: bool = True,
+        max_duration: float = 300.0,
+        hold_after_anomaly: float = 0.3,
+        revert_speed: float = 0.15,
+        min_revert_duration: float = 1.0,
+        skill_params: dict | None = None,
+        reset: bool = True,
+    ) -> None:
+        self.max_recoveries_per_node = max_recoveries_per_node
+        self.max_recoveries = max_recoveries
+        self.recovery = recovery
+        self.max_duration = max_duration
+        self.hold_after_anomaly = hold_after_anomaly
+        self.revert_speed = revert_speed
+        self.min_revert_duration = min_revert_duration
+        self.skill_params = skill_params
+        self.reset = reset
+
+    # --- set-up ---------------------------------------------------------------------------------
+    def _check(self, task: TaskGraph) -> None:
+        check_scalar(self.max_recoveries_per_node, "max_recoveries_per_node", kind=int, min_val=0)
+        check_scalar(self.max_recoveries, "max_recoveries", kind=int, min_val=0)
+        check_scalar(self.max_duration, "max_duration", min_val=0.0, include_min=False)
+        check_scalar(self.hold_after_anomaly, "hold_after_anomaly", min_val=0.0)
+        check_scalar(self.revert_speed, "revert_speed", min_val=0.0, include_min=False)
+        check_scalar(self.min_revert_duration, "min_revert_duration", min_val=0.0, include_min=False)
+        if not isinstance(task, TaskGraph):
+            raise ValidationError(f"task must be a TaskGraph, got {type(task).__name__}")
+        branching = [n.name for n in task if len(n.next) > 1]
+        if branching:
+            raise ValidationError(
+                f"task {task.name!r}: node(s) {branching} have several successors; the executor runs "
+                "linear chains only"
+            )
+
+    def _make_skill(self, node: TaskNode, robot: Robot) -> Skill:
+        motion = node.motion
+        if isinstance(motion, str):
+            if motion == "interpolated":
+                motion = InterpolatedMotion(duration=node.duration)
+            else:
+                raise ValidationError(
+                    f"node {node.name!r} needs a learned {motion!r} motion: attach one with "
+                    "task.with_motions(MotionLibrary.from_recordings(...))"
+                )
+        skill = Skill(node.name, motion, gripper_before=node.gripper_before, gripper=node.gripper,
+                      **(self.skill_params or {}))
+        skill.setup(robot)
+        return skill
+
+    # --- the loop -------------------------------------------------------------------------------
+    def run(
+        self,
+        task: TaskGraph,
+        robot: Robot,
+        monitor: Monitor | None = None,
+        policy=None,
+        rng: np.random.Generator | int | None = None,
+    ) -> Episode:
+        """Run `task` once on `robot`; returns the `Episode` log."""
+        self._check(task)
+        rng = check_random_state(rng)
+        policy = RevertPolicy() if policy is None else policy
+        skills = {n.name: self._make_skill(n, robot) for n in task}
+        run = _Run(self, task, robot, monitor, policy, rng, skills)
+        return run.execute()
+
+
+class _Run:
+    """One execution; everything here ends up in the Episode (the object is discarded)."""
+
+    def __init__(self, ex: Executor, task, robot, monitor, policy, rng, skills) -> None:
+        self.ex, self.task, self.robot, self.monitor = ex, task, robot, monitor
+        self.policy, self.rng, self.skills = policy, rng, skills
+        self.ep = Episode(task=task.name, policy=getattr(policy, "name", type(policy).__name__),
+                          recovery_enabled=ex.recovery,
+                          metadata={"max_recoveries_per_node": ex.max_recoveries_per_node,
+                                    "max_recoveries": ex.max_recoveries})
+        self.recoveries_at: dict[str, int] = {}
+        self.last_goal: dict[str, np.ndarray] = {}
+        self.label = ""
+        self.node: str | None = None          # the task node being executed or reverted to
+        self.reverting = False
+        self.skill: Skill | None = None
+        self.monitoring = False
+        self.last_obs: Observation | None = None
+        self.hold: dict | None = None        # set between an anomaly and the start of its revert
+
+    # --- helpers -------------------------------------------------------------------------------
+    def _set_active(self, name: str | None) -> None:
+        setter = getattr(self.robot, "set_active_node", None)
+        if callable(setter):
+            setter(name)
+
+    def _monitor_start(self, name: str, t: float) -> None:
+        self.monitoring = False
+        if self.monitor is None:
+            return
+        if hasattr(self.monitor, "__contains__") and name not in self.monitor:
+            self.ep.log(t, "introspection_unavailable", self.node, skill=name, error="no model for this skill")
+            return
+        try:
+            self.monitor.start(name)
+        except (KeyError, LookupError, ValueError) as exc:
+            self.ep.log(t, "introspection_unavailable", self.node, skill=name, error=str(exc))
+            return
+        self.monitoring = True
+
+    def _monitor_stop(self) -> None:
+        if self.monitor is not None and self.monitoring:
+            self.monitor.stop()
+        self.monitoring = False
+
+    def _world(self) -> dict[str, np.ndarray]:
+        world = dict(self.robot.perceive())
+        if EE_FRAME not in world and self.last_obs is not None:
+            world[EE_FRAME] = self.last_obs.pose.copy()
+        return world
+
+    def _start_node(self, name: str, t: float) -> None:
+        node = self.task[name]
+        goal = node.resolve_goal(self.robot.perceive())  # goals re-read from the world every time
+        self.node, self.reverting, self.label = name, False, name
+        self.skill = self.skills[name]
+        self.skill.initialise(goal)
+        self.last_goal[name] = goal
+        self._set_active(name)
+        self.ep.log(t, "node_start", name, goal=goal)
+        self._monitor_start(name, t)
+
+    def _revert_pose(self, target: str) -> tuple[np.ndarray, str]:
+        preds = self.task.predecessors(target)
+        done = [p for p in preds if p in self.last_goal]
+        if not done:
+            return self.home.copy(), "home"
+        # The predecessor that ran most recently (a linear chain has exactly one).
+        latest = max(done, key=lambda p: max(i for i, e in enumerate(self.ep.events)
+                                             if e["type"] == "node_start" and e["node"] == p))
+        return self.last_goal[latest].copy(), latest
+
+    def _start_revert(self, target: str, t: float, pose_now: np.ndarray) -> dict:
+        pose, source = self._revert_pose(target)
+        distance = float(np.linalg.norm(pose[:3] - pose_now[:3]))
+        duration = max(self.ex.min_revert_duration, distance / self.ex.revert_speed)
+        name = revert_skill_name(target)
+        skill = Skill(name, InterpolatedMotion(duration=duration), **(self.ex.skill_params or {}))
+        skill.setup(self.robot)
+        skill.initialise(pose)
+        self.node, self.reverting, self.label, self.skill = target, True, name, skill
+        # The simulator schedules disturbances by task node and rejects other names: a revert
+        # motion is no task node, so none is active during it (nor during the hold before it).
+        self._set_active(None)
+        self._monitor_start(name, t)
+        return self.ep.log(t, "revert_start", target, skill=name, revert_pose=pose, pose_of=source,
+                           duration=duration)
+
+    def _finish(self, t: float, outcome: str, reason: str) -> Episode:
+        if self.skill is not None and self.skill.status == Status.RUNNING:
+            self.skill.terminate(Status.INVALID)
+        self._monitor_stop()
+        self.robot.stop()
+        self._set_active(None)
+        self.hold = None
+        for r in self.ep.reverts:
+            if r["outcome"] == "pending":
+                r["outcome"] = "unresolved"
+        self.ep.outcome, self.ep.reason = outcome, reason
+        self.ep.success = outcome == "success"
+        self.ep.log(t, "end", None, outcome=outcome, reason=reason)
+        return self.ep
+
+    # --- main loop -----------------------------------------------------------------------------
+    def execute(self) -> Episode:
+        obs = self.robot.reset(self.rng) if self.ex.reset else self.robot.observe()
+        self.last_obs = obs
+        self.home = obs.pose.copy()
+        self.ep.add_sample(obs, "")
+        self.ep.metadata["home"] = self.home.tolist()
+        t0 = obs.t
+        self._start_node(self.task.start, obs.t)
+        while True:
+            obs = self.robot.observe()
+            self.last_obs = obs
+            self.ep.add_sample(obs, self.label)
+            if obs.t - t0 > self.ex.max_duration:
+                self.ep.log(obs.t, "timeout", self.node, budget=self.ex.max_duration)
+                return self._finish(obs.t, "timeout", f"time budget of {self.ex.max_duration} s exceeded "
+                                    f"in {self.label!r}")
+            if self.hold is not None:
+                if obs.t >= self.hold["until"]:
+                    self._start_recovery(obs)
+                continue
+            verdict: Verdict | None = self.monitor.update(obs) if self.monitoring else None
+            if verdict is not None and verdict.anomalous:
+                end = self._handle_interruption(obs, verdict, None)
+                if end is not None:
+                    return end
+                continue
+            status = self.skill.tick(obs)
+            if status == Status.RUNNING:
+                continue
+            if status != Status.SUCCESS:
+                end = self._handle_interruption(obs, None, self.skill.feedback_message or status.value)
+                if end is not None:
+                    return end
+                continue
+            self._monitor_stop()
+            if self.reverting:
+                self.ep.log(obs.t, "revert_done", self.node, skill=self.label)
+                self._start_node(self.node, obs.t)
+                continue
+            done = self.node
+            self.ep.log(obs.t, "node_done", done)
+            for r in self.ep.reverts:
+                if r["outcome"] == "pending" and r["node"] == done:
+                    r["outcome"], r["t_recovered"] = "recovered", obs.t
+            nxt = self.task[done].next
+            if nxt:
+                self._start_node(nxt[0], obs.t)
+                continue
+            check = getattr(self.robot, "success", None)
+            verdict_ok = check() if callable(check) else None
+            if verdict_ok is False:
+                return self._finish(obs.t, "task_failed", "all nodes completed but the robot's success check failed")
+            return self._finish(obs.t, "success", "all nodes completed")
+
+    def _handle_interruption(self, obs: Observation, verdict: Verdict | None, failure: str | None):
+        """An anomaly (verdict) or a skill failure: stop, record, bound, pick a target, revert."""
+        t, node, label = obs.t, self.node, self.label
+        if self.skill.status == Status.RUNNING:
+            self.skill.terminate(Status.INVALID)
+        self.robot.stop()
+        self._monitor_stop()
+        if verdict is not None:
+            record = {"t": t, "node": node, "skill": label, "metric": float(verdict.metric),
+                      "threshold": float(verdict.threshold), "log_lik": float(verdict.log_lik),
+                      "reason": verdict.reason, "during_revert": self.reverting}
+            self.ep.log(t, "anomaly", node, skill=label, metric=verdict.metric,
+                        threshold=verdict.threshold, reason=verdict.reason)
+        else:
+            record = {"t": t, "node": node, "skill": label, "metric": float("nan"),
+                      "threshold": float("nan"), "log_lik": float("nan"), "reason": "skill_failed",
+                      "message": failure, "during_revert": self.reverting}
+            self.ep.log(t, "skill_failed", node, skill=label, message=failure)
+        self.ep.anomalies.append(record)
+        for r in self.ep.reverts:
+            if r["outcome"] == "pending":
+                r["outcome"], r["t_interrupted"] = "interrupted", t
+        if not self.ex.recovery:
+            self.ep.log(t, "anomaly_stopped", node)
+            return self._finish(t, "anomaly_stopped", f"anomaly in {label!r} at t={t:.3f} s with recovery disabled")
+        self.recoveries_at[node] = self.recoveries_at.get(node, 0) + 1
+        n_total = len(self.ep.anomalies)
+        if self.recoveries_at[node] > self.ex.max_recoveries_per_node:
+            reason = (f"node {node!r} needed more than max_recoveries_per_node="
+                      f"{self.ex.max_recoveries_per_node} recoveries")
+        elif n_total > self.ex.max_recoveries:
+            reason = f"the episode needed more than max_recoveries={self.ex.max_recoveries} recoveries"
+        else:
+            reason = ""
+        if reason:
+            self.ep.log(t, "recovery_failed", node, reason=reason)
+            return self._finish(t, "recovery_failed", reason)
+        self.hold = {"until": t + self.ex.hold_after_anomaly, "node": node, "skill": label, "t": t}
+        self.label, self.skill = "", None
+        self._set_active(None)
+        return None
+
+    def _start_recovery(self, obs: Observation) -> None:
+        """End of the hold: perceive, ask the policy, start the revert motion."""
+        hold, self.hold = self.hold, None
+        node, label, t = hold["node"], hold["skill"], hold["t"]
+        world = self._world()
+        target = self.policy.select_target(self.task, node, world, self.rng)
+        allowed = candidate_targets(self.task, node)
+        if target not in allowed:
+            raise ValidationError(
+                f"policy {self.ep.policy!r} chose {target!r} for node {node!r}; allowed: {allowed}"
+            )
+        path = self.task.chart.revert_path(node, world)
+        event = self._start_revert(target, obs.t, obs.pose)
+        self.ep.reverts.append({
+            "t": t, "node": node, "skill": label, "target": target, "chart_path": path,
+            "revert_pose": event["revert_pose"], "pose_of": event["pose_of"],
+            "t_revert": obs.t, "outcome": "pending", "t_recovered": None,
+        })

@@ -1,0 +1,87 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from revertive.exceptions import NotFittedError, ValidationError
+from revertive.introspection import EnvelopeDetector, calibrate_envelope
+
+
+def test_fitted_attributes(train_data):
+    seqs = train_data["skill_0"]
+    det = EnvelopeDetector(k=3.0, max_shift=2).fit(seqs)
+    n_max = max(len(s) for s in seqs)
+    assert det.mean_.shape == det.spread_.shape == (n_max, 13)
+    assert det.n_support_ == n_max and det.threshold_ == 3.0 and not det.calibrated_
+    assert np.all(det.spread_ > 0)
+    shortest = min(seqs, key=len)
+    # a shorter execution is held at its last sample: it still contributes past its end
+    held = [np.concatenate([s, np.repeat(s[-1:], n_max - len(s), axis=0)]) for s in seqs]
+    np.testing.assert_allclose(det.mean_, np.mean(held, axis=0))
+    assert len(shortest) < n_max
+
+
+def test_time_shift_tolerance(generator):
+    rng = np.random.default_rng(0)
+    gen_seqs = generator.nominal("skill_1", 8, rng)
+    ref = gen_seqs[0]
+    shifted = np.concatenate([np.repeat(ref[:1], 3, axis=0), ref])[: len(ref)]  # 3 samples late
+    rigid = EnvelopeDetector(max_shift=0).fit(gen_seqs[1:])
+    tolerant = EnvelopeDetector(max_shift=4).fit(gen_seqs[1:])
+    assert tolerant.score_curve(shifted).max() < rigid.score_curve(shifted).max()
+    assert np.all(tolerant.score_curve(ref) <= rigid.score_curve(ref) + 1e-12)
+
+
+def test_calibration_sets_threshold_from_leave_one_out_peaks(train_data):
+    seqs = train_data["skill_2"]
+    det = calibrate_envelope(EnvelopeDetector().fit(seqs), seqs, 0.05)
+    assert det.calibrated_ and det.loo_peaks_.shape == (len(seqs),)
+    for i, peak in enumerate(det.loo_peaks_):
+        held = EnvelopeDetector().fit(seqs[:i] + seqs[i + 1:]).score_curve(seqs[i]).max()
+        assert peak == pytest.approx(held)
+    assert det.threshold_ >= det.loo_peaks_.max()
+    assert det.loo_false_alarm_rate_ == 0.0
+    assert det.margin_ == pytest.approx(det.threshold_ - det.loo_peaks_.max())
+
+
+def test_flags_a_disturbance(generator, train_data):
+    seqs = train_data["skill_0"]
+    det = calibrate_envelope(EnvelopeDetector().fit(seqs), seqs, 0.01)
+    X = generator.nominal("skill_0", 1, np.random.default_rng(5))[0]
+    Xd, d = generator.disturb(X, np.random.default_rng(6), strength=1.0)
+    flags = np.flatnonzero(det.decision_curve(Xd))
+    assert flags.size and d.onset <= flags[0] <= d.onset + d.length
+    assert not det.decision_curve(Xd)[: d.onset].any()
+
+
+def test_stream_equals_batch_and_keeps_constant_memory(train_data):
+    seqs = train_data["skill_1"]
+    det = EnvelopeDetector(max_shift=3).fit(seqs)
+    X = np.concatenate([seqs[0], seqs[0][-1:].repeat(40, axis=0)])  # runs past the support
+    stream = det.stream()
+    online = np.array([stream.update(x)[0] for x in X])
+    np.testing.assert_allclose(online, det.score_curve(X))
+    sizes = {k: np.shape(v) for k, v in vars(stream).items() if k != "detector"}
+    for _ in range(3000):
+        stream.update(X[-1])
+    assert {k: np.shape(v) for k, v in vars(stream).items() if k != "detector"} == sizes
+
+
+def test_errors(train_data):
+    with pytest.raises(NotFittedError):
+        EnvelopeDetector().score_curve(np.zeros((3, 13)))
+    det = EnvelopeDetector().fit(train_data["skill_0"])
+    with pytest.raises(ValidationError, match=r"shape \(4, 12\)"):
+        det.score_curve(np.zeros((4, 12)))
+    with pytest.raises(ValidationError, match="max_shift"):
+        EnvelopeDetector(max_shift=-1).fit(train_data["skill_0"])
+    with pytest.raises(ValidationError, match="at least 2"):
+        calibrate_envelope(det, train_data["skill_0"][:1], 0.01)
+
+
+def test_round_trip(train_data):
+    seqs = train_data["skill_0"]
+    det = calibrate_envelope(EnvelopeDetector().fit(seqs), seqs, 0.01)
+    back = EnvelopeDetector.from_arrays(*det.to_arrays())
+    np.testing.assert_array_equal(back.score_curve(seqs[0]), det.score_curve(seqs[0]))
+    assert back.threshold_ == det.threshold_ and back.margin_ == det.margin_

@@ -1,0 +1,222 @@
+"""Executor behaviour with the FakeRobot and injected verdicts."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from _task_helpers import (
+    ScriptedMonitor,
+    WrenchMonitor,
+    fast_pick_and_place,
+    pick_and_place_world,
+)
+
+from revertive.exceptions import ValidationError
+from revertive.task import Episode, Executor, RetryPolicy, RevertPolicy, load_task
+from revertive.testing import FakeRobot, WrenchBurst
+
+NODES = ["pre_pick", "pick", "pre_pick_again", "pre_place", "place"]
+
+
+def robot(bursts=()):
+    return FakeRobot(pick_and_place_world(), place_frame="place_zone", bursts=list(bursts))
+
+
+def run(monitor=None, policy=None, bursts=(), **kw):
+    r = robot(bursts)
+    ep = Executor(**kw).run(fast_pick_and_place(), r, monitor, policy, np.random.default_rng(0))
+    return ep, r
+
+
+def test_nominal_run_completes_every_node_and_places_the_object():
+    ep, r = run(WrenchMonitor())
+    assert ep.outcome == "success" and ep.success
+    assert ep.nodes_completed() == NODES
+    assert ep.anomalies == [] and ep.reverts == []
+    assert r.success() is True
+    # the object really moved to the place zone with the hand
+    assert np.linalg.norm(r.frames["object"][:2] - r.frames["place_zone"][:2]) < 0.01
+
+
+def test_anomaly_in_pick_reverts_to_pre_pick_and_finishes():
+    ep, r = run(WrenchMonitor(), bursts=[WrenchBurst(node="pick", after=0.3, duration=0.05)])
+    assert ep.success
+    assert len(ep.anomalies) == 1 and ep.anomalies[0]["node"] == "pick"
+    (rev,) = ep.reverts
+    assert rev["node"] == "pick" and rev["target"] == "pre_pick"
+    assert rev["chart_path"] == ["pick", "pre_pick"]
+    assert rev["pose_of"] == "home"  # pre_pick is the start node: revert to the home pose
+    assert rev["outcome"] == "recovered"
+    types = [(e["type"], e["node"]) for e in ep.events]
+    i = types.index(("anomaly", "pick"))
+    assert types[i + 1:i + 5] == [("revert_start", "pre_pick"), ("revert_done", "pre_pick"),
+                                  ("node_start", "pre_pick"), ("node_done", "pre_pick")]
+    # the robot was stopped at the anomaly: a Command holding the pose is not needed, stop() is;
+    # after the anomaly the hand went back up to the home pose before re-running pre_pick
+    rec = ep.recording
+    revert_rows = rec.skill == "revert:pre_pick"
+    assert revert_rows.any()
+    end_of_revert = rec.X[np.flatnonzero(revert_rows)[-1], :3]
+    assert np.linalg.norm(end_of_revert - r.home[:3]) < 0.01
+
+
+def test_goals_are_re_perceived_after_a_revert():
+    r = robot([WrenchBurst(node="pick", after=0.3, duration=0.05)])
+    task = fast_pick_and_place()
+    moved = np.array([0.45, 0.15, 0.02, 0, 0, 0, 1.0])
+
+    class MoveObjectOnAnomaly(WrenchMonitor):
+        def update(self, obs):
+            v = super().update(obs)
+            if v.anomalous:
+                r.frames["object"] = moved.copy()  # someone moves the object during the push
+            return v
+
+    ep = Executor().run(task, r, MoveObjectOnAnomaly(), None, np.random.default_rng(0))
+    assert ep.success
+    pick_goals = [e["goal"] for e in ep.events if e["type"] == "node_start" and e["node"] == "pick"]
+    assert len(pick_goals) == 2
+    assert np.allclose(pick_goals[0][:3], [0.5, 0.1, 0.02])
+    assert np.allclose(pick_goals[1][:3], moved[:3])
+
+
+def test_repeated_anomalies_in_one_node_are_all_handled():
+    script = [("pick", 0.2), ("pick", 0.3), ("pick", 0.1), ("pick", 0.25)]
+    ep, _ = run(ScriptedMonitor(script))
+    assert ep.success
+    assert [a["node"] for a in ep.anomalies] == ["pick"] * 4
+    assert [r["target"] for r in ep.reverts] == ["pre_pick"] * 4
+    assert [r["outcome"] for r in ep.reverts] == ["interrupted"] * 3 + ["recovered"]
+    assert ep.nodes_completed().count("pre_pick") == 5
+
+
+def test_anomalies_everywhere_one_per_node_all_recover():
+    script = [(n, 0.2) for n in NODES]
+    ep, r = run(ScriptedMonitor(script))
+    assert ep.success and r.success()
+    assert [a["node"] for a in ep.anomalies] == NODES
+    assert all(rv["outcome"] == "recovered" for rv in ep.reverts)
+
+
+def test_recovery_bound_per_node_ends_cleanly():
+    script = [("pick", 0.2)] * 10
+    ep, r = run(ScriptedMonitor(script), max_recoveries_per_node=3)
+    assert ep.outcome == "recovery_failed" and not ep.success
+    assert "max_recoveries_per_node=3" in ep.reason and "'pick'" in ep.reason
+    assert len(ep.anomalies) == 4 and len(ep.reverts) == 3
+    assert ep.events[-2]["type"] == "recovery_failed" and ep.events[-1]["type"] == "end"
+    # the robot was stopped: its set-point is where the hand was when the episode ended
+    assert np.allclose(r.target, r.pose)
+
+
+def test_recovery_bound_per_episode():
+    script = [(n, 0.2) for n in NODES]
+    ep, _ = run(ScriptedMonitor(script), max_recoveries=2)
+    assert ep.outcome == "recovery_failed"
+    assert "max_recoveries=2" in ep.reason
+    assert len(ep.reverts) == 2
+
+
+def test_recovery_disabled_stops_at_first_anomaly():
+    ep, r = run(ScriptedMonitor([("pre_place", 0.2)]), recovery=False)
+    assert ep.outcome == "anomaly_stopped" and not ep.success
+    assert ep.reverts == [] and len(ep.anomalies) == 1
+    assert ep.nodes_completed() == ["pre_pick", "pick", "pre_pick_again"]
+    assert np.allclose(r.target, r.pose)
+
+
+def test_anomaly_during_revert_is_handled_and_introspection_stays_on():
+    script = [("pick", 0.2), ("revert:pre_pick", 0.3)]
+    mon = ScriptedMonitor(script)
+    ep, _ = run(mon)
+    assert ep.success
+    assert [a["skill"] for a in ep.anomalies] == ["pick", "revert:pre_pick"]
+    assert ep.anomalies[1]["during_revert"] is True
+    assert [r["target"] for r in ep.reverts] == ["pre_pick", "pre_pick"]
+
+
+def test_unknown_revert_model_runs_the_revert_without_introspection():
+    mon = ScriptedMonitor([("pick", 0.2), ("revert:pre_pick", 0.1)], known=set(NODES))
+    ep, _ = run(mon)
+    assert ep.success
+    unavailable = [e for e in ep.events if e["type"] == "introspection_unavailable"]
+    assert [e["skill"] for e in unavailable] == ["revert:pre_pick"]
+    assert len(ep.anomalies) == 1  # the scripted anomaly of the unknown revert model never fired
+
+
+def test_monitor_contains_is_consulted():
+    mon = WrenchMonitor(known=set(NODES))
+    ep, _ = run(mon, bursts=[WrenchBurst(node="pick", after=0.3, duration=0.05)])
+    assert ep.success
+    assert "revert:pre_pick" not in mon.started
+
+
+def test_retry_policy_resumes_at_the_failed_node():
+    ep, _ = run(ScriptedMonitor([("pre_place", 0.2)]), RetryPolicy())
+    assert ep.success
+    (rev,) = ep.reverts
+    assert rev["target"] == "pre_place" and rev["pose_of"] == "pre_pick_again"
+    assert ep.nodes_completed() == NODES[:3] + ["pre_place", "place"]
+
+
+def test_conditional_chart_keeps_the_object_when_it_is_still_in_the_hand():
+    ep, r = run(ScriptedMonitor([("place", 0.1)]))
+    assert ep.success and r.success()
+    assert ep.reverts[0]["target"] == "pre_place"  # object still in hand: pre_place is stable
+    # the paper's static chart goes all the way back
+    ep2, r2 = run(ScriptedMonitor([("place", 0.1)]), RevertPolicy(use_conditions=False))
+    assert ep2.reverts[0]["target"] == "pre_pick"
+
+
+def test_knocked_out_object_reverts_to_pre_pick_and_is_picked_again():
+    burst = WrenchBurst(node="pre_place", after=0.3, duration=0.05, push=(0.0, 0.0, 0.01), drop_object=True)
+    ep, r = run(WrenchMonitor(), bursts=[burst])
+    assert ep.reverts[0]["target"] == "pre_pick"
+    assert ep.success and r.success()
+
+
+def test_episode_log_is_complete_and_json_round_trips():
+    ep, r = run(ScriptedMonitor([("pick", 0.2), ("place", 0.1)]))
+    rec = ep.recording
+    assert len(rec) == len(ep.t) > 100
+    labels = set(rec.skills)
+    assert set(NODES) <= labels and {"revert:pre_pick", "revert:pre_place"} <= labels
+    assert np.all(np.diff(rec.t) > 0)
+    for e in ep.events:
+        assert {"t", "type", "node"} <= set(e)
+    assert [e["type"] for e in ep.events].count("anomaly") == 2
+    text = ep.to_json()
+    d = json.loads(text)
+    assert d["success"] is True and len(d["anomalies"]) == 2 and len(d["reverts"]) == 2
+    back = Episode.from_json(text)
+    assert back.to_dict() == ep.to_dict()
+    assert np.array_equal(back.recording.X, rec.X)
+
+
+def test_same_seed_same_episode():
+    a, _ = run(WrenchMonitor(), bursts=[WrenchBurst(node="pick", after=0.3, duration=0.05)])
+    b, _ = run(WrenchMonitor(), bursts=[WrenchBurst(node="pick", after=0.3, duration=0.05)])
+    assert a.to_json() == b.to_json()
+
+
+def test_dmp_node_without_learned_motion_is_a_clear_error():
+    with pytest.raises(ValidationError, match="node 'pre_pick' needs a learned 'dmp' motion"):
+        Executor().run(load_task("pick_and_place"), robot(), None, None, np.random.default_rng(0))
+
+
+def test_bad_policy_target_is_rejected():
+    class Forward:
+        name = "forward"
+
+        def select_target(self, task, node, world, rng):
+            return "place"
+
+    with pytest.raises(ValidationError, match="chose 'place' for node 'pick'"):
+        run(ScriptedMonitor([("pick", 0.2)]), Forward())
+
+
+def test_timeout():
+    ep, _ = run(None, max_duration=2.0)
+    assert ep.outcome == "timeout" and "2.0 s" in ep.reason
