@@ -220,3 +220,19 @@ def test_bad_policy_target_is_rejected():
 def test_timeout():
     ep, _ = run(None, max_duration=2.0)
     assert ep.outcome == "timeout" and "2.0 s" in ep.reason
+
+
+def test_episode_json_with_missing_values_is_strict_json():
+    class NaNMonitor(ScriptedMonitor):
+        def update(self, obs):
+            v = super().update(obs)
+            return v._replace(metric=float("nan")) if v.anomalous else v
+
+    ep, _ = run(NaNMonitor([("pick", 0.2)]))
+    ep.X[5] = ep.X[5].copy()
+    ep.X[5][8] = np.nan  # a dropped force sample
+    text = ep.to_json()
+    assert "NaN" not in text
+    back = Episode.from_json(text)
+    assert back.anomalies[0]["metric"] is None
+    assert np.isnan(back.recording.X[5, 8]) and np.isfinite(back.recording.X[6]).all()

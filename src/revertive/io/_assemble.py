@@ -220,11 +220,8 @@ def _labels(
     names = []
     for u in map(str, raw_unique):
         raw_value: object = u
-        try:
-            f = float(u)
-            raw_value = f if f.is_integer() else u
-        except ValueError:
-            pass
+        if skill.labels is not None and _is_int_text(u):
+            raw_value = float(u)  # "2" and "2.0" (CSV) name the same integer tag
         name = skill.label(raw_value)
         if name is None:
             first = int(np.flatnonzero(cols.raw_labels.astype(str) == u)[0])
@@ -311,10 +308,12 @@ def assemble(
                 idx = index[c.topic][keep]
                 vals, lab = c.values[idx], labels[c.topic][idx]
                 used = int(np.unique(idx).size)
+                after = int(np.count_nonzero(c.stamps_ns > grid[-1])) if grid.size else 0
+                report.drop(c.topic, f"after the last {clock.topic} sample", after)
                 report.drop(
                     c.topic,
                     f"superseded before the next {clock.topic} sample (hold rule)",
-                    c.stamps_ns.size - used,
+                    c.stamps_ns.size - used - after,
                 )
             report.messages_used[c.topic] = used
             parts.append(vals)

@@ -2,8 +2,10 @@
 
 A mapping lists topics; each names its message type (optional, checked when given), its time
 source (`time = "header.stamp"`, the default, or `"bag"` for the bag's receive time), its
-`channels` table (channel name -> dotted field path) and optionally a `skill` table (`field`
-plus a `labels` table from the field's raw value to a skill name, "" = no skill).
+`channels` table (channel name -> dotted field path; `position[2]` indexes an array field and
+`position[name=right_s0]` picks the element whose sibling `name` array holds "right_s0") and
+optionally a `skill` table (`field` plus a `labels` table from the field's raw value to a skill
+name, "" = no skill). An optional `[policy]` table sets the default `ImportPolicy`.
 
 Alignment rule for several topics: the `clock` topic (default: the first one) defines the sample
 times. Every other topic contributes, at each clock time t, its latest message with stamp <= t

@@ -10,6 +10,7 @@ bag's receive time with `time = "bag"` in the mapping). Cleaning and alignment r
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import re
 import struct
@@ -60,21 +61,30 @@ def _field_names(obj: object) -> list[str]:
 
 
 _INDEXED = re.compile(r"^(\w+)\[(\d+)\]$")
+_KEYED = re.compile(r"^(\w+)\[(\w+)=([^\]]+)\]$")
 
 
 def _getter(msg: object, path: str, topic: str, source: str):
     """Check `path` on a first message and return a fast accessor for it.
 
-    A path is dotted field names; `name[i]` takes element i of an array field
-    (`joint_state.position[0]`).
+    A path is dotted field names. `name[i]` takes element i of an array field
+    (`joint_state.position[0]`); `name[key=value]` takes the element of `name` at the index where
+    the sibling array `key` holds `value` (`joint_state.position[name=right_s0]`: the joint by its
+    name). A message whose `key` array lacks `value` gives NaN, a missing value that the `nan`
+    policy then handles (counted).
     """
-    steps: list[tuple[str, int | None]] = []
+    # steps: (field, None) | (field, int index) | (field, (key field, value))
+    steps: list[tuple[str, object]] = []
     for part in path.split("."):
-        m = _INDEXED.match(part)
-        steps.append((m.group(1), int(m.group(2))) if m else (part, None))
+        if m := _INDEXED.match(part):
+            steps.append((m.group(1), int(m.group(2))))
+        elif m := _KEYED.match(part):
+            steps.append((m.group(1), (m.group(2), m.group(3))))
+        else:
+            steps.append((part, None))
     obj = msg
     done: list[str] = []
-    for name, index in steps:
+    for name, sel in steps:
         if name.startswith("_") or not hasattr(obj, name):
             at = ".".join(done) or "the message"
             hint = ""
@@ -84,23 +94,46 @@ def _getter(msg: object, path: str, topic: str, source: str):
                 f"{source}: topic {topic}: field {path!r} not found: {at} has no "
                 f"field {name!r} (it has {_field_names(obj)}){hint}"
             )
-        obj = getattr(obj, name)
+        parent, obj = obj, getattr(obj, name)
         done.append(name)
-        if index is not None:
+        if isinstance(sel, int):
             size = len(obj) if hasattr(obj, "__len__") else None
-            if size is None or index >= size:
+            if size is None or sel >= size:
                 raise ValidationError(
                     f"{source}: topic {topic}: field {path!r}: {'.'.join(done)} has "
-                    f"{'no elements' if size is None else f'{size} elements'}, index {index} "
+                    f"{'no elements' if size is None else f'{size} elements'}, index {sel} "
                     "is out of range"
                 )
-            obj = obj[index]
+            obj = obj[sel]
+        elif isinstance(sel, tuple):
+            if not hasattr(parent, sel[0]):
+                raise ValidationError(
+                    f"{source}: topic {topic}: field {path!r}: no array {sel[0]!r} next to "
+                    f"{'.'.join(done)} to select by (it has {_field_names(parent)})"
+                )
+            return _keyed_getter(steps)
 
     def get(m: object) -> object:
         for name, index in steps:
             m = getattr(m, name)
             if index is not None:
                 m = m[index]
+        return m
+
+    return get
+
+
+def _keyed_getter(steps: list[tuple[str, object]]):
+    def get(m: object) -> object:
+        for name, sel in steps:
+            parent, m = m, getattr(m, name)
+            if isinstance(sel, int):
+                m = m[sel]
+            elif isinstance(sel, tuple):
+                keys = list(getattr(parent, sel[0]))
+                if sel[1] not in keys:
+                    return math.nan
+                m = m[keys.index(sel[1])]
         return m
 
     return get

@@ -62,7 +62,7 @@ class MNIWFamily:
         """(K, P+D, P+D) from features psi (T, P+D) and responsibilities (T, K)."""
         K = resp.shape[1]
         out = np.empty((K, psi.shape[1], psi.shape[1]))
-        for k in range(K):
+        for k in range(K):  # K small BLAS calls: faster than one (T, n K) product here
             w = psi * resp[:, k : k + 1]
             out[k] = w.T @ psi
         return out

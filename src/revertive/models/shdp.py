@@ -217,6 +217,7 @@ class _VB:
         self.batches = [list(range(b, len(Z), n_batches)) for b in range(n_batches)]
         self.n_total = sum(z.shape[0] for z in Z)
         self.labels: list[np.ndarray] = [np.zeros(z.shape[0], dtype=np.int64) for z in Z]
+        self.n_passes = 0  # full local steps spent on move proposals (diagnostics)
 
     # -------------------------------------------------------------- statistics from assignments
     def cache_from_resp(self, seq_ids, resps, xis=None, entropy=0.0) -> _Cache:
@@ -298,6 +299,7 @@ class _VB:
         return self.cache_from_resp(seq_ids, resps, xis, entropy)
 
     def full_pass(self, g: _Globals, total: _Cache) -> list[_Cache]:
+        self.n_passes += 1
         elog = self.elog_pi(g, total)
         return [self.local_step(b, g, elog) for b in self.batches]
 
@@ -348,7 +350,7 @@ class StickyHDPHMM(BaseHMM):
         "n_states_", "n_features_", "startprob_", "transmat_", "means_", "covars_",
         "ar_intercepts_", "ar_coefs_", "init_means_", "init_covars_", "elbo_history_",
         "state_weights_", "scaler_mean_", "scaler_scale_", "beta_", "n_laps_", "move_counts_",
-        "converged_",
+        "converged_", "n_move_passes_",
     )
 
     def __init__(
@@ -570,8 +572,12 @@ class StickyHDPHMM(BaseHMM):
         if "merge" in moves and g.K > 1 and lap >= 2:
             rejected = 0
             tried: set[tuple[int, int]] = set()
-            while g.K > 1 and rejected < 3:
+            while g.K > 1 and rejected < 2:
                 gain = vb.main.merge_gain(total.S_main)
+                # the allocation terms cannot make up a data-term loss this large: skip such pairs
+                n_k = vb.main.counts(total.S_main)
+                floor = -(10.0 * g.K + 0.01 * (n_k[:, None] + n_k[None, :]))
+                gain = np.where(gain > floor, gain, -np.inf)
                 order = np.argsort(gain, axis=None)[::-1]
                 pair = None
                 for flat in order:
@@ -589,20 +595,17 @@ class StickyHDPHMM(BaseHMM):
                     rejected = 0
                 else:
                     rejected += 1
-        if "birth" in moves:
+        if "birth" in moves and g.K < self.n_max_states and lap >= 1:
+            # one proposal per lap, alternating between the two largest states
             n_k = vb.main.counts(total.S_main)
-            for k in np.argsort(-n_k)[:2]:
-                if g.K >= self.n_max_states:
-                    break
-                proposal = self._birth_proposal(vb, total, g, int(k))
-                if proposal is not None:
-                    attempt(*proposal, "birth", n_passes=3)
+            k = int(np.argsort(-n_k)[min(lap % 2, g.K - 1)])
+            proposal = self._birth_proposal(vb, total, g, k)
+            if proposal is not None:
+                attempt(*proposal, "birth", n_passes=2)
         return caches, total, g, elbo, accepted
 
     def _birth_proposal(self, vb: _VB, total: _Cache, g: _Globals, k: int):
         """Split state k in two by 2-means on features of its contiguous runs."""
-        from sklearn.cluster import KMeans
-
         runs = []
         for i, lab in enumerate(vb.labels):
             mask = np.concatenate([[0], (lab == k).astype(np.int8), [0]])
@@ -620,9 +623,8 @@ class StickyHDPHMM(BaseHMM):
                 c = seg - seg.mean(0)
                 f.append((c[1:] * c[:-1]).mean(0) / np.maximum(c.var(0), 1e-6))
             feats.append(np.concatenate(f))
-        km = KMeans(n_clusters=2, n_init=3, random_state=int(vb.rng.integers(2**31 - 1)))
-        split = km.fit_predict(np.asarray(feats))
-        if split.min() == split.max():
+        split = _two_means(np.asarray(feats), vb.rng)
+        if split is None:
             return None
         K = g.K
         labels = [lab.copy() for lab in vb.labels]
@@ -675,7 +677,33 @@ class StickyHDPHMM(BaseHMM):
         self.beta_ = g.beta
         self.n_laps_ = len(history)
         self.move_counts_ = dict(counts)
+        self.n_move_passes_ = int(vb.n_passes)
         self.converged_ = bool(converged)
+
+
+def _two_means(F: np.ndarray, rng: np.random.Generator, n_iter: int = 20):
+    """Labels (0/1) of a 2-means clustering of the rows of F (k-means++ seeding), None if trivial.
+
+    A few rows only (the runs of one state): plain Lloyd iterations beat sklearn's overhead.
+    """
+    n = F.shape[0]
+    F = (F - F.mean(0)) / np.maximum(F.std(0), 1e-12)
+    first = F[rng.integers(n)]
+    d2 = np.sum((F - first) ** 2, axis=1)
+    if d2.sum() <= 0.0:
+        return None
+    centres = np.stack([first, F[rng.choice(n, p=d2 / d2.sum())]])
+    labels = np.zeros(n, dtype=np.int64)
+    for _ in range(n_iter):
+        dist = ((F[:, None, :] - centres[None]) ** 2).sum(axis=2)
+        new = np.argmin(dist, axis=1)
+        if new.min() == new.max():
+            return None
+        if np.array_equal(new, labels):
+            break
+        labels = new
+        centres = np.stack([F[labels == c].mean(0) for c in (0, 1)])
+    return labels
 
 
 def _merge_states(total: _Cache, beta: np.ndarray, j: int, k: int):

@@ -49,8 +49,10 @@ class Skill:
         After the planned motion, the skill holds the goal until the hand is this close (m) ...
     settle_time : float
         ... or this many seconds have passed;
-    max_goal_error : float
-        then it FAILS if the hand is still farther than this (m) from the goal.
+    max_goal_error : float, optional
+        then it FAILS if the hand is still farther than this (m) from the goal. None (default):
+        it goes on (a contact goal, such as putting an object down, is often not reached exactly;
+        anomalies are introspection's business).
     stiffness : float, optional
         Translational stiffness sent with every pose command (None: controller default).
     """
@@ -65,7 +67,7 @@ class Skill:
         gripper_time: float = 0.5,
         goal_tolerance: float = 0.005,
         settle_time: float = 1.0,
-        max_goal_error: float = 0.05,
+        max_goal_error: float | None = None,
         stiffness: float | None = None,
     ) -> None:
         self.name = name
@@ -139,7 +141,7 @@ class Skill:
                 if error > self.goal_tolerance and elapsed < self.settle_time:
                     self.feedback_message = f"settling ({error * 1000:.1f} mm from the goal)"
                     return Status.RUNNING
-                if error > self.max_goal_error:
+                if self.max_goal_error is not None and error > self.max_goal_error:
                     self.feedback_message = (
                         f"goal not reached: {error * 1000:.1f} mm away after {elapsed:.2f} s "
                         f"(limit {self.max_goal_error * 1000:.1f} mm)"

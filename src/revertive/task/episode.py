@@ -28,10 +28,13 @@ OUTCOMES = (
 
 
 def _plain(v):
+    """JSON-ready copy: arrays to lists, numpy scalars to Python, non-finite floats to None."""
     if isinstance(v, np.ndarray):
-        return v.tolist()
+        return _plain(v.tolist())
     if isinstance(v, (np.floating, np.integer, np.bool_)):
-        return v.item()
+        v = v.item()
+    if isinstance(v, float) and not np.isfinite(v):
+        return None
     if isinstance(v, dict):
         return {str(k): _plain(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
@@ -53,10 +56,13 @@ class Episode:
         Every verdict that fired (t, node, skill running, metric, threshold, log_lik, reason), and
         skill failures (reason "skill_failed").
     reverts : list of dict
-        Each recovery: t, node (where the anomaly happened), skill (running label), target,
-        path (the chart's recursion), revert_pose, outcome ("recovered": the failed node was
-        completed afterwards with no anomaly in between; "interrupted": another anomaly came
-        first; "unresolved": the episode ended before either), t_recovered.
+        Each recovery: t (of the anomaly), node (where it happened; for an anomaly during a revert
+        towards X, X), skill (the running label), target (the policy's choice), chart_path (the
+        chart's recursion in the perceived world), revert_pose and pose_of (the node whose last
+        goal it is, or "home"), t_revert (start of the revert motion), outcome ("recovered": the
+        failed node was completed afterwards with no anomaly in between; "interrupted": another
+        anomaly came first; "unresolved": the episode ended before either), t_recovered.
+    Non-finite numbers (e.g. a detector metric of NaN) are written to JSON as null.
     outcome, reason, success : the end (see `OUTCOMES`).
     """
 
@@ -131,13 +137,15 @@ class Episode:
             "reverts": _plain(self.reverts),
         }
         if samples:
+            X = np.asarray(self.X, dtype=float).reshape(-1, len(CHANNELS))
+            rows = X.tolist() if np.all(np.isfinite(X)) else _plain(X)  # missing samples -> null
             d["samples"] = {"channels": list(CHANNELS), "t": [float(v) for v in self.t],
-                            "X": np.asarray(self.X).tolist() if self.X else [], "skill": list(self.labels)}
+                            "X": rows, "skill": list(self.labels)}
         return d
 
     def to_json(self, samples: bool = True, **kwargs) -> str:
         """JSON text; `samples=False` leaves out the sample stream (events only)."""
-        return json.dumps(self.to_dict(samples), **kwargs)
+        return json.dumps(self.to_dict(samples), allow_nan=False, **kwargs)
 
     @classmethod
     def from_json(cls, text: str, source: str = "<string>") -> Episode:

@@ -31,6 +31,8 @@ from revertive.task.policies import RevertPolicy, candidate_targets
 __all__ = ["Executor", "REVERT_PREFIX", "revert_skill_name"]
 
 REVERT_PREFIX = "revert:"
+#: Skill settings a node may set in its task file (else the executor's `skill_params`, else defaults).
+SKILL_PARAMS = ("gripper_time", "goal_tolerance", "settle_time", "max_goal_error", "stiffness")
 
 
 def revert_skill_name(target: str) -> str:
@@ -58,10 +60,14 @@ class Executor:
         after an anomaly before the policy is asked and the revert starts: a push lasting longer
         than one sample would otherwise flag the revert motion at once. The world is perceived
         at the end of the hold.
+    final_settle : float
+        Seconds observed after the last node, the robot stopped (no skill, samples labelled ""),
+        so the scene comes to rest before the robot's own success check, if any.
     revert_speed, min_revert_duration : float
         The revert motion lasts max(min_revert_duration, distance / revert_speed) seconds.
     skill_params : dict, optional
-        Keyword arguments for every node's `Skill` (gripper_time, goal_tolerance, ...).
+        Keyword arguments for every node's `Skill` (gripper_time, goal_tolerance, settle_time,
+        max_goal_error, stiffness). A node's own values (TOML keys of the same names) win.
     reset : bool
         Call `robot.reset(rng)` at the start (else the first sample is `robot.observe()`).
     """
@@ -74,6 +80,7 @@ class Executor:
         recovery: bool = True,
         max_duration: float = 300.0,
         hold_after_anomaly: float = 0.3,
+        final_settle: float = 0.5,
         revert_speed: float = 0.15,
         min_revert_duration: float = 1.0,
         skill_params: dict | None = None,
@@ -84,6 +91,7 @@ class Executor:
         self.recovery = recovery
         self.max_duration = max_duration
         self.hold_after_anomaly = hold_after_anomaly
+        self.final_settle = final_settle
         self.revert_speed = revert_speed
         self.min_revert_duration = min_revert_duration
         self.skill_params = skill_params
@@ -95,6 +103,7 @@ class Executor:
         check_scalar(self.max_recoveries, "max_recoveries", kind=int, min_val=0)
         check_scalar(self.max_duration, "max_duration", min_val=0.0, include_min=False)
         check_scalar(self.hold_after_anomaly, "hold_after_anomaly", min_val=0.0)
+        check_scalar(self.final_settle, "final_settle", min_val=0.0)
         check_scalar(self.revert_speed, "revert_speed", min_val=0.0, include_min=False)
         check_scalar(self.min_revert_duration, "min_revert_duration", min_val=0.0, include_min=False)
         if not isinstance(task, TaskGraph):
@@ -116,8 +125,9 @@ class Executor:
                     f"node {node.name!r} needs a learned {motion!r} motion: attach one with "
                     "task.with_motions(MotionLibrary.from_recordings(...))"
                 )
-        skill = Skill(node.name, motion, gripper_before=node.gripper_before, gripper=node.gripper,
-                      **(self.skill_params or {}))
+        params = dict(self.skill_params or {})
+        params.update({k: v for k, v in node.extra.items() if k in SKILL_PARAMS})
+        skill = Skill(node.name, motion, gripper_before=node.gripper_before, gripper=node.gripper, **params)
         skill.setup(robot)
         return skill
 
@@ -291,6 +301,14 @@ class _Run:
             if nxt:
                 self._start_node(nxt[0], obs.t)
                 continue
+            # Task done: hold still where the hand is (a hand still pressing towards an unreached
+            # contact goal can jam the opening fingers) and let the scene come to rest.
+            self.robot.stop()
+            self._set_active(None)
+            self.label, t_done = "", obs.t
+            while obs.t - t_done < self.ex.final_settle:
+                obs = self.robot.observe()
+                self.ep.add_sample(obs, "")
             check = getattr(self.robot, "success", None)
             verdict_ok = check() if callable(check) else None
             if verdict_ok is False:
@@ -311,8 +329,8 @@ class _Run:
             self.ep.log(t, "anomaly", node, skill=label, metric=verdict.metric,
                         threshold=verdict.threshold, reason=verdict.reason)
         else:
-            record = {"t": t, "node": node, "skill": label, "metric": float("nan"),
-                      "threshold": float("nan"), "log_lik": float("nan"), "reason": "skill_failed",
+            record = {"t": t, "node": node, "skill": label, "metric": None,
+                      "threshold": None, "log_lik": None, "reason": "skill_failed",
                       "message": failure, "during_revert": self.reverting}
             self.ep.log(t, "skill_failed", node, skill=label, message=failure)
         self.ep.anomalies.append(record)

@@ -85,6 +85,8 @@ def run_trial(
     root = Path(cache) if cache is not None else cache_dir()
     base = load_task(task)
     disturbances = [parse_disturbance(d, [n.name for n in base]) for d in disturb]
+    if library is not None and not Path(library).is_dir():
+        raise ValidationError(f"library directory {library} does not exist")
     if library is None:
         prepared = prepare_task(task, root, models=(model,), n_demos=n_demos, seed=PREPARE_SEED,
                                 detector=detector)

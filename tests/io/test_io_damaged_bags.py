@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
+from _io_bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

@@ -9,7 +9,7 @@ import threading
 
 import numpy as np
 import pytest
-from conftest import smooth_trial
+from _io_helpers import smooth_trial
 
 from revertive.exceptions import ValidationError
 from revertive.io import anomaly_event

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _bags import (
+from _io_bags import (
     SAMPLE_MAPPING,
     T0_NS,
     TWO_TOPIC_MAPPING,
@@ -213,3 +213,19 @@ def test_shipped_mapping():
         )
     with pytest.raises(ValidationError, match=r"unknown keys \['chanels'\]"):
         Mapping.from_dict({"topics": [{"topic": "/a", "chanels": {"x": "a"}}]})
+
+
+def test_mapping_policy_table_is_the_default_policy(tmp_path, mapping):
+    stamps, X, tags = synthetic_samples(40)
+    X[7, 9] = np.nan
+    bag = write_ros1_bag(tmp_path / "p.bag", stamps, X, tags)
+    text = mapping.read_text().replace(
+        'robot = "testbot"\n', 'robot = "testbot"\n[policy]\nnan = "drop"\n'
+    )
+    (tmp_path / "policy.toml").write_text(text)
+    rec, rep = read_bag(bag, tmp_path / "policy.toml")
+    assert len(rec) == 39 and rep.dropped["/tagged"] == {"non-finite channel value": 1}
+    assert rec.metadata["import_policy"]["nan"] == "drop"
+    (tmp_path / "bad.toml").write_text(text.replace('nan = "drop"', 'nan = "ignore"'))
+    with pytest.raises(ValidationError, match="nan='ignore' is not one of"):
+        read_bag(bag, tmp_path / "bad.toml")

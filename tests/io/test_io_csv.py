@@ -7,7 +7,7 @@ import io
 
 import numpy as np
 import pytest
-from conftest import make_recording
+from _io_helpers import make_recording
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

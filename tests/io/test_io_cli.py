@@ -6,8 +6,9 @@ import json
 import subprocess
 import sys
 
-from _bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
-from conftest import smooth_trial
+import pytest
+from _io_bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
+from _io_helpers import smooth_trial
 from typer.testing import CliRunner
 
 from revertive.cli import app
@@ -175,3 +176,28 @@ def test_monitor_over_udp(small_library):
     assert 0 < len(verdicts) <= len(rec)
     assert f"{len(verdicts)} samples, 0 errors" in err
     assert {v["skill"] for v in verdicts} <= {"reach", "grasp"}
+
+
+@pytest.mark.slow  # four library fits
+def test_crossval_never_trains_on_anomalous_trials(tmp_path):
+    from revertive.io import anomaly_event
+
+    ds = Dataset.create(tmp_path / "ds")
+    for seed in range(3):
+        ds.add(smooth_trial(seed), name=f"s{seed}")
+    bumped = smooth_trial(9, events=[anomaly_event(0.9, 1.0, "bump")])
+    bumped.X[90:100] += 3.0
+    ds.add(bumped, name="bumped")
+    res = runner.invoke(
+        app,
+        ["crossval", str(tmp_path / "ds"), "--model", "hmm", "--json"]
+        + ["--model-param", "n_states=2", "--model-param", "n_iter=10"],
+    )
+    assert res.exit_code == 0, res.output
+    result = json.loads(res.output)
+    assert [f["test"] for f in result["folds"]] == ["s0", "s1", "s2", "bumped"]
+    assert all("bumped" not in f["train"] for f in result["folds"])
+    assert result["folds"][3]["train"] == ["s0", "s1", "s2"]
+    assert result["overall"]["n_nominal_executions"] == 6  # the 2 skills of the 3 nominal trials
+    grasp = result["folds"][3]["result"]["per_skill"]["grasp"]
+    assert grasp["n_tp"] + grasp["n_fn"] == 1

@@ -156,3 +156,24 @@ def test_extra_channel_from_an_array_field(baxter_dir, tmp_path):
     # (message 3 is the first gripper one): the failing message is named
     with pytest.raises(ValueError, match=r"message 3: field 'joint_state.position\[3\]' cannot"):
         read_bag(baxter_dir / "S06.bag", tmp_path / "bad.toml")
+
+
+def test_joint_selected_by_name(baxter_dir, tmp_path):
+    from importlib import resources
+
+    toml = (resources.files("revertive.io") / "mappings" / "baxter_tag_multimodal.toml").read_text()
+    extra = toml.replace(
+        'tz = "wrench_stamped.wrench.torque.z"\n',
+        'tz = "wrench_stamped.wrench.torque.z"\nright_s0 = "joint_state.position[name=right_s0]"\n',
+    )
+    (tmp_path / "joint.toml").write_text(extra)
+    # the gripper's JointState messages have no right_s0: missing values, an error by default...
+    with pytest.raises(ValueError, match=r"message 3: channel right_s0 .* is nan"):
+        read_bag(baxter_dir / "S06.bag", tmp_path / "joint.toml")
+    # ...or a counted repair
+    rec, rep = read_bag(
+        baxter_dir / "S06.bag", tmp_path / "joint.toml", ImportPolicy(nan="interpolate")
+    )
+    n_missing = rep.repaired["/tag_multimodal"]["non-finite value interpolated"]
+    assert 0 < n_missing < len(rec) and rep.accounted_for()
+    assert np.all(np.isfinite(rec.X[:, 13])) and np.all(np.abs(rec.X[:, 13]) < np.pi)
