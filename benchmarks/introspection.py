@@ -32,8 +32,11 @@ from revertive.introspection.synthetic import SyntheticSkills
 RATE_HZ = 100.0  # synthetic sample rate, for false alarms per minute
 TOLERANCE = 20  # samples after the onset in which a flag counts as a detection
 DETECTORS = ("f1", "f2", "gradient")
+WEAK = 0.2  # a second, harder table: 2-4 N bursts and 2-4 mm shifts
 MODEL_PARAMS = {
-    "hmm": {"n_states": 5, "covariance_type": "full", "n_iter": 50},
+    # 3 states: with 5, hmmlearn's full covariances of sparsely visited states often come out
+    # singular on 6-8 short executions (unit quaternions are rank-deficient)
+    "hmm": {"n_states": 3, "covariance_type": "full", "n_iter": 50},
     "shdp": {"n_max_states": 10, "n_laps": 30},
 }
 
@@ -264,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figures", default="docs/figures", help="where --analysis writes PNGs")
     args = ap.parse_args(argv)
     models = [m for m in args.models.split(",") if m]
-    n_train, n_test, n_samples = (6, 8, 80) if args.quick else (8, 25, 100)
+    n_train, n_test, n_samples = (6, 8, 80) if args.quick else (12, 25, 100)
     rng = np.random.default_rng(args.seed)
     gen = SyntheticSkills(n_skills=4, n_samples=n_samples, random_state=args.seed)
     data = make_data(gen, n_train, n_test, rng)
@@ -275,7 +278,11 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     libs = fit_libraries(data, models, args.seed, args.jobs, args.cache)
     rows = {key: evaluate_library(lib, data) for key, lib in libs.items()}
-    print_table(rows, "detection (first flag per execution)")
+    print_table(rows, "detection (first flag per execution), disturbance strength 1.0")
+    weak = {"nominal": data["nominal"],
+            "disturbed": {s: gen.disturbed(s, n_test, rng, strength=WEAK) for s in gen.skills}}
+    print_table({key: evaluate_library(lib, weak) for key, lib in libs.items()},
+                f"same libraries, weaker disturbances (strength {WEAK})")
     print("\nidentification (held-out nominal executions, whole-execution log-likelihood)")
     for model in models:
         rep = libs[(model, "f2")].identifier().evaluate(data["nominal"])

@@ -170,3 +170,22 @@ def test_load_errors_name_the_file(tmp_path, library):
     (root / "skills" / "000-model.npz").write_bytes(b"\x00" * 10)
     with pytest.raises(FileFormatError, match="000-model.npz"):
         SkillLibrary.load(root)
+
+
+@pytest.mark.slow
+def test_shdp_library_fits_monitors_and_round_trips(tmp_path, train_data, generator):
+    from revertive.models import StickyHDPHMM
+
+    if StickyHDPHMM is None:
+        pytest.skip("StickyHDPHMM not available")
+    data = {s: train_data[s] for s in list(train_data)[:2]}
+    lib = SkillLibrary(model="shdp", detector="f2", model_params={"n_max_states": 6,
+                                                                  "n_laps": 15}).fit(data)
+    rng = np.random.default_rng(50)
+    X = generator.nominal("skill_0", 1, rng)[0]
+    Xd, d = generator.disturb(X, rng)
+    flags = [v.anomalous for v in lib.monitor().run("skill_0", Xd)]
+    assert any(flags[d.onset: d.onset + 20])
+    lib.save(tmp_path / "shdp")
+    back = SkillLibrary.load(tmp_path / "shdp")
+    assert back.monitor().run("skill_0", X) == lib.monitor().run("skill_0", X)

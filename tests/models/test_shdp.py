@@ -193,3 +193,17 @@ def test_constant_channel_is_numerically_safe():
 def test_make_model_shdp():
     m = make_model("shdp", observation="autoregressive", n_max_states=4)
     assert isinstance(m, StickyHDPHMM) and m.n_max_states == 4
+
+
+@pytest.mark.parametrize("observation", ["gaussian", "diagonal", "autoregressive"])
+def test_degenerate_data_fits_without_errors(observation):
+    """All-constant and heavily repeated data: finite bound, finite scores, warning-free."""
+    import warnings
+
+    rng = np.random.default_rng(2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for X in (np.ones((60, 4)), np.repeat(rng.normal(size=(10, 3)), 20, axis=0)):
+            m = StickyHDPHMM(observation=observation, n_max_states=5, random_state=0).fit(X)
+            assert np.all(np.isfinite(m.elbo_history_))
+            assert np.isfinite(m.score(X))

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from revertive._validation import check_scalar
-from revertive.exceptions import ValidationError
+from revertive.exceptions import FileFormatError, ValidationError
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.thresholds import threshold_for_false_alarm
 
@@ -62,16 +62,32 @@ def fold_seed(random_state: int, fold: int) -> int:
 
 
 def fit_skill_model(model: str, params: dict, seed: int, sequences: list[np.ndarray],
-                    n_attempts: int = 3) -> tuple[Any, list[np.ndarray]]:
+                    n_attempts: int = 3, cache_dir: str | os.PathLike | None = None
+                    ) -> tuple[Any, list[np.ndarray]]:
     """Fit `make_model(model, **params)` and return it with its in-sample L-curves.
+
+    With `cache_dir`, the fitted model is stored there as a model file keyed by a hash of the
+    data, the model, its parameters and the seed, and loaded instead of refitted next time.
 
     EM or variational fits occasionally end in a degenerate state (a covariance that is not
     positive definite, NaN weights) for an unlucky initialisation; such a fit is retried with the
     next derived seed (`SeedSequence([seed, attempt])`, deterministic) up to `n_attempts` times,
     with a logged warning. The last error is raised if every attempt fails.
     """
-    from revertive.models import make_model
+    from revertive.models import load_model, make_model
 
+    path = None
+    if cache_dir is not None:
+        Path(cache_dir).mkdir(parents=True, exist_ok=True)
+        key = _fold_key(model, params, seed, sequences[:-1], sequences[-1])
+        path = Path(cache_dir) / f"model-{key}.npz"
+        if path.exists():
+            try:
+                est = load_model(path)
+                return est, [np.asarray(est.cumulative_log_likelihood(X), dtype=float)
+                             for X in sequences]
+            except (FileFormatError, ValidationError):  # a bad cache entry is refitted
+                pass
     last: Exception | None = None
     for attempt in range(n_attempts):
         s = seed if attempt == 0 else fold_seed(seed, attempt)
@@ -85,6 +101,10 @@ def fit_skill_model(model: str, params: dict, seed: int, sequences: list[np.ndar
             last = exc
             continue
         if all(np.all(np.isfinite(c)) for c in curves):
+            if path is not None:
+                tmp = path.with_suffix(".tmp.npz")
+                est.save(tmp)
+                os.replace(tmp, path)
             return est, curves
         last = ValidationError(f"{model} fit with seed {s} gives non-finite training L-curves")
         logger.warning("%s; retrying", last)

@@ -211,7 +211,8 @@ class SkillLibrary:
             seed = _skill_seed(base_seed, name)
             det = make_detector(self.detector, **(self.detector_params or {}))
             try:
-                est, curves = fit_skill_model(self.model, model_params, seed, seqs)
+                est, curves = fit_skill_model(self.model, model_params, seed, seqs,
+                                              cache_dir=self.cache_dir)
             except ValidationError as exc:
                 raise ValidationError(f"skill {name!r}: {exc}") from None
             if isinstance(det, EnvelopeDetector):

@@ -80,9 +80,11 @@ def threshold_for_false_alarm(peaks: np.ndarray, target_false_alarm: float) -> f
     """Threshold on per-sequence peak scores for a target per-sequence false-alarm rate.
 
     With few nominal sequences the empirical quantile is the maximum and says nothing about the
-    tail, so the rule is the larger of the empirical (1 - target) quantile and the same quantile of
-    a normal distribution fitted to the peaks (mean + z std). A sequence raises a false alarm iff
-    its peak score exceeds the threshold.
+    tail, so the rule is the largest of: the empirical (1 - target) quantile; the same quantile of
+    a normal distribution fitted to the peaks (mean + z std); and, when every peak is positive,
+    that of a log-normal fit (peaks of F2 and of the envelope are positive and right-skewed, and a
+    normal fit underestimates their tail). A sequence raises a false alarm iff its peak exceeds
+    the threshold.
     """
     peaks = np.asarray(peaks, dtype=float).reshape(-1)
     if peaks.size == 0:
@@ -92,10 +94,14 @@ def threshold_for_false_alarm(peaks: np.ndarray, target_false_alarm: float) -> f
         raise ValidationError(f"held-out peak score {bad} is not finite ({peaks[bad]})")
     check_scalar(target_false_alarm, "target_false_alarm", min_val=0.0, max_val=1.0,
                  include_min=False, include_max=False)
-    empirical = float(np.quantile(peaks, 1.0 - target_false_alarm, method="higher"))
-    spread = float(np.std(peaks, ddof=1)) if peaks.size > 1 else 0.0
-    gaussian = float(np.mean(peaks) + norm.ppf(1.0 - target_false_alarm) * spread)
-    return max(empirical, gaussian)
+    z = float(norm.ppf(1.0 - target_false_alarm))
+    candidates = [float(np.quantile(peaks, 1.0 - target_false_alarm, method="higher"))]
+    if peaks.size > 1:
+        candidates.append(float(np.mean(peaks) + z * np.std(peaks, ddof=1)))
+        if np.all(peaks > 0):
+            logs = np.log(peaks)
+            candidates.append(float(np.exp(np.mean(logs) + z * np.std(logs, ddof=1))))
+    return max(candidates)
 
 
 def _check_curves(curves: Sequence[np.ndarray] | np.ndarray, name: str = "curves"

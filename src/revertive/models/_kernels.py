@@ -167,33 +167,39 @@ def _frame_loglik(X, order, n_states, W, U, logc, W0, U0, logc0):
 
 
 @njit(cache=True, nogil=True)
-def _filter_update(
-    x, phi, n_seen, orders, n_states, W, U, logc, W0, U0, logc0, startprob, transmat,
-    post, cum, step_ll, resid, frame, work,
-):
+def _filter_update(x, phi, ints, W, U, vecs, transmat, post, acc, resid, work):
     """Update M filters (one per model) with one sample; returns False if `x` is not finite.
 
-    `phi` (1 + r_max D,) is the shared history [1, x_{t-1}, ..., x_{t-r_max}], `n_seen` (1,) the
-    number of samples seen so far; `post` (M, K_max), `cum` (M,), `step_ll` (M,) are updated.
-    Parameters carry a leading model axis: W (M, D, P_max, K_max), U (M, D, D, K_max), ...;
-    `resid` is a (D + 1, K_max) work buffer.
+    Few arguments on purpose (the call runs at the sensor rate; each argument costs dispatch):
+
+    - `phi` (1 + r_max D,): the shared history [1, x_{t-1}, ..., x_{t-r_max}];
+    - `ints` (1 + 2M,): [samples seen so far, orders (M), n_states (M)];
+    - `W` (2, M, D, P_max, K_max), `U` (2, M, D, D, K_max): index 0 the main emissions, index 1
+      the Gaussians of the first r samples (only column 0 of W[1] is used);
+    - `vecs` (3, M, K_max): logc, logc0, startprob; `transmat` (M, K_max, K_max);
+    - `post` (M, K_max) filtering posteriors, `acc` (2, M) [step log-lik, cumulative];
+    - work buffers `resid` (D + 1, K_max) and `work` (2, K_max).
     """
     n_features = x.shape[0]
     for d in range(n_features):
         if not math.isfinite(x[d]):
             return False
-    t = n_seen[0]
+    t = ints[0]
+    n_models = post.shape[0]
     one = np.ones(1)
-    for m in range(orders.shape[0]):
-        order = orders[m]
-        K = n_states[m]
+    frame = work[0]
+    scratch = work[1]
+    for m in range(n_models):
+        order = ints[1 + m]
+        K = ints[1 + n_models + m]
         if t < order:
-            _emission_loglik(x, one, 1, K, W0[m], U0[m], logc0[m], resid, frame)
+            _emission_loglik(x, one, 1, K, W[1, m], U[1, m], vecs[1, m], resid, frame)
         else:
-            _emission_loglik(x, phi, 1 + order * n_features, K, W[m], U[m], logc[m], resid, frame)
-        ll = _forward_step(t == 0, frame, K, startprob[m], transmat[m], post[m], work)
-        step_ll[m] = ll
-        cum[m] += ll
+            _emission_loglik(x, phi, 1 + order * n_features, K, W[0, m], U[0, m], vecs[0, m],
+                             resid, frame)
+        ll = _forward_step(t == 0, frame, K, vecs[2, m], transmat[m], post[m], scratch)
+        acc[0, m] = ll
+        acc[1, m] += ll
     # shift the history: most recent sample first
     n_reg = phi.shape[0]
     for p in range(n_reg - 1, n_features, -1):
@@ -201,7 +207,7 @@ def _filter_update(
     if n_reg > 1:
         for d in range(n_features):
             phi[1 + d] = x[d]
-    n_seen[0] = t + 1
+    ints[0] = t + 1
     return True
 
 

@@ -159,10 +159,9 @@ class BaseHMM:
         return coefs.shape[2] // coefs.shape[1]
 
     def _check_X(self, X, lengths=None) -> list[np.ndarray]:
+        # any length can be scored: the first r samples of an AR model use init_means_/covars_
         self._check_fitted()
-        return check_sequences(
-            X, lengths, n_features=self.n_features_, min_length=max(1, self._ar_order())
-        )
+        return check_sequences(X, lengths, n_features=self.n_features_, min_length=1)
 
     def _scoring_params(self) -> _ScoringParams:
         """Kernel arrays from the fitted attributes (recomputed: attributes may be edited)."""
@@ -447,40 +446,34 @@ class BatchFilter:
         p_max = 1 + r_max * D
         self.n_models = M
         self.n_features = D
-        self._orders = np.array([p.order for p in params], dtype=np.int64)
-        self._n_states = np.array([p.n_states for p in params], dtype=np.int64)
-        # padded, state-last: padded states have zero start and transition weight
-        self._W = np.zeros((M, D, p_max, k_max))
-        self._U = np.zeros((M, D, D, k_max))
-        self._logc = np.zeros((M, k_max))
-        self._W0 = np.zeros((M, D, 1, k_max))
-        self._U0 = np.zeros((M, D, D, k_max))
-        self._logc0 = np.zeros((M, k_max))
-        self._startprob = np.zeros((M, k_max))
+        # padded, state-last, stacked into few arrays (see `_kernels._filter_update`); padded
+        # states have zero start and transition weight
+        self._W = np.zeros((2, M, D, p_max, k_max))
+        self._U = np.zeros((2, M, D, D, k_max))
+        self._vecs = np.zeros((3, M, k_max))
         self._transmat = np.zeros((M, k_max, k_max))
         for m, p in enumerate(params):
             K, P = p.n_states, p.W.shape[1]
-            self._W[m, :, :P, :K] = p.W
-            self._U[m, :, :, :K] = p.U
-            self._logc[m, :K] = p.logc
-            self._W0[m, :, :, :K] = p.W0
-            self._U0[m, :, :, :K] = p.U0
-            self._logc0[m, :K] = p.logc0
-            self._startprob[m, :K] = p.startprob
+            self._W[0, m, :, :P, :K] = p.W
+            self._W[1, m, :, :1, :K] = p.W0
+            self._U[0, m, :, :, :K] = p.U
+            self._U[1, m, :, :, :K] = p.U0
+            self._vecs[0, m, :K] = p.logc
+            self._vecs[1, m, :K] = p.logc0
+            self._vecs[2, m, :K] = p.startprob
             self._transmat[m, :K, :K] = p.transmat
+        self._ints = np.concatenate(
+            [[0], [p.order for p in params], [p.n_states for p in params]]
+        ).astype(np.int64)
+        self._n_states = self._ints[1 + M :]
         self._phi = np.zeros(p_max)
         self._post = np.zeros((M, k_max))
-        self._cum = np.zeros(M)
-        self._step = np.zeros(M)
-        self._n_seen = np.zeros(1, dtype=np.int64)
-        self._resid = np.empty((D + 1, k_max))
-        self._frame = np.empty(k_max)
-        self._work = np.empty(k_max)
+        self._acc = np.zeros((2, M))
+        self._step, self._cum = self._acc[0], self._acc[1]
         self._shape = (D,)
         self._args = (
-            self._phi, self._n_seen, self._orders, self._n_states, self._W, self._U, self._logc,
-            self._W0, self._U0, self._logc0, self._startprob, self._transmat, self._post,
-            self._cum, self._step, self._resid, self._frame, self._work,
+            self._phi, self._ints, self._W, self._U, self._vecs, self._transmat, self._post,
+            self._acc, np.empty((D + 1, k_max)), np.empty((2, k_max)),
         )
         self.reset()
 
@@ -489,13 +482,13 @@ class BatchFilter:
         self._phi[:] = 0.0
         self._phi[0] = 1.0
         self._post[:] = 0.0
-        self._cum[:] = 0.0
-        self._n_seen[0] = 0
+        self._acc[:] = 0.0
+        self._ints[0] = 0
 
     @property
     def n_seen(self) -> int:
         """Number of samples since the last reset."""
-        return int(self._n_seen[0])
+        return int(self._ints[0])
 
     def _checked(self, x) -> np.ndarray:
         x = check_sample(x, self.n_features, allow_nonfinite=True)
@@ -533,6 +526,7 @@ class OnlineFilter(BatchFilter):
     def __init__(self, model: BaseHMM):
         super().__init__([model])
         self.n_states = int(self._n_states[0])
+        self._post0 = self._post[0]
 
     def update(self, x: np.ndarray) -> FilterStep:  # type: ignore[override]
         """Add one sample (D,) and return the step's log-likelihoods and filtering posterior.
@@ -543,7 +537,7 @@ class OnlineFilter(BatchFilter):
             x = self._checked(x)
         if not _update_kernel(x, *self._args):
             self._reject(x)
-        return FilterStep(self._step.item(0), self._cum.item(0), self._post[0].copy())
+        return FilterStep(self._acc.item(0), self._acc.item(1), self._post0.copy())
 
     @property
     def cum_log_lik(self) -> float:

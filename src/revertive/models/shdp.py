@@ -25,9 +25,18 @@ statistics. The bound (`elbo_history_`, once per lap) never decreases. After eac
 proposed; each is evaluated exactly (a full local step under the proposal, a global step, the bound)
 and accepted only if the bound improves:
 
-- merge: the pairs whose merged emission statistics gain the most data bound are tried first;
-- delete: states with little mass are removed and their data reassigned;
-- birth: the largest state is split in two by 2-means on features of its contiguous runs.
+- delete: numerically empty states together, then up to 3 small states, smallest first, their
+  data reassigned by the local step;
+- merge (from lap 2): pairs ranked by the exact gain of the data term when their statistics are
+  added, best first, until 2 proposals in a row are rejected;
+- birth (one per lap, from lap 1): the largest (odd laps: second largest) state split in two by
+  2-means on features of its contiguous runs (run mean; for AR also lag-1 autocorrelations), then 2
+  passes before the bound is compared.
+
+The emission prior defaults to empirical Bayes (`prior_cov="auto"`): its expected covariance is a
+typical within-state covariance estimated without the states (see `_empirical_prior_cov`). With a
+fixed isotropic guess instead, overlapping states are merged whenever the guess is far off, since
+then the Occam penalty of each extra full-covariance state outweighs a small mean difference.
 
 Users pass raw data: the estimator standardises every channel (pose and wrench scales differ by
 orders of magnitude) and initialises by k-means++ on short windows; the fitted attributes are
@@ -38,6 +47,7 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 
 import numpy as np
 from scipy.optimize import minimize
@@ -105,7 +115,7 @@ def _empirical_prior_cov(Z: list[np.ndarray], order: int, window: int = 10) -> n
     Gaussian emissions: the pooled covariance within short windows (a state rarely changes within
     10 samples, so this estimates a typical within-state covariance without knowing the states).
     Autoregressive emissions: the residual covariance of one least-squares VAR(r) fit to all data.
-    A small ridge keeps it positive definite.
+    A small ridge and a floor of 1e-4 on the variances keep it positive definite.
     """
     D = Z[0].shape[1]
     if order == 0:
@@ -131,7 +141,11 @@ def _empirical_prior_cov(Z: list[np.ndarray], order: int, window: int = 10) -> n
         coef, *_ = np.linalg.lstsq(psi[:, :P], psi[:, P:], rcond=None)
         resid = psi[:, P:] - psi[:, :P] @ coef
         cov = resid.T @ resid / max(1, resid.shape[0] - P)
-    return cov + 1e-3 * np.trace(cov) / D * np.eye(D)
+    cov = cov + (1e-3 * np.trace(cov) / D + 1e-6) * np.eye(D)
+    # a channel constant within windows (or everywhere) must not get a degenerate prior
+    idx = np.arange(D)
+    cov[idx, idx] = np.maximum(cov[idx, idx], 1e-4)
+    return cov
 
 
 class _Globals:
@@ -452,6 +466,7 @@ class StickyHDPHMM(BaseHMM):
     def _init_labels(self, vb: _VB, K: int) -> list[np.ndarray]:
         """k-means++ on short windows: window means (and lag-1 products for AR emissions)."""
         from sklearn.cluster import KMeans
+        from sklearn.exceptions import ConvergenceWarning
 
         feats, owners = [], []
         for i, z in enumerate(vb.Z):
@@ -472,7 +487,10 @@ class StickyHDPHMM(BaseHMM):
         F = np.asarray(feats)
         K = min(K, F.shape[0])
         km = KMeans(n_clusters=K, n_init=1, random_state=int(vb.rng.integers(2**31 - 1)))
-        win_labels = km.fit_predict(F)
+        with warnings.catch_warnings():
+            # fewer distinct windows than clusters (repeated samples): the empty states are deleted
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            win_labels = km.fit_predict(F)
         # order states by size: the GEM prior expects the largest first
         sizes = np.bincount(win_labels, minlength=K)
         rank = np.empty(K, dtype=np.int64)
@@ -562,6 +580,8 @@ class StickyHDPHMM(BaseHMM):
                     labels_backup = [lab.copy() for lab in vb.labels]
                     counts["delete"] += int(empty.size)
                     accepted += 1
+                else:
+                    vb.labels = [lab.copy() for lab in labels_backup]
             for _ in range(3):
                 n_k = vb.main.counts(total.S_main)
                 k = int(np.argmin(n_k))
@@ -574,7 +594,8 @@ class StickyHDPHMM(BaseHMM):
             tried: set[tuple[int, int]] = set()
             while g.K > 1 and rejected < 2:
                 gain = vb.main.merge_gain(total.S_main)
-                # the allocation terms cannot make up a data-term loss this large: skip such pairs
+                # heuristic pruning (saves a full pass per hopeless pair): skip pairs whose data-term
+                # loss is far beyond what the allocation terms recover in practice (~K log N nats)
                 n_k = vb.main.counts(total.S_main)
                 floor = -(10.0 * g.K + 0.01 * (n_k[:, None] + n_k[None, :]))
                 gain = np.where(gain > floor, gain, -np.inf)

@@ -1,4 +1,7 @@
-"""revertive.task: task graphs, the dependency chart, the recovery executor and its policies."""
+"""revertive.task: task graphs, the dependency chart, the recovery executor and its policies.
+
+Pictures live in `revertive.task.draw` (`render_ascii`, `to_dot`, `draw`).
+"""
 
 from revertive.task.episode import OUTCOMES, Episode
 from revertive.task.executor import REVERT_PREFIX, Executor, revert_skill_name
@@ -19,6 +22,7 @@ from revertive.task.policies import (
     candidate_targets,
 )
 from revertive.task.spec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
+from revertive.task.trial import run_trial
 
 __all__ = [
     "OUTCOMES",
@@ -43,4 +47,5 @@ __all__ = [
     "parse_task_spec",
     "revert_skill_name",
     "revert_target",
+    "run_trial",
 ]

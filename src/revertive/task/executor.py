@@ -234,7 +234,7 @@ class _Run:
         # motion is no task node, so none is active during it (nor during the hold before it).
         self._set_active(None)
         self._monitor_start(name, t)
-        return self.ep.log(t, "revert_start", target, skill=name, revert_pose=pose, pose_of=source,
+        return self.ep.log(t, "revert_start", target, skill=name, target=target, revert_pose=pose, pose_of=source,
                            duration=duration)
 
     def _finish(self, t: float, outcome: str, reason: str) -> Episode:
