@@ -236,3 +236,11 @@ def test_episode_json_with_missing_values_is_strict_json():
     back = Episode.from_json(text)
     assert back.anomalies[0]["metric"] is None
     assert np.isnan(back.recording.X[5, 8]) and np.isfinite(back.recording.X[6]).all()
+
+
+def test_revert_monitoring_can_be_switched_off_like_the_paper():
+    mon = ScriptedMonitor([("pick", 0.2), ("revert:pre_pick", 0.1)])
+    ep, _ = run(mon, monitor_reverts=False)
+    assert ep.success and len(ep.anomalies) == 1
+    off = [e for e in ep.events if e["type"] == "introspection_unavailable"]
+    assert [e["skill"] for e in off] == ["revert:pre_pick"] and "monitor_reverts=False" in off[0]["error"]

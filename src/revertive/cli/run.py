@@ -21,6 +21,9 @@ def run(
         "--disturb", help="NODE:human or NODE:tool (repeatable).")] = None,
     policy: str = typer.Option("revert", help="Recovery policy: revert, retry or learned."),
     model: str = typer.Option("hmm", help="Model of the cached library: hmm or shdp."),
+    warmup: int = typer.Option(0, help="Samples after each skill start that the monitor never flags."),
+    debounce: int = typer.Option(1, help="Consecutive over-threshold samples needed to flag."),
+    revert_monitoring: bool = typer.Option(True, help="Introspect revert motions too."),
     no_recovery: bool = typer.Option(False, "--no-recovery", help="Stop at the first anomaly."),
     as_json: bool = typer.Option(False, "--json", help="Print the episode as JSON."),
     samples: bool = typer.Option(False, help="With --json: include the full sample stream."),
@@ -31,7 +34,9 @@ def run(
 
     try:
         episode = run_trial(task, library=library, seed=seed, disturb=disturb or (), policy=policy,
-                            model=model, recovery=not no_recovery)
+                            model=model, recovery=not no_recovery,
+                            monitor_params={"warmup": warmup, "debounce": debounce},
+                            monitor_reverts=revert_monitoring)
     except RevertiveError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None

@@ -57,6 +57,12 @@ from revertive._validation import check_random_state, check_scalar
 from revertive.exceptions import ValidationError
 from revertive.models import _kernels
 from revertive.models._emissions import DiagNormalGammaFamily, MNIWFamily
+from revertive.models._scaling import (
+    autoregressive_to_raw,
+    fit_scaler,
+    gaussian_to_raw,
+    standardise,
+)
 from revertive.models.base import BaseHMM, register_model, state_last
 
 logger = logging.getLogger(__name__)
@@ -452,13 +458,9 @@ class StickyHDPHMM(BaseHMM):
                     f"sequence {i} has shape {s.shape}: an autoregressive model of order {r} "
                     f"needs at least {r + 1} samples"
                 )
-        X = np.concatenate(seqs)
-        mean = X.mean(axis=0)
-        scale = X.std(axis=0)
-        # constant channels (e.g. an unused gripper axis) keep unit scale instead of dividing by 0
-        scale = np.where(scale > 1e-12 * np.maximum(1.0, np.abs(mean)), scale, 1.0)
-        del X
-        Z = [(s - mean) / scale for s in seqs]
+        # fit in standardised units; `_set_fitted` maps the parameters back (see `_scaling`)
+        mean, scale = fit_scaler(seqs)
+        Z = standardise(seqs, mean, scale)
         vb = _VB(self, Z, rng)
         total, g, history, counts, converged = self._run(vb)
         self._set_fitted(vb, total, g, mean, scale, history, counts, converged)
@@ -677,18 +679,14 @@ class StickyHDPHMM(BaseHMM):
         self.startprob_ = th_s / th_s.sum()
         self.transmat_ = th / th.sum(axis=1, keepdims=True)
         W, cov = vb.main.point_estimates(g.post_main)
-        outer = scale[:, None] * scale[None, :]
-        self.covars_ = cov * outer[None]
         if r == 0:
-            self.means_ = mean + scale * W[:, :, 0]
+            self.means_, self.covars_ = gaussian_to_raw(W[:, :, 0], cov, mean, scale)
         else:
-            coefs = W[:, :, 1:] * scale[None, :, None] / np.tile(scale, r)[None, None, :]
-            self.ar_coefs_ = coefs
-            lag_sum = sum(coefs[:, :, lag * D : (lag + 1) * D] for lag in range(r))
-            self.ar_intercepts_ = mean + scale * W[:, :, 0] - lag_sum @ mean
+            self.ar_intercepts_, self.ar_coefs_, self.covars_ = autoregressive_to_raw(
+                W, cov, mean, scale, r
+            )
             W0, cov0 = vb.init.point_estimates(g.post_init)
-            self.init_means_ = mean + scale * W0[:, :, 0]
-            self.init_covars_ = cov0 * outer[None]
+            self.init_means_, self.init_covars_ = gaussian_to_raw(W0[:, :, 0], cov0, mean, scale)
         self.elbo_history_ = np.asarray(history)
         self.state_weights_ = vb.main.counts(total.S_main) + (
             0.0 if total.S_init is None else vb.init.counts(total.S_init)

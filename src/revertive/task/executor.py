@@ -58,8 +58,12 @@ class Executor:
     hold_after_anomaly : float
         Seconds the robot holds still (stopped, no skill, no introspection, samples labelled "")
         after an anomaly before the policy is asked and the revert starts: a push lasting longer
-        than one sample would otherwise flag the revert motion at once. The world is perceived
-        at the end of the hold.
+        than one sample, or the arm still swinging after it, would otherwise flag the revert
+        motion at once (seen in the simulator with 0.3 s; 1 s lets a human collision end).
+        The world is perceived at the end of the hold.
+    monitor_reverts : bool
+        Introspect revert motions (default; under the name "revert:<target>"). False runs them
+        unmonitored, as the paper did (an "introspection_unavailable" event is logged).
     final_settle : float
         Seconds observed after the last node, the robot stopped (no skill, samples labelled ""),
         so the scene comes to rest before the robot's own success check, if any.
@@ -79,8 +83,9 @@ class Executor:
         *,
         recovery: bool = True,
         max_duration: float = 300.0,
-        hold_after_anomaly: float = 0.3,
+        hold_after_anomaly: float = 1.0,
         final_settle: float = 0.5,
+        monitor_reverts: bool = True,
         revert_speed: float = 0.15,
         min_revert_duration: float = 1.0,
         skill_params: dict | None = None,
@@ -92,6 +97,7 @@ class Executor:
         self.max_duration = max_duration
         self.hold_after_anomaly = hold_after_anomaly
         self.final_settle = final_settle
+        self.monitor_reverts = monitor_reverts
         self.revert_speed = revert_speed
         self.min_revert_duration = min_revert_duration
         self.skill_params = skill_params
@@ -233,7 +239,11 @@ class _Run:
         # The simulator schedules disturbances by task node and rejects other names: a revert
         # motion is no task node, so none is active during it (nor during the hold before it).
         self._set_active(None)
-        self._monitor_start(name, t)
+        if self.ex.monitor_reverts:
+            self._monitor_start(name, t)
+        else:
+            self.monitoring = False
+            self.ep.log(t, "introspection_unavailable", target, skill=name, error="monitor_reverts=False")
         return self.ep.log(t, "revert_start", target, skill=name, target=target, revert_pose=pose, pose_of=source,
                            duration=duration)
 

@@ -57,6 +57,8 @@ def run_trial(
     recovery: bool = True,
     max_recoveries_per_node: int = 5,
     max_recoveries: int = 20,
+    monitor_params: dict | None = None,
+    monitor_reverts: bool = True,
     cache: str | Path | None = None,
 ) -> Episode:
     """Run one episode of `task` in the simulator and return its `Episode`.
@@ -73,6 +75,10 @@ def run_trial(
     policy : {"revert", "retry", "learned"}
         Recovery policy; "learned" loads and saves its beliefs in the cache (it learns across runs).
     model, detector, n_demos : training settings of the cached library (ignored with `library`).
+    monitor_params : dict, optional
+        Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts).
+    monitor_reverts : bool
+        Introspect the revert motions too (see `Executor`).
     """
     if policy not in POLICIES:
         raise ValidationError(f"policy must be one of {POLICIES}, got {policy!r}")
@@ -103,7 +109,7 @@ def run_trial(
             MotionLibrary.from_recordings(demos, kinds={n.name: n.motion for n in base}).save(prepared_motions)
         motions_path = prepared_motions
     graph = base.with_motions(MotionLibrary.load(motions_path))
-    monitor = SkillLibrary.load(library_path).monitor()
+    monitor = SkillLibrary.load(library_path).monitor(**(monitor_params or {}))
     env = make(task, seed=seed)
     env.set_disturbances([(HumanCollision if kind == "human" else ToolCollision)(node=node)
                           for node, kind in disturbances])
@@ -113,7 +119,7 @@ def run_trial(
     else:
         chosen = RevertPolicy() if policy == "revert" else RetryPolicy()
     executor = Executor(max_recoveries_per_node=max_recoveries_per_node, max_recoveries=max_recoveries,
-                        recovery=recovery)
+                        recovery=recovery, monitor_reverts=monitor_reverts)
     episode = executor.run(graph, env, monitor, chosen, np.random.default_rng(seed))
     episode.metadata.update({
         "seed": seed, "library": str(library_path), "motions": str(motions_path),
