@@ -36,8 +36,8 @@ WEAK = 0.2  # a second, harder table: 2-4 N bursts and 2-4 mm shifts
 MODEL_PARAMS = {
     # 3 states: with 5, hmmlearn's full covariances of sparsely visited states often come out
     # singular on 6-8 short executions (unit quaternions are rank-deficient)
-    "hmm": {"n_states": 3, "covariance_type": "full", "n_iter": 50},
-    "shdp": {"n_max_states": 10, "n_laps": 30},
+    "hmm": {"n_states": 3, "covariance_type": "full", "n_iter": 30},
+    "shdp": {"n_max_states": 10, "n_laps": 20},
 }
 
 
@@ -267,9 +267,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figures", default="docs/figures", help="where --analysis writes PNGs")
     args = ap.parse_args(argv)
     models = [m for m in args.models.split(",") if m]
-    n_train, n_test, n_samples = (6, 8, 80) if args.quick else (12, 25, 100)
+    n_train, n_test, n_samples = (6, 8, 80) if args.quick else (10, 34, 100)
     rng = np.random.default_rng(args.seed)
-    gen = SyntheticSkills(n_skills=4, n_samples=n_samples, random_state=args.seed)
+    gen = SyntheticSkills(n_skills=3 if not args.quick else 4, n_samples=n_samples,
+                          random_state=args.seed)
     data = make_data(gen, n_train, n_test, rng)
     print(f"synthetic: {len(gen.skills)} skills, {n_train} training executions per skill, "
           f"{n_test * len(gen.skills)} nominal + {n_test * len(gen.skills)} disturbed test "

@@ -67,3 +67,18 @@ def test_reported_false_alarm_rate_counts_peaks_above_threshold():
 def test_needs_two_executions(train_data, hmm_params):
     with pytest.raises(ValidationError, match="at least 2 nominal executions, got 1"):
         leave_one_out_folds(train_data["skill_0"][:1], "hmm", hmm_params)
+
+
+def test_library_reuses_cached_models_and_folds(tmp_path, train_data, hmm_params):
+    from revertive.introspection import SkillLibrary
+
+    data = {"skill_0": train_data["skill_0"][:3]}
+    first = SkillLibrary(model="hmm", detector="f2", model_params=hmm_params,
+                         cache_dir=tmp_path).fit(data)
+    assert len(list(tmp_path.glob("model-*.npz"))) == 1
+    assert len(list(tmp_path.glob("fold-*.npz"))) == 3
+    second = SkillLibrary(model="hmm", detector="f1", model_params=hmm_params,
+                          cache_dir=tmp_path).fit(data)
+    assert len(list(tmp_path.glob("*.npz"))) == 4  # nothing refitted for another detector
+    np.testing.assert_array_equal(first.models_["skill_0"].means_,
+                                  second.models_["skill_0"].means_)

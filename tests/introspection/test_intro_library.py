@@ -89,6 +89,7 @@ def test_debounce_needs_consecutive_crossings(library, generator):
 
 def test_unknown_skill_raises_unless_unmonitored(library, train_data, hmm_params):
     monitor = library.monitor()
+    assert "skill_0" in monitor and "revert:skill_0" not in monitor
     with pytest.raises(UnknownSkillError, match=r"'revert:skill_0' is not in the library.*skill_0"):
         monitor.start("revert:skill_0")
     with pytest.raises(ValidationError, match="call start"):

@@ -3,10 +3,12 @@
 1. Record `n_demos` demonstrations with the scripted expert (the paper's kinesthetic teaching).
 2. Learn each node's motion from them (`MotionLibrary`: DMPs or interpolation, per the task file).
 3. Record the nominal training executions of those learned skills with the executor: `n_demos`
-   undisturbed runs, plus `n_revert_runs` runs in which a `ScheduledFlagMonitor` raises one
-   scripted flag in every node (no physical disturbance): these give nominal executions of the
-   revert motions ("revert:<target>") and of nodes re-executed after a revert, which the paper
-   never modelled (it switched introspection off during reverts).
+   undisturbed runs; `n_revert_runs` runs in which a `ScheduledFlagMonitor` raises one scripted
+   flag in every node (no physical contact); and `n_revert_runs` runs with a real push in every
+   node and flags at the true onsets (`GroundTruthMonitor`), whose pushed segments are blanked.
+   These give nominal executions of the revert motions ("revert:<target>"), from undisturbed and
+   from pushed states, and of nodes re-executed after a revert, which the paper never modelled
+   (it switched introspection off during reverts).
 4. Train and calibrate (leave-one-out) one `SkillLibrary` per model on those executions.
 
 Everything is written under one directory (demos and training runs as `revertive.io.Dataset`s,
@@ -31,7 +33,20 @@ from revertive.skills.library import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
 
 #: Default model hyperparameters per model kind used by the campaigns (documented, not tuned per seed).
-DEFAULT_MODEL_PARAMS: dict[str, dict] = {"hmm": {}, "shdp": {}}
+#: Measured in docs/sim_introspection.md (benchmarks/sim_introspection.py). Diagonal covariances:
+#: the pose channels of a skill are nearly collinear and the quaternion has a constant component,
+#: so full covariances of 10 executions come out singular or over-confident. A covariance floor of
+#: 0.1 in standardised units (sHDP-HMM) or 0.01 in raw units (HMM, which does not standardise)
+#: stops held-out executions from exploding the L-curves; 5-6 states and 20 iterations fit a skill
+#: in about 0.2 s, which the leave-one-out refits multiply by the number of executions.
+DEFAULT_MODEL_PARAMS: dict[str, dict] = {
+    "hmm": {"n_states": 5, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-2},
+    "shdp": {"observation": "diagonal", "n_max_states": 6, "n_laps": 20, "min_covar": 0.1},
+}
+#: Default detector parameters per detector kind (see docs/sim_introspection.md).
+DEFAULT_DETECTOR_PARAMS: dict[str, dict] = {"f2": {}, "f1": {}, "gradient": {}, "envelope": {}}
+#: Default `SkillLibrary.monitor` options for the simulated campaigns.
+DEFAULT_MONITOR_PARAMS: dict = {}
 
 
 class ScheduledFlagMonitor:
@@ -119,34 +134,90 @@ def record_demonstrations(task: str, out: Path, n: int, seed: int) -> list[Recor
     return recs
 
 
+class GroundTruthMonitor:
+    """Flags at the onset of every physical disturbance, read from the simulator's ground truth.
+
+    Used only to record revert motions that start where real collisions leave the arm (the
+    situations the revert models will see at test time); never used to score anything.
+    """
+
+    def __init__(self, env) -> None:
+        self._env, self._seen, self._skill = env, 0, ""
+
+    def start(self, skill: str) -> None:
+        self._skill = skill
+
+    def update(self, obs: Observation | np.ndarray) -> Verdict:
+        n = len(self._env.disturbance_log())
+        fire, self._seen = n > self._seen, n
+        t = float(obs.t) if isinstance(obs, Observation) else float("nan")
+        return Verdict(t, self._skill, fire, float(fire), 0.5, 0.0, "threshold" if fire else "nominal")
+
+    def stop(self) -> None:
+        self._skill = ""
+
+
+def blank_disturbed_segments(rec: Recording, disturbances: list[dict], margin: float = 0.5) -> Recording:
+    """`rec` with the label of every skill segment that overlaps a disturbance cleared.
+
+    A segment is dropped whole (not cut) because detectors align executions from their start.
+    """
+    labels = rec.skill.copy()
+    windows = [(d["onset"], d["onset"] + d["duration"] + margin) for d in disturbances]
+    for _, a, b in rec.segments():
+        t0, t1 = rec.t[a], rec.t[b - 1]
+        if any(t0 <= w1 and w0 <= t1 for w0, w1 in windows):
+            labels[a:b] = ""
+    return Recording(rec.t, rec.X, labels, rec.events, {**rec.metadata, "blanked": len(windows)},
+                     rec.channels)
+
+
+#: Kinds of training run: (name, seed key, disturbed?)
+_RUN_KINDS = (("nominal", 1), ("revert", 2), ("disturbed", 3))
+
+
 def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int, n_revert: int,
                          seed: int) -> list[Recording]:
-    """Nominal executions of the learned skills (and of revert motions) for training introspection."""
+    """Executions of the learned skills and of revert motions, for training introspection.
+
+    "nominal": undisturbed runs; "revert": a scripted flag in every node (no physical contact);
+    "disturbed": a human push in every node with flags at the true onsets, the segments touched
+    by a push blanked. Runs whose task fails physically are left out (and so are redone, with the
+    same result, on a resumed preparation).
+    """
     from revertive.sim import make
+    from revertive.sim.disturbances import HumanCollision
 
     ds = _dataset(out, task)
     have = set(ds.names)
     durations = {node.name: node.duration for node in graph}
+    counts = {"nominal": n_nominal, "revert": n_revert, "disturbed": n_revert}
     recs = []
-    for kind, count in (("nominal", n_nominal), ("revert", n_revert)):
-        for i in range(count):
+    for kind, key0 in _RUN_KINDS:
+        for i in range(counts[kind]):
             name = f"{kind}_{i:03d}"
             if name in have:
                 recs.append(ds.load(name))
                 continue
-            key = (1 if kind == "nominal" else 2, i)
-            env = make(task, seed=_seed(seed, *key))
-            rng = np.random.default_rng(_seed(seed, *key, 1))
-            monitor = None if kind == "nominal" else ScheduledFlagMonitor(durations, rng)
-            episode = Executor(max_recoveries_per_node=2, max_recoveries=2 * len(durations)).run(
+            env = make(task, seed=_seed(seed, key0, i))
+            rng = np.random.default_rng(_seed(seed, key0, i, 1))
+            monitor = None
+            if kind == "revert":
+                monitor = ScheduledFlagMonitor(durations, rng)
+            elif kind == "disturbed":
+                env.set_disturbances([HumanCollision(node=n) for n in durations])
+                monitor = GroundTruthMonitor(env)
+            episode = Executor(max_recoveries_per_node=3, max_recoveries=3 * len(durations)).run(
                 graph, env, monitor, rng=rng)
             if not env.success():
-                continue  # an unsuccessful execution is not nominal: left out, and counted below
+                continue
             rec = episode.recording
+            if kind == "disturbed":
+                rec = blank_disturbed_segments(rec, env.disturbance_log())
             ds.add(rec, name=name)
             recs.append(rec)
     if len(recs) < 3:
-        raise RuntimeError(f"{task}: only {len(recs)} of {n_nominal + n_revert} training runs succeeded")
+        raise RuntimeError(f"{task}: only {len(recs)} of {sum(counts.values())} training runs succeeded")
     return recs
 
 
@@ -183,6 +254,7 @@ def prepare_task(
         if not (path / "library.json").is_file() and not (path / "manifest.json").is_file():
             lib = SkillLibrary(model=model, detector=detector, target_false_alarm=target_false_alarm,
                                random_state=seed, model_params=params.get(model) or None,
+                               detector_params=DEFAULT_DETECTOR_PARAMS.get(detector) or None,
                                n_jobs=n_jobs, cache_dir=root / "loo-cache")
             lib.fit(runs)
             lib.save(path)

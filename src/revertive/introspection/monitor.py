@@ -92,6 +92,10 @@ class OnlineMonitor:
         """End monitoring; `update` raises until the next `start`."""
         self.skill = None
 
+    def __contains__(self, skill: object) -> bool:
+        """Whether the library has a model (hence real monitoring) for `skill`."""
+        return skill in self.library
+
     @property
     def running(self) -> bool:
         return self.skill is not None

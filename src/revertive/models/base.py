@@ -25,6 +25,7 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from scipy import linalg
+from threadpoolctl import threadpool_limits
 
 from revertive._validation import check_is_fitted, check_sample, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
@@ -141,7 +142,11 @@ class BaseHMM:
         for name in self._fitted_attributes:
             if hasattr(self, name):
                 delattr(self, name)
-        self._fit(seqs)
+        # the fits do many small (D ~ 13) BLAS and OpenMP calls: with several threads on a shared
+        # machine each call waits for busy cores, ~10x slower than one thread (measured: hmmlearn
+        # EM 2.3 s -> 0.23 s CPU for 20 iterations, K=5, D=13, 2k samples, load 7 on 2 cores)
+        with threadpool_limits(limits=1):
+            self._fit(seqs)
         return self
 
     def _fit(self, seqs: list[np.ndarray]) -> None:  # pragma: no cover - abstract
@@ -354,6 +359,16 @@ class BaseHMM:
                 raise ValidationError(f"{name} has shape {value.shape}, expected {shape}")
             if not np.all(np.isfinite(value)):
                 raise ValidationError(f"{name} has non-finite values")
+        # the fitting scaler (models that standardise): informative only, but must be sane
+        for name in ("scaler_mean_", "scaler_scale_"):
+            value = getattr(self, name, None)
+            if value is None:
+                continue
+            if value.shape != (D,) or not np.all(np.isfinite(value)):
+                raise ValidationError(f"{name} must be {D} finite values, got shape {value.shape}")
+        scale = getattr(self, "scaler_scale_", None)
+        if scale is not None and np.any(scale <= 0):
+            raise ValidationError("scaler_scale_ must be positive")
         self._scoring_params()
 
     def save(self, path: str | os.PathLike) -> None:

@@ -168,7 +168,10 @@ class SimEnv:
         self.scene.build(spec)
         tool = spec.worldbody.add_body(name="tool", mocap=True, pos=dist.TOOL_PARKED)
         tool.add_geom(name="tool", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[dist.TOOL_RADIUS, 0, 0],
-                      rgba=[0.9, 0.8, 0.1, 1.0], contype=TOOL_BIT, conaffinity=0, mass=0.0)
+                      rgba=[0.9, 0.8, 0.1, 1.0], contype=TOOL_BIT, conaffinity=0, mass=0.0,
+                      # A soft (padded) tool head: a kinematic body cannot yield, so a stiff
+                      # contact crushes whatever the arm holds against it and the solver blows up.
+                      solref=[0.08, 1.0], solimp=[0.3, 0.9, 0.02, 0.5, 2.0])
         self.mjspec = spec
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)

@@ -3,7 +3,8 @@
 World frame = robot base frame: origin at the base of link0, z up, x towards the workspace; the
 table top is the plane z = 0. Randomised layouts (uniform, per reset):
 
-- pick-and-place: a cylinder (radius 2.5 cm, height 10 cm, 0.4 kg) stands upright at
+- pick-and-place: a cylinder (radius 3 cm, height 10 cm, 0.4 kg, 70 % of it in a weighted base so that
+  it slides rather than tips when a pushed arm drags it) stands upright at
   x in [0.45, 0.60] m, y in [-0.25, -0.10] m; the place zone (a 6 cm radius disc drawn on the table)
   is centred at x in [0.45, 0.60] m, y in [0.10, 0.25] m.
 - drawer: a cabinet (0.2 m high) whose front face is at x in [0.60, 0.66] m, y in [-0.10, 0.10] m;
@@ -56,9 +57,10 @@ class PickAndPlaceScene:
     #: Home tool-centre-point pose: 30 cm above the table, fingers pointing down (w x y z).
     home_pos = np.array([0.40, 0.0, 0.30])
     home_quat = np.array([0.0, 1.0, 0.0, 0.0])
-    object_radius = 0.025
+    object_radius = 0.03
     object_half_height = 0.05
     object_mass = 0.4
+    ballast_fraction = 0.7
     zone_radius = 0.06
     object_range = ((0.45, 0.60), (-0.25, -0.10))
     zone_range = ((0.45, 0.60), (0.10, 0.25))
@@ -71,9 +73,19 @@ class PickAndPlaceScene:
         body.add_freejoint(name="object_free")
         body.add_geom(
             name="object", type=GEOM.mjGEOM_CYLINDER,
-            size=[self.object_radius, self.object_half_height, 0.0], mass=self.object_mass,
+            size=[self.object_radius, self.object_half_height, 0.0],
+            mass=self.object_mass * (1.0 - self.ballast_fraction),
             rgba=[0.85, 0.2, 0.15, 1.0], contype=SCENE_BIT, conaffinity=SCENE_BIT | ROBOT_BIT,
             friction=[0.5, 0.005, 0.0001], condim=4,
+        )
+        # A weighted base (a non-colliding disc inside the bottom): the centre of mass sits low,
+        # as in a bottle with liquid, so an object dragged by a pushed arm slides or rocks rather
+        # than tipping over (a tipped cylinder cannot be re-grasped from above).
+        body.add_geom(
+            name="object_ballast", type=GEOM.mjGEOM_CYLINDER,
+            size=[0.9 * self.object_radius, 0.1 * self.object_half_height, 0.0],
+            pos=[0.0, 0.0, -0.85 * self.object_half_height],
+            mass=self.object_mass * self.ballast_fraction, contype=0, conaffinity=0, group=3,
         )
         zone = spec.worldbody.add_body(name="place_zone", pos=[0.5, 0.2, 0.0])
         zone.add_geom(
