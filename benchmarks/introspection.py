@@ -10,7 +10,7 @@ against the peak score inside each disturbance's window.
 
     python benchmarks/introspection.py            # >= 100 nominal + 100 disturbed test executions
     python benchmarks/introspection.py --quick    # a smaller, faster run
-    python benchmarks/introspection.py --analysis # also issue 8's sweeps and the figures in docs/
+    python benchmarks/introspection.py --models hmm --analysis  # issue 8's sweeps, docs/figures
 
 Timing rows: median over repeats of one `OnlineMonitor.update`, as a ratio to the bare model
 filter update measured in the same process.
@@ -92,20 +92,22 @@ def evaluate_library(lib: SkillLibrary, data: dict, tolerance: int = TOLERANCE) 
 
 
 def fit_libraries(data: dict, models: list[str], seed: int, jobs: int, cache: str | None,
-                  envelope_params: dict | None = None) -> dict[tuple[str, str], SkillLibrary]:
+                  envelope_params: dict | None = None, model_params: dict | None = None
+                  ) -> dict[tuple[str, str], SkillLibrary]:
+    params = MODEL_PARAMS if model_params is None else model_params
     libs = {}
     for model in models:
         for detector in DETECTORS:
             t0 = time.perf_counter()
             libs[(model, detector)] = SkillLibrary(
                 model=model, detector=detector, random_state=seed,
-                model_params=MODEL_PARAMS[model], n_jobs=jobs, cache_dir=cache,
+                model_params=params[model], n_jobs=jobs, cache_dir=cache,
             ).fit(data["train"])
             print(f"  fitted {model}/{detector} in {time.perf_counter() - t0:.1f} s",
                   file=sys.stderr, flush=True)
     # the envelope row is model-free (its model only serves identification)
     libs[("-", "envelope")] = SkillLibrary(
-        model="hmm", detector="envelope", random_state=seed, model_params=MODEL_PARAMS["hmm"],
+        model="hmm", detector="envelope", random_state=seed, model_params=params["hmm"],
         detector_params=envelope_params, cache_dir=cache,
     ).fit(data["train"])
     return libs
@@ -147,10 +149,15 @@ def timing(lib: SkillLibrary, X: np.ndarray, repeats: int = 5) -> tuple[float, f
     return mon, mon / base
 
 
+# the analysis figures in docs/ were produced with 50 EM iterations (cached fits reused)
+ANALYSIS_MODEL_PARAMS = {**MODEL_PARAMS, "hmm": {**MODEL_PARAMS["hmm"], "n_iter": 50}}
+
+
 def _condition(label: str, gen: SyntheticSkills, args, models: list[str], n_train: int,
                n_test: int, rng: np.random.Generator) -> dict:
     data = make_data(gen, n_train, n_test, rng)
-    libs = fit_libraries(data, models, args.seed, args.jobs, args.cache)
+    libs = fit_libraries(data, models, args.seed, args.jobs, args.cache,
+                         model_params=ANALYSIS_MODEL_PARAMS)
     rows = {key: evaluate_library(lib, data) for key, lib in libs.items()}
     print_table(rows, label)
     return {"data": data, "libs": libs, "rows": rows}
@@ -238,7 +245,8 @@ def run_analysis(args, models: list[str], figures: Path) -> None:
     plot_l_curves(curves, F1Threshold().fit(curves),
                   title=f"{models[-1]}: training L-curves of {skill} and F1 (k = 3)",
                   path=figures / "l_curves_f1.png")
-    Xd, dist = base["data"]["disturbed"][0][skill][0], base["data"]["disturbed"][1][skill][0]
+    disturbed_X, disturbances = base["data"]["disturbed"][skill]
+    Xd, dist = disturbed_X[0], disturbances[0]
     det = lib.detectors_[skill]
     plot_metric(det.score_curve(model.cumulative_log_likelihood(Xd)), det.threshold_,
                 onset=dist.onset, label="F2 = |d|L - F1|/dt|",
@@ -263,10 +271,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="processes for leave-one-out refits")
     ap.add_argument("--cache", default=None, help="directory caching leave-one-out folds")
     ap.add_argument("--analysis", action="store_true",
-                    help="issue 8: time warp, extra variation, strength sweep, figures")
+                    help="only issue 8's sweeps (time warp, variation, strength) and figures")
     ap.add_argument("--figures", default="docs/figures", help="where --analysis writes PNGs")
     args = ap.parse_args(argv)
     models = [m for m in args.models.split(",") if m]
+    if args.analysis:  # the sweeps only (they print their own tables)
+        run_analysis(args, models, Path(args.figures))
+        return 0
     n_train, n_test, n_samples = (6, 8, 80) if args.quick else (10, 34, 100)
     rng = np.random.default_rng(args.seed)
     gen = SyntheticSkills(n_skills=3 if not args.quick else 4, n_samples=n_samples,
@@ -295,8 +306,6 @@ def main(argv: list[str] | None = None) -> int:
         sec, ratio = timing(lib, X)
         print(f"  {key[0]:5} {key[1]:9} {1e6 * sec:8.1f} us  x{ratio:.2f}")
     print(f"\ntotal {time.perf_counter() - t0:.0f} s", file=sys.stderr)
-    if args.analysis:
-        run_analysis(args, models, Path(args.figures))
     return 0
 
 

@@ -70,6 +70,11 @@ def fit_table(repeats: int) -> None:
         t10, h10 = _median_time(lambda d=data: _hmmlearn_fit(10, d), repeats)
         rows.append(("hmmlearn GaussianHMM K=10", t10, 10, h10.score(Xte, lte) / n_te,
                      h10.predict(Xte, lte)))
+        # revertive's GaussianHMM with its defaults (standardised, floored, tol per sample)
+        tr, r5 = _median_time(lambda d=data: GaussianHMM(n_states=5, random_state=0).fit(d.train),
+                              repeats)
+        rows.append((f"GaussianHMM K=5 (it={r5.n_iter_})", tr, 5, r5.score(data.test) / n_te,
+                     r5.predict(data.test)))
         for obs in ("gaussian", "autoregressive"):
             def fit(d=data, o=obs):
                 return StickyHDPHMM(observation=o, n_max_states=20, random_state=0).fit(d.train)

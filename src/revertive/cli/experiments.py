@@ -34,7 +34,8 @@ def demo(
 
     t0 = time.perf_counter()
     summary = run_reproduction(out, demo_plan(seed), n_demos=n_demos, n_workers=workers or None,
-                               progress=not as_json, command="revertive demo")
+                               progress=not as_json, command="revertive demo",
+                               max_sequences_per_skill=8)
     summary["wall_s"] = time.perf_counter() - t0
     _print_summary(out, as_json, summary)
     if not as_json:

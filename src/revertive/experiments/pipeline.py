@@ -43,10 +43,14 @@ DEFAULT_MODEL_PARAMS: dict[str, dict] = {
     "hmm": {"n_states": 5, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-2},
     "shdp": {"observation": "diagonal", "n_max_states": 6, "n_laps": 20, "min_covar": 0.1},
 }
-#: Default detector parameters per detector kind (see docs/sim_introspection.md).
-DEFAULT_DETECTOR_PARAMS: dict[str, dict] = {"f2": {}, "f1": {}, "gradient": {}, "envelope": {}}
-#: Default `SkillLibrary.monitor` options for the simulated campaigns.
-DEFAULT_MONITOR_PARAMS: dict = {}
+#: Default detector parameters per detector kind (see docs/sim_introspection.md). A derivative
+#: over 5 samples (25 ms at 200 Hz) instead of 1 smooths the per-sample jitter of the L-curve.
+DEFAULT_DETECTOR_PARAMS: dict[str, dict] = {
+    "f2": {"window": 5}, "f1": {}, "gradient": {"window": 5}, "envelope": {},
+}
+#: Default `SkillLibrary.monitor` options for the simulated campaigns: 3 consecutive samples
+#: (15 ms at 200 Hz) over the threshold before a flag, so one stray sample does not revert.
+DEFAULT_MONITOR_PARAMS: dict = {"debounce": 3}
 
 
 class ScheduledFlagMonitor:
@@ -221,6 +225,28 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
     return recs
 
 
+def training_sequences(runs: list[Recording], max_per_skill: int | None) -> dict[str, list[np.ndarray]]:
+    """Each skill's executions across `runs`, at most `max_per_skill` of them.
+
+    Leave-one-out calibration refits a skill's model once per execution, so its cost grows with
+    the square of their number; beyond the cap, executions are taken at an even stride (a fixed,
+    seed-free choice that keeps every kind of training run represented).
+    """
+    groups: dict[str, list[np.ndarray]] = {}
+    for rec in runs:
+        for name, seqs in rec.by_skill().items():
+            groups.setdefault(name, []).extend(seqs)
+    if max_per_skill is None:
+        return groups
+    out = {}
+    for name, seqs in groups.items():
+        if len(seqs) > max_per_skill:
+            idx = np.linspace(0, len(seqs) - 1, max_per_skill).round().astype(int)
+            seqs = [seqs[i] for i in idx]
+        out[name] = seqs
+    return out
+
+
 def prepare_task(
     task: str,
     root: str | Path,
@@ -233,6 +259,7 @@ def prepare_task(
     target_false_alarm: float = 0.01,
     model_params: dict[str, dict] | None = None,
     n_jobs: int = 1,
+    max_sequences_per_skill: int | None = 12,
 ) -> PreparedTask:
     """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`."""
     root = Path(root) / task
@@ -256,7 +283,7 @@ def prepare_task(
                                random_state=seed, model_params=params.get(model) or None,
                                detector_params=DEFAULT_DETECTOR_PARAMS.get(detector) or None,
                                n_jobs=n_jobs, cache_dir=root / "loo-cache")
-            lib.fit(runs)
+            lib.fit(training_sequences(runs, max_sequences_per_skill))
             lib.save(path)
         libraries[model] = path
     prepared = PreparedTask(task, root, motions_path, libraries)

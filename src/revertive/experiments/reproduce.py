@@ -46,6 +46,7 @@ def run_reproduction(
     address: str | None = None,
     progress: bool = True,
     command: str = "revertive reproduce",
+    max_sequences_per_skill: int | None = 12,
 ) -> dict:
     """Prepare every task of `plan` (cached under `out_dir/artefacts`), run its trials, report.
 
@@ -54,11 +55,13 @@ def run_reproduction(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     prov = provenance(command, plan, n_demos)
+    prov["max_sequences_per_skill"] = max_sequences_per_skill
     write_json_atomic(out / "campaign.json", prov)
     prepared = {}
     for task in plan.tasks:
         p = prepare_task(task, out / "artefacts", models=plan.models, n_demos=n_demos,
-                         seed=plan.seed, n_jobs=n_workers or -1)
+                         seed=plan.seed, n_jobs=n_workers or -1,
+                         max_sequences_per_skill=max_sequences_per_skill)
         prepared[task] = p.to_dict()
     specs = [s for s in plan.specs() if s.task in prepared]
     prog = run_campaign(specs, simulated_trial, out, context={"prepared": prepared},

@@ -31,6 +31,9 @@ _COVARIANCE_TYPES = ("full", "diag", "spherical", "tied")
 #: (hmmlearn would divide ~0 by ~0)
 _EMPTY_STATE_WEIGHT = 1e-3
 
+#: initial self-transition weight (plus its share of the uniform rest): states last ~10 samples
+_INIT_SELF_TRANSITION = 0.9
+
 
 @functools.cache
 def _floored_hmmlearn_class():
@@ -86,7 +89,9 @@ class GaussianHMM(BaseHMM):
         Maximum EM iterations.
     tol : float
         Convergence threshold on the gain of the training log-likelihood per sample, in nats
-        (hmmlearn's threshold on the total is `tol` times the number of samples).
+        (hmmlearn's threshold on the total is `tol` times the number of samples). 1e-4 stops
+        after 10-50 iterations on robot skills and the issue-2 sets; 1e-3 stopped too early on the
+        VAR set (held-out -12.39 vs -12.31 nats/sample, 4 seeds).
     min_covar : float
         Floor added to the covariance diagonals after every M-step, in standardised units (a
         fraction of each channel's variance over all training data).
@@ -117,8 +122,8 @@ class GaussianHMM(BaseHMM):
         self,
         n_states: int = 5,
         covariance_type: str = "full",
-        n_iter: int = 50,
-        tol: float = 1e-3,
+        n_iter: int = 100,
+        tol: float = 1e-4,
         min_covar: float = 1e-3,
         max_attempts: int = 3,
         random_state: None | int | np.random.Generator = None,
@@ -191,7 +196,14 @@ class GaussianHMM(BaseHMM):
             tol=self.tol * Z.shape[0],
             min_covar=self.min_covar,
             random_state=seed,
+            init_params="mc",
         )
+        # hmmlearn 0.3 draws the initial start and transition rows from Dirichlet(1/K): rows
+        # near one-hot, e.g. a transmat that alternates two states, which EM cannot leave (zero
+        # entries stay zero). Start instead from uniform start weights and sticky transitions.
+        K = self.n_states
+        est.startprob_ = np.full(K, 1.0 / K)
+        est.transmat_ = _INIT_SELF_TRANSITION * np.eye(K) + (1.0 - _INIT_SELF_TRANSITION) / K
         hmm_logger = logging.getLogger("hmmlearn.base")
         level = hmm_logger.level
         hmm_logger.setLevel(logging.ERROR)  # its "not converging" chatter; we keep monitor_ state
