@@ -101,13 +101,17 @@ def evaluate(lib: SkillLibrary, nominal: list[Recording],
     """Scores of one fitted library on the test recordings (see the module docstring)."""
     monitor = lib.monitor(**monitor_params)
     n_clean, n_seg, n_seg_alarm = 0, 0, 0
+    alarms_by_skill: dict[str, int] = {}
     for rec in nominal:
         flags = first_flags(monitor, rec)
         n_seg += len(flags)
         n_seg_alarm += sum(f is not None for *_, f in flags)
         n_clean += all(f is None for *_, f in flags)
+        for name, *_, f in flags:
+            alarms_by_skill[name] = alarms_by_skill.get(name, 0) + (f is not None)
     out: dict = {"nominal_trials": len(nominal), "nominal_clean": n_clean,
-                 "nominal_segments": n_seg, "nominal_segment_alarms": n_seg_alarm}
+                 "nominal_segments": n_seg, "nominal_segment_alarms": n_seg_alarm,
+                 "nominal_alarms_by_skill": alarms_by_skill}
     total = np.zeros(3, dtype=int)
     all_delays: list[float] = []
     for kind, trials in disturbed.items():
@@ -187,6 +191,9 @@ def _print_row(row: dict) -> None:
           f"(misses {tl['tool_misses']}) | micro P {mi['precision']:.3f} R {mi['recall']:.3f} "
           f"F {mi['f']:.3f} | delay {mi['median_delay_s']:.3f} s", flush=True)
     print(f"{'':14}max LOO false-alarm rate {loo:.2f}; thresholds: {th}", flush=True)
+    by_skill = {k: v for k, v in row["nominal_alarms_by_skill"].items() if v}
+    if by_skill:
+        print(f"{'':14}nominal alarms by skill: {by_skill}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from revertive.experiments.campaign import TrialSpec, write_json_atomic, record_path
+from revertive.experiments.campaign import TrialSpec, record_path, write_json_atomic
 from revertive.experiments.report import write_report
 from revertive.experiments.scoring import score_campaign
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -23,19 +24,31 @@ def _print_summary(results: Path, as_json: bool, summary: dict) -> None:
 
 @app.command()
 def demo(
-    out: Path = typer.Option(Path("results/demo"), help="Results directory (reused: resumable)."),
-    seed: int = typer.Option(0, help="Campaign seed."),
-    n_demos: int = typer.Option(6, help="Demonstrations (and nominal training runs) per task."),
-    workers: int = typer.Option(0, help="Worker processes (0: all cores)."),
-    as_json: bool = typer.Option(False, "--json", help="Print machine-readable results."),
+    out: Annotated[Path, typer.Option(help="Results directory (reused: resumable).")] = Path(
+        "results/demo"
+    ),
+    seed: Annotated[int, typer.Option(help="Campaign seed.")] = 0,
+    n_demos: Annotated[
+        int, typer.Option(help="Demonstrations (and nominal training runs) per task.")
+    ] = 6,
+    workers: Annotated[int, typer.Option(help="Worker processes (0: all cores).")] = 0,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print machine-readable results.")
+    ] = False,
 ) -> None:
     """A small end-to-end run on the simulator: train, disturb, recover, report."""
     from revertive.experiments.reproduce import demo_plan, run_reproduction
 
     t0 = time.perf_counter()
-    summary = run_reproduction(out, demo_plan(seed), n_demos=n_demos, n_workers=workers or None,
-                               progress=not as_json, command="revertive demo",
-                               max_sequences_per_skill=8)
+    summary = run_reproduction(
+        out,
+        demo_plan(seed),
+        n_demos=n_demos,
+        n_workers=workers or None,
+        progress=not as_json,
+        command="revertive demo",
+        max_sequences_per_skill=8,
+    )
     summary["wall_s"] = time.perf_counter() - t0
     _print_summary(out, as_json, summary)
     if not as_json:
@@ -44,15 +57,25 @@ def demo(
 
 @app.command()
 def reproduce(
-    out: Path = typer.Option(Path("results/reproduce"), help="Results directory (resumable)."),
-    task: list[str] = typer.Option(None, "--task", help="Restrict to these tasks (repeatable)."),
-    quick: bool = typer.Option(False, help="About a fifth of the paper's trial counts."),
-    seed: int = typer.Option(0, help="Campaign seed."),
-    n_demos: int = typer.Option(10, help="Demonstrations per task (the paper's 10-trial batches)."),
-    executor: str = typer.Option("local", help="local (process pool) or ray."),
-    address: str = typer.Option(None, help="Ray cluster address (with --executor ray)."),
-    workers: int = typer.Option(0, help="Local worker processes (0: all cores)."),
-    as_json: bool = typer.Option(False, "--json", help="Print machine-readable results."),
+    out: Annotated[Path, typer.Option(help="Results directory (resumable).")] = Path(
+        "results/reproduce"
+    ),
+    task: Annotated[
+        list[str] | None, typer.Option("--task", help="Restrict to these tasks (repeatable).")
+    ] = None,
+    quick: Annotated[bool, typer.Option(help="About a fifth of the paper's trial counts.")] = False,
+    seed: Annotated[int, typer.Option(help="Campaign seed.")] = 0,
+    n_demos: Annotated[
+        int, typer.Option(help="Demonstrations per task (the paper's 10-trial batches).")
+    ] = 10,
+    executor: Annotated[str, typer.Option(help="local (process pool) or ray.")] = "local",
+    address: Annotated[
+        str | None, typer.Option(help="Ray cluster address (with --executor ray).")
+    ] = None,
+    workers: Annotated[int, typer.Option(help="Local worker processes (0: all cores).")] = 0,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print machine-readable results.")
+    ] = False,
 ) -> None:
     """The paper's full campaign (Table I): both tasks, all conditions, HMM and sHDP-HMM."""
     from revertive.experiments.conditions import CampaignPlan
@@ -61,16 +84,25 @@ def reproduce(
     plan = quick_plan(seed, tuple(task) if task else None) if quick else CampaignPlan(seed=seed)
     if task and not quick:
         plan = CampaignPlan(tuple(task), plan.models, plan.trials, plan.anomalies_per_node, seed)
-    summary = run_reproduction(out, plan, n_demos=n_demos, executor=executor,
-                               n_workers=workers or None, address=address, progress=not as_json,
-                               command="revertive reproduce" + (" --quick" if quick else ""))
+    summary = run_reproduction(
+        out,
+        plan,
+        n_demos=n_demos,
+        executor=executor,
+        n_workers=workers or None,
+        address=address,
+        progress=not as_json,
+        command="revertive reproduce" + (" --quick" if quick else ""),
+    )
     _print_summary(out, as_json, summary)
 
 
 @app.command()
 def report(
-    results: Path = typer.Argument(..., help="A results directory written by demo/reproduce."),
-    as_json: bool = typer.Option(False, "--json", help="Print machine-readable results."),
+    results: Annotated[Path, typer.Argument(help="A results directory written by demo/reproduce.")],
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print machine-readable results.")
+    ] = False,
 ) -> None:
     """Re-score a results directory and rewrite its report."""
     from revertive.experiments.report import write_report

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from revertive.experiments.campaign import TrialSpec
+from revertive.experiments.pipeline import DEFAULT_MONITOR_PARAMS
 from revertive.experiments.scoring import DEFAULT_TOLERANCE_S
 from revertive.introspection import SkillLibrary
 from revertive.introspection.metrics import match_trial
@@ -81,7 +82,7 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     nodes = [n.name for n in graph]
     env.set_disturbances(disturbance_schedule(spec, nodes, rng))
     library = _library(str(prepared["libraries"][spec.model]))
-    monitor = library.monitor(**context.get("monitor_params", {}))
+    monitor = library.monitor(**context.get("monitor_params", DEFAULT_MONITOR_PARAMS))
     n_per_node = int(spec.params.get("anomalies_per_node", 5))
     executor = Executor(
         max_recoveries_per_node=max(5, 2 * n_per_node),
