@@ -36,9 +36,9 @@ from revertive.task import Executor, TaskGraph, load_task
 #: Measured in docs/sim_introspection.md (benchmarks/sim_introspection.py). Diagonal covariances:
 #: the pose channels of a skill are nearly collinear and the quaternion has a constant component,
 #: so full covariances of 10 executions come out singular or over-confident. A covariance floor of
-#: 0.1 in standardised units (sHDP-HMM) or 0.01 in raw units (HMM, which does not standardise)
-#: stops held-out executions from exploding the L-curves; 5-6 states and 20 iterations fit a skill
-#: in about 0.2 s, which the leave-one-out refits multiply by the number of executions.
+#: 0.1 (sHDP-HMM) or 0.01 (HMM), in standardised units, stops held-out executions from exploding
+#: the L-curves; 5-6 states and 20 iterations fit a skill in about 0.2 s, which the leave-one-out
+#: refits multiply by the number of executions.
 DEFAULT_MODEL_PARAMS: dict[str, dict] = {
     "hmm": {"n_states": 5, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-2},
     "shdp": {"observation": "diagonal", "n_max_states": 6, "n_laps": 20, "min_covar": 0.1},
@@ -49,8 +49,10 @@ DEFAULT_DETECTOR_PARAMS: dict[str, dict] = {
     "f2": {"window": 5}, "f1": {}, "gradient": {"window": 5}, "envelope": {},
 }
 #: Default `SkillLibrary.monitor` options for the simulated campaigns: 3 consecutive samples
-#: (15 ms at 200 Hz) over the threshold before a flag, so one stray sample does not revert.
-DEFAULT_MONITOR_PARAMS: dict = {"debounce": 3}
+#: (15 ms at 200 Hz) over the threshold before a flag, so one stray sample does not revert; no
+#: flag in the first 5 samples, where F2's derivative window is still filling (its first score is
+#: the gap |L_0 - F1_0| itself, not a slope).
+DEFAULT_MONITOR_PARAMS: dict = {"debounce": 3, "warmup": 5}
 
 
 class ScheduledFlagMonitor:
