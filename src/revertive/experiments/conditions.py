@@ -16,7 +16,10 @@ CONDITIONS: dict[str, str] = {
 }
 TASKS = ("pick_and_place", "drawer")
 DISTURBANCES = ("human", "tool")
-MODELS = ("hmm", "shdp")
+#: Introspection variants a campaign can compare: the paper's two models (with the F2 detector),
+#: and the model-free envelope yardstick (issue 8).
+INTROSPECTION = ("hmm", "shdp", "envelope")
+MODELS = ("hmm", "shdp", "envelope")
 
 #: Trial counts of the paper (section VII). Conditions (i) and (ii) are the paper's baselines; it
 #: gives no counts for them, so we use its 10-trial batches.
@@ -49,6 +52,9 @@ class CampaignPlan:
         for task in self.tasks:
             if task not in TASKS:
                 raise ValidationError(f"unknown task {task!r}; known: {list(TASKS)}")
+        for model in self.models:
+            if model not in INTROSPECTION:
+                raise ValidationError(f"unknown introspection {model!r}; known: {list(INTROSPECTION)}")
         for (task, dist, cond), n in self.trials.items():
             if task not in TASKS or dist not in DISTURBANCES or cond not in CONDITIONS:
                 raise ValidationError(

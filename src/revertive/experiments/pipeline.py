@@ -227,17 +227,28 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
     return recs
 
 
-def training_sequences(runs: list[Recording], max_per_skill: int | None) -> dict[str, list[np.ndarray]]:
+#: A revert motion gets its own model only with at least this many training executions: with
+#: fewer, leave-one-out thresholds are unreliable (in a quick campaign, 74 of 96 false alarms came
+#: from revert models fitted on 2-4 executions) and the revert runs unmonitored (the executor logs
+#: "introspection_unavailable").
+MIN_REVERT_EXECUTIONS = 6
+
+
+def training_sequences(runs: list[Recording], max_per_skill: int | None,
+                       min_revert: int = MIN_REVERT_EXECUTIONS) -> dict[str, list[np.ndarray]]:
     """Each skill's executions across `runs`, at most `max_per_skill` of them.
 
     Leave-one-out calibration refits a skill's model once per execution, so its cost grows with
     the square of their number; beyond the cap, executions are taken at an even stride (a fixed,
-    seed-free choice that keeps every kind of training run represented).
+    seed-free choice that keeps every kind of training run represented). Revert motions with
+    fewer than `min_revert` executions are left out (see `MIN_REVERT_EXECUTIONS`).
     """
     groups: dict[str, list[np.ndarray]] = {}
     for rec in runs:
         for name, seqs in rec.by_skill().items():
             groups.setdefault(name, []).extend(seqs)
+    groups = {n: s for n, s in groups.items()
+              if not n.startswith("revert:") or len(s) >= min_revert}
     if max_per_skill is None:
         return groups
     out = {}
@@ -279,11 +290,13 @@ def prepare_task(
     libraries = {}
     params = {**DEFAULT_MODEL_PARAMS, **(model_params or {})}
     for model in models:
-        path = root / "libraries" / f"{model}-{detector}"
+        # "envelope": the model-free yardstick; its library keeps an HMM only for identification
+        kind, det = ("hmm", "envelope") if model == "envelope" else (model, detector)
+        path = root / "libraries" / f"{kind}-{det}"
         if not (path / "library.json").is_file() and not (path / "manifest.json").is_file():
-            lib = SkillLibrary(model=model, detector=detector, target_false_alarm=target_false_alarm,
-                               random_state=seed, model_params=params.get(model) or None,
-                               detector_params=DEFAULT_DETECTOR_PARAMS.get(detector) or None,
+            lib = SkillLibrary(model=kind, detector=det, target_false_alarm=target_false_alarm,
+                               random_state=seed, model_params=params.get(kind) or None,
+                               detector_params=DEFAULT_DETECTOR_PARAMS.get(det) or None,
                                n_jobs=n_jobs, cache_dir=root / "loo-cache")
             lib.fit(training_sequences(runs, max_sequences_per_skill))
             lib.save(path)

@@ -97,9 +97,12 @@ def write_trial_table(records: Sequence[dict], path: Path) -> None:
 
 
 def table_one_markdown(cells: Sequence[CellScores]) -> str:
-    """Table I in the paper's layout: ours, with the paper's value in parentheses."""
+    """Table I in the paper's layout: ours, with the paper's value in parentheses.
+
+    The envelope yardstick (not in the paper) gets its own columns, without paper values.
+    """
     by_key = {(c.disturbance, c.task, c.condition, c.model): c for c in cells}
-    models = [m for m in ("hmm", "shdp") if any(c.model == m for c in cells)]
+    models = [m for m in ("hmm", "shdp", "envelope") if any(c.model == m for c in cells)]
     head = (
         "| | "
         + " | ".join(
@@ -117,7 +120,7 @@ def table_one_markdown(cells: Sequence[CellScores]) -> str:
         vals = []
         for m in models:
             c = by_key.get((dist, task, cond, m))
-            paper = PAPER_TABLE[(dist, task, cond)][m]
+            paper = PAPER_TABLE[(dist, task, cond)].get(m, (None,) * 5)
             ours = (
                 (None,) * 5
                 if c is None
@@ -130,7 +133,7 @@ def table_one_markdown(cells: Sequence[CellScores]) -> str:
                 )
             )
             vals += [
-                f"{_pct(o) if o is not None else '-'} ({p:.1f}%)"
+                (_pct(o) if o is not None else "-") + ("" if p is None else f" ({p:.1f}%)")
                 for o, p in zip(ours, paper, strict=True)
             ]
         lines.append(f"| {label} | " + " | ".join(vals) + " |")

@@ -127,9 +127,14 @@ def _extend_curve(curve: np.ndarray, n: int, tail: int) -> np.ndarray:
     return np.concatenate([curve, curve[-1] + slope * np.arange(1, n - m + 1)])
 
 
-def _derivative(y: np.ndarray, window: int) -> np.ndarray:
-    """(y_t - y_{t-w}) / w with y_{-1} = 0 and shorter windows at the start."""
-    padded = np.concatenate([[0.0], y])  # padded[j] = y_{j-1}
+def _derivative(y: np.ndarray, window: int, from_first: bool = False) -> np.ndarray:
+    """(y_t - y_{t-w}) / w with shorter windows at the start.
+
+    y_{-1} = 0 (the cumulative log-likelihood before any sample), or y_{-1} = y_0 when
+    `from_first` (a quantity such as |L - F1| that has no meaningful value before the skill
+    starts: its first derivative is then 0 rather than the gap itself).
+    """
+    padded = np.concatenate([[y[0] if from_first and y.size else 0.0], y])  # padded[j] = y_{j-1}
     t = np.arange(y.shape[0])
     lag_index = np.maximum(t - window, -1)
     return (y - padded[lag_index + 1]) / (t - lag_index)
@@ -138,8 +143,9 @@ def _derivative(y: np.ndarray, window: int) -> np.ndarray:
 class _RingDerivative:
     """Online twin of `_derivative`: constant time per sample."""
 
-    def __init__(self, window: int) -> None:
+    def __init__(self, window: int, from_first: bool = False) -> None:
         self.window = window
+        self.from_first = from_first
         self.reset()
 
     def reset(self) -> None:
@@ -148,6 +154,8 @@ class _RingDerivative:
 
     def update(self, y: float) -> float:
         t = self._n
+        if t == 0 and self.from_first:
+            self._buffer[0] = y
         lag = max(t - self.window, -1)
         y_lag = self._buffer[(lag + 1) % (self.window + 1)]
         self._buffer[(t + 1) % (self.window + 1)] = y
@@ -300,7 +308,8 @@ class _CurveStream:
 
     def __init__(self, detector: _CurveDetector) -> None:
         self.detector = detector
-        self._deriv = _RingDerivative(getattr(detector, "window", 1))
+        self._deriv = _RingDerivative(getattr(detector, "window", 1),
+                                      from_first=isinstance(detector, F2Threshold))
         self.reset()
 
     def reset(self) -> None:
@@ -418,7 +427,7 @@ class F2Threshold(_CurveDetector):
         L = _check_curves([curve], "curve")[0]
         mean, std = self.band(L.shape[0])
         gap = np.abs(L - (mean - self.k * std))
-        return np.abs(_derivative(gap, self.window))
+        return np.abs(_derivative(gap, self.window, from_first=True))
 
     def _score_online(self, stream: _CurveStream, t: int, L: float) -> float:
         mean, std = self._band_at(t)
