@@ -58,3 +58,39 @@ def test_without_gl_the_error_says_what_to_do():
     if proc.stdout.startswith("OK"):
         pytest.skip("a display is available here")
     assert "UNAVAILABLE" in proc.stdout and "MUJOCO_GL=egl" in proc.stdout
+
+
+VIDEO_SCRIPT = r"""
+import sys
+from revertive.sim import make
+from revertive.sim.render import RenderingUnavailable, record_frames, write_mp4
+try:
+    env = make("pick_and_place", seed=1)
+    frames = record_frames(env, lambda: env.demonstrate(until="pre_pick"), sys.argv[1], fps=10,
+                           width=160, height=120)
+except RenderingUnavailable as exc:
+    print("UNAVAILABLE", exc)
+    sys.exit(0)
+path = write_mp4(frames, sys.argv[2], fps=10)
+print("OK", len(frames))
+"""
+
+
+def test_a_trial_renders_to_png_frames_and_mp4(tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    mp4 = tmp_path / "trial.mp4"
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    proc = subprocess.run([sys.executable, "-c", VIDEO_SCRIPT, str(tmp_path / "frames"), str(mp4)],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    if proc.stdout.startswith("UNAVAILABLE"):
+        pytest.skip(proc.stdout.strip())
+    n_frames = int(proc.stdout.split()[1])
+    assert n_frames >= 10
+    import imageio.v2 as imageio
+
+    reader = imageio.get_reader(mp4)
+    decoded = [f for f in reader]
+    reader.close()
+    assert len(decoded) == n_frames and decoded[0].shape[:2] == (120, 160)
+    assert np.std(decoded[-1]) > 5  # a picture, not a blank frame

@@ -93,6 +93,29 @@ def record_frames(env, run: Callable[[], object], out_dir: str | Path, fps: floa
     return paths
 
 
+def write_mp4(frames: list[Path] | list[np.ndarray], path: str | Path, fps: float = 10.0) -> Path:
+    """Encode PNG frames (paths) or (H, W, 3) uint8 images into an H.264 MP4 at `fps`.
+
+    Needs the `imageio-ffmpeg` package (in the `video` and `dev` extras), which ships ffmpeg.
+    """
+    try:
+        import imageio.v2 as imageio
+        import imageio_ffmpeg  # noqa: F401  (the ffmpeg binary imageio's writer uses)
+    except ImportError:
+        raise RenderingUnavailable(
+            "writing MP4 needs imageio-ffmpeg: pip install 'revertive[video]' (PNG frames need nothing)"
+        ) from None
+    if len(frames) == 0:
+        raise ValueError("no frames to encode")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=8) as writer:
+        for f in frames:
+            rgb = imageio.imread(f)[..., :3] if isinstance(f, (str, Path)) else np.asarray(f)
+            writer.append_data(np.ascontiguousarray(rgb, dtype=np.uint8))
+    return path
+
+
 def render_previews(out_dir: str | Path, seed: int = 0, width: int = 640,
                     height: int = 480) -> list[Path]:
     """One PNG per task, mid-task (object lifted / drawer pulled open), for the README."""
