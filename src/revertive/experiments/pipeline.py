@@ -48,11 +48,15 @@ DEFAULT_MODEL_PARAMS: dict[str, dict] = {
 DEFAULT_DETECTOR_PARAMS: dict[str, dict] = {
     "f2": {"window": 5}, "f1": {}, "gradient": {"window": 5}, "envelope": {},
 }
-#: Default `SkillLibrary.monitor` options for the simulated campaigns: 3 consecutive samples
-#: (15 ms at 200 Hz) over the threshold before a flag, so one stray sample does not revert; no
-#: flag in the first 5 samples, where F2's derivative window is still filling (its first score is
-#: the gap |L_0 - F1_0| itself, not a slope).
-DEFAULT_MONITOR_PARAMS: dict = {"debounce": 3, "warmup": 5}
+#: Default `SkillLibrary.monitor` options for the simulated campaigns: 10 consecutive samples
+#: (50 ms at 200 Hz, a fraction of the 100-500 ms a push lasts) over the threshold before a flag,
+#: so a short stray excursion does not trigger a revert; no flag in the first 5 samples, where
+#: F2's derivative window is still filling. 3 samples (15 ms) was chosen first, on single-
+#: disturbance expert trials (docs/sim_introspection.md); in the quick campaign (seed 0) most false
+#: alarms after a recovery were short excursions, and 10 raised recovery there (HMM 83 -> 100 % in
+#: drawer many-per-node, sHDP 60 -> 100 % in pick-and-place one-per-node); a campaign on seed 1,
+#: not used for the choice, checks it (docs/results/README.md).
+DEFAULT_MONITOR_PARAMS: dict = {"debounce": 10, "warmup": 5}
 
 
 class ScheduledFlagMonitor:
