@@ -21,7 +21,11 @@ import numpy as np
 
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError
-from revertive.introspection.thresholds import aligned_stats
+from revertive.introspection.thresholds import (
+    aligned_stats,
+    calibration_record,
+    restore_calibration,
+)
 
 __all__ = ["EnvelopeDetector"]
 
@@ -128,20 +132,9 @@ class EnvelopeDetector:
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         check_is_fitted(self, "mean_")
-        meta = {
-            "kind": self._kind,
-            "params": self.get_params(),
-            "threshold_": self.threshold_,
-            "n_support_": self.n_support_,
-            "n_sequences_": self.n_sequences_,
-            "calibrated_": self.calibrated_,
-        }
-        for name in ("loo_false_alarm_rate_", "margin_"):
-            if hasattr(self, name):
-                meta[name] = getattr(self, name)
-        arrays = {"mean_": self.mean_, "spread_": self.spread_}
-        if hasattr(self, "loo_peaks_"):
-            arrays["loo_peaks_"] = self.loo_peaks_
+        meta, arrays = calibration_record(self)
+        meta.update(kind=self._kind, params=self.get_params(), n_sequences_=self.n_sequences_)
+        arrays.update(mean_=self.mean_, spread_=self.spread_)
         return meta, arrays
 
     @classmethod
@@ -164,11 +157,7 @@ class EnvelopeDetector:
                 f"expected ({det.n_support_}, n_channels) each"
             )
         det.n_features_in_ = det.mean_.shape[1]
-        for name in ("loo_false_alarm_rate_", "margin_"):
-            if name in meta:
-                setattr(det, name, float(meta[name]))
-        if "loo_peaks_" in arrays:
-            det.loo_peaks_ = np.asarray(arrays["loo_peaks_"], dtype=float)
+        restore_calibration(det, meta, arrays)
         return det
 
     # calibration hook shared with the curve detectors

@@ -163,6 +163,27 @@ class _RingDerivative:
         return (y - y_lag) / (t - lag)
 
 
+_LOO_FIELDS = ("loo_false_alarm_rate_", "margin_")
+
+
+def calibration_record(det: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The fitted threshold and leave-one-out results every detector stores: (meta, arrays)."""
+    meta = {"threshold_": det.threshold_, "n_support_": det.n_support_,
+            "calibrated_": det.calibrated_}
+    meta.update({name: getattr(det, name) for name in _LOO_FIELDS if hasattr(det, name)})
+    arrays = {"loo_peaks_": det.loo_peaks_} if hasattr(det, "loo_peaks_") else {}
+    return meta, arrays
+
+
+def restore_calibration(det: Any, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+    """Set the optional leave-one-out results written by `calibration_record`."""
+    for name in _LOO_FIELDS:
+        if name in meta:
+            setattr(det, name, float(meta[name]))
+    if "loo_peaks_" in arrays:
+        det.loo_peaks_ = np.asarray(arrays["loo_peaks_"], dtype=float)
+
+
 class _CurveDetector:
     """Shared machinery: band statistics, extrapolation, streaming and storage."""
 
@@ -258,21 +279,10 @@ class _CurveDetector:
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         """(JSON-able description, arrays) for pickle-free storage."""
         check_is_fitted(self, "mean_")
-        meta = {
-            "kind": self._kind,
-            "params": self.get_params(),
-            "threshold_": self.threshold_,
-            "tail_slope_": self.tail_slope_,
-            "n_support_": self.n_support_,
-            "n_curves_": self.n_curves_,
-            "calibrated_": self.calibrated_,
-        }
-        for name in ("loo_false_alarm_rate_", "margin_"):
-            if hasattr(self, name):
-                meta[name] = getattr(self, name)
-        arrays = {"mean_": self.mean_, "std_": self.std_}
-        if hasattr(self, "loo_peaks_"):
-            arrays["loo_peaks_"] = self.loo_peaks_
+        meta, arrays = calibration_record(self)
+        meta.update(kind=self._kind, params=self.get_params(), tail_slope_=self.tail_slope_,
+                    n_curves_=self.n_curves_)
+        arrays.update(mean_=self.mean_, std_=self.std_)
         return meta, arrays
 
     @classmethod
@@ -295,11 +305,7 @@ class _CurveDetector:
                 f"{cls.__name__} arrays have shapes {det.mean_.shape}, {det.std_.shape}, "
                 f"expected ({det.n_support_},)"
             )
-        for name in ("loo_false_alarm_rate_", "margin_"):
-            if name in meta:
-                setattr(det, name, float(meta[name]))
-        if "loo_peaks_" in arrays:
-            det.loo_peaks_ = np.asarray(arrays["loo_peaks_"], dtype=float)
+        restore_calibration(det, meta, arrays)
         return det
 
 
