@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from revertive._validation import read_versioned_json
 from revertive.exceptions import FileFormatError
 from revertive.recording import Recording
 from revertive.robot import CHANNELS, Observation
@@ -149,14 +150,7 @@ class Episode:
 
     @classmethod
     def from_json(cls, text: str, source: str = "<string>") -> Episode:
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise FileFormatError(f"{source}: not valid JSON ({exc})") from None
-        if not isinstance(d, dict) or d.get("format") != _FORMAT:
-            raise FileFormatError(f"{source}: not a revertive episode (no format {_FORMAT!r})")
-        if d.get("version") != _VERSION:
-            raise FileFormatError(f"{source}: episode version {d.get('version')!r}, expected {_VERSION}")
+        d = read_versioned_json(text, source, _FORMAT, _VERSION, "a revertive episode")
         try:
             ep = cls(task=d["task"], policy=d["policy"], recovery_enabled=d["recovery_enabled"],
                      metadata=d["metadata"], outcome=d["outcome"], reason=d["reason"],

@@ -13,8 +13,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from revertive._validation import check_scalar
-from revertive.exceptions import FileFormatError, ValidationError
+from revertive._validation import check_scalar, read_versioned_json
 from revertive.task.episode import Episode
 from revertive.task.graph import TaskGraph
 
@@ -154,16 +153,10 @@ class LearnedRevertPolicy:
     @classmethod
     def load(cls, path: str | Path) -> LearnedRevertPolicy:
         path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise FileFormatError(f"policy file {path} does not exist") from None
-        except json.JSONDecodeError as exc:
-            raise FileFormatError(f"{path}: not valid JSON ({exc})") from None
-        if not isinstance(d, dict) or d.get("format") != _FORMAT:
-            raise FileFormatError(f"{path}: not a LearnedRevertPolicy file")
-        if d.get("version") != _VERSION:
-            raise FileFormatError(f"{path}: policy version {d.get('version')!r}, expected {_VERSION}")
+        if not path.is_file():
+            raise FileFormatError(f"policy file {path} does not exist")
+        d = read_versioned_json(path.read_text(), str(path), _FORMAT, _VERSION,
+                                "a LearnedRevertPolicy file")
         try:
             pol = cls(**d["params"])
             for node, beliefs in d["counts"].items():
