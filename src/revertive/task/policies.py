@@ -14,6 +14,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from revertive._validation import check_scalar, read_versioned_json
+from revertive.exceptions import FileFormatError, ValidationError
 from revertive.task.episode import Episode
 from revertive.task.graph import TaskGraph
 
