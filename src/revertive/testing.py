@@ -165,7 +165,12 @@ class FakeRobot:
         return self._t
 
     def perceive(self) -> dict[str, np.ndarray]:
-        return {k: v.copy() for k, v in self.frames.items()}
+        """The frames, plus the gripper state ("gripper": [opening m, closed 0/1]): 0.08 m open,
+        0.06 m closed on the held object, 0 closed on nothing."""
+        world = {k: v.copy() for k, v in self.frames.items()}
+        closed = self.gripper == "close"
+        world["gripper"] = np.array([(0.06 if self.holding else 0.0) if closed else 0.08, float(closed)])
+        return world
 
     # --- extras the executor uses when present ----------------------------------------------------
     def set_active_node(self, name: str | None) -> None:

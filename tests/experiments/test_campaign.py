@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 
@@ -105,3 +106,24 @@ def test_ray_executor_matches_local(tmp_path):
     assert strip_runtime(load_records(tmp_path / "local")) == strip_runtime(
         load_records(tmp_path / "ray")
     )
+
+
+def test_plan_carries_revert_monitoring_into_every_trial():
+    plan = CampaignPlan(tasks=("drawer",), trials={("drawer", "human", "one_per_node"): 2})
+    assert {s.params["monitor_reverts"] for s in plan.specs()} == {False}  # the paper's protocol
+    on = dataclasses.replace(plan, monitor_reverts=True).scaled(0.5)
+    assert on.monitor_reverts and {s.params["monitor_reverts"] for s in on.specs()} == {True}
+
+
+def test_training_sequences_keep_revert_motions_only_when_asked():
+    from revertive.experiments.pipeline import training_sequences
+    from revertive.recording import Recording
+
+    labels = np.array(["pick"] * 5 + ["revert:pick"] * 5 + ["pick"] * 5, dtype=object)
+    rec = Recording(np.arange(15) * 0.005, np.zeros((15, 13)), labels)
+    with_reverts = training_sequences([rec] * 3, None, min_revert=3)
+    assert set(with_reverts) == {"pick", "revert:pick"} and len(with_reverts["pick"]) == 6
+    assert set(training_sequences([rec] * 3, None, min_revert=3, reverts=False)) == {"pick"}
+    assert set(training_sequences([rec] * 2, None, min_revert=3)) == {"pick"}  # too few reverts
+    capped = training_sequences([rec] * 3, 4, min_revert=3)
+    assert len(capped["pick"]) == 4 and len(capped["revert:pick"]) == 3

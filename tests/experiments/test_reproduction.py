@@ -18,7 +18,8 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def prepared(tmp_path_factory):
     root = tmp_path_factory.mktemp("artefacts")
-    return prepare_task("pick_and_place", root, models=("hmm",), n_demos=4, seed=3, n_jobs=1)
+    return prepare_task("pick_and_place", root, models=("hmm",), n_demos=4, seed=3, n_jobs=1,
+                        revert_models=True)
 
 
 def _plan() -> CampaignPlan:
@@ -27,12 +28,13 @@ def _plan() -> CampaignPlan:
         trials={("pick_and_place", "human", "nominal"): 1,
                 ("pick_and_place", "human", "one_per_node"): 2,
                 ("pick_and_place", "tool", "many_per_node"): 1},
-        anomalies_per_node=2, seed=11,
+        anomalies_per_node=2, seed=11, monitor_reverts=True,
     )
 
 
 def test_prepared_artefacts_are_reused(prepared, tmp_path):
-    again = prepare_task("pick_and_place", prepared.root.parent, models=("hmm",), n_demos=4, seed=3)
+    again = prepare_task("pick_and_place", prepared.root.parent, models=("hmm",), n_demos=4, seed=3,
+                         revert_models=True)
     assert again == prepared
     lib_manifest = json.loads((prepared.libraries["hmm"] / "manifest.json").read_text())
     names = {s["name"] for s in lib_manifest["skills"]}

@@ -66,7 +66,7 @@ def test_without_hand_compensation_the_hand_weight_shows():
 
 def test_a_strong_push_in_transport_knocks_the_object_out():
     env = make("pick_and_place", seed=0)
-    push = HumanCollision(node="pre_place", at=1.0, force=150.0, duration=0.3, link="hand",
+    push = HumanCollision(node="pre_place", at=1.0, force=400.0, duration=0.3, link="hand",
                           direction=(1.0, 0.0, 0.0))
     rec = env.demonstrate([push])
     assert not env.success()
@@ -123,13 +123,17 @@ def test_tool_parks_after_its_sweep_and_random_fields_are_in_range():
     assert env.data.mocap_pos[env._tool_mocap][2] < -1.0  # parked under the table again
 
 
-def test_overlapping_pushes_add_up():
+def test_one_push_per_node_run_and_overlapping_pushes_add_up():
     pushes = [HumanCollision(node="pick", at=0.0, force=20.0, duration=0.4, link="hand",
                              direction=(1.0, 0.0, 0.0)) for _ in range(2)]
     env = make("pick_and_place", seed=0, wrench_noise=0.0, torque_noise=0.0)
     env.set_disturbances(pushes)
     env.set_active_node("pick")
+    for _ in range(5):
+        env.observe()
+    assert len(env.disturbance_log()) == 1  # the second waits for the node's next run
+    env.set_active_node("pick")  # the node restarts while the first push still acts
     for _ in range(40):  # to the peak of the raised cosine
         env.observe()
-    assert env.data.xfrc_applied[env._hand_body, 0] == pytest.approx(40.0, rel=0.01)
+    assert env.data.xfrc_applied[env._hand_body, 0] == pytest.approx(40.0, rel=0.03)
     assert len(env.disturbance_log()) == 2

@@ -19,7 +19,7 @@ def test_render_ascii_marks_statuses_and_the_revert_path():
     assert lines[0] == "pick_and_place"
     assert lines[1].startswith("  [x] pre_pick")
     assert lines[2].startswith("  [!] pick") and "depends on pre_pick" in lines[2]
-    assert lines[3].startswith("  [ ] pre_pick_again") and "stable if object within 0.1 m of ee" in lines[3]
+    assert lines[3].startswith("  [ ] pre_pick_again") and "stable if object held (within 0.1 m of ee" in lines[3]
     assert lines[-1] == "  revert: pick -> pre_pick"
     assert render_ascii(g) == render_ascii(g)  # pure
     with pytest.raises(ValidationError, match="unknown node 'nope'"):

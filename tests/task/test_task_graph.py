@@ -9,6 +9,7 @@ from revertive.exceptions import ValidationError
 from revertive.task import (
     DependencyChart,
     GoalSpec,
+    Held,
     Near,
     TaskGraph,
     TaskNode,
@@ -16,6 +17,7 @@ from revertive.task import (
     parse_task,
     revert_target,
 )
+from revertive.task.graph import condition_from_dict
 
 G = GoalSpec("object")
 
@@ -51,12 +53,30 @@ def test_shipped_tasks_resolve_like_the_paper():
 def test_stable_if_condition_is_evaluated_on_the_world():
     pp = load_task("pick_and_place")
     hand = np.array([0.5, -0.2, 0.16, 0, 0, 0, 1.0])
-    holding = {"object": hand.copy(), "ee": hand.copy(), "place_zone": hand.copy()}
+    holding = {"object": hand.copy(), "ee": hand.copy(), "place_zone": hand.copy(),
+               "gripper": np.array([0.06, 1.0])}
     dropped = dict(holding, object=np.array([0.6, 0.0, 0.02, 0, 0, 0, 1.0]))
+    # knocked out of the hand but still just below it: the closed gripper has shut on nothing
+    knocked_out = dict(holding, object=hand + np.r_[0, 0, -0.06, 0, 0, 0, 0], gripper=np.array([0.0, 1.0]))
     assert pp.revert_target("place", holding) == "pre_place"
     assert pp.revert_target("place", dropped) == "pre_pick"
+    assert pp.revert_target("place", knocked_out) == "pre_pick"
+    assert pp.revert_target("place", {k: v for k, v in holding.items() if k != "gripper"}) == "pre_pick"
     assert pp.revert_target("place") == "pre_pick"  # no world: the paper's static chart
     assert pp.chart.revert_path("place", dropped) == ["place", "pre_place", "pre_pick_again", "pick", "pre_pick"]
+
+
+def test_held_condition_parses_and_rejects_bad_tables():
+    cond = condition_from_dict({"held": "object", "within": 0.08}, "t.toml")
+    assert cond == Held("object", 0.08, 0.005) and condition_from_dict(cond.to_dict(), "t") == cond
+    open_hand = {"object": np.zeros(7), "ee": np.zeros(7), "gripper": np.array([0.08, 0.0])}
+    assert cond(open_hand) is False  # an open hand holds nothing, however near
+    with pytest.raises(ValidationError, match="unknown key"):
+        condition_from_dict({"held": "object", "to": "ee"}, "t.toml")
+    with pytest.raises(ValidationError, match="near = .* or .*held"):
+        condition_from_dict({"near": "a", "held": "b"}, "t.toml")
+    with pytest.raises(ValidationError, match="min_width must be a positive number"):
+        condition_from_dict({"held": "object", "min_width": -1}, "t.toml")
 
 
 def test_near_condition_missing_frame_is_false():

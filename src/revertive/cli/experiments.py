@@ -73,17 +73,23 @@ def reproduce(
         str | None, typer.Option(help="Ray cluster address (with --executor ray).")
     ] = None,
     workers: Annotated[int, typer.Option(help="Local worker processes (0: all cores).")] = 0,
+    monitor_reverts: Annotated[
+        bool, typer.Option(help="Also introspect the revert motions (trains models of them).")
+    ] = False,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print machine-readable results.")
     ] = False,
 ) -> None:
     """The paper's full campaign (Table I): both tasks, all conditions, HMM and sHDP-HMM."""
+    from dataclasses import replace
+
     from revertive.experiments.conditions import CampaignPlan
     from revertive.experiments.reproduce import quick_plan, run_reproduction
 
     plan = quick_plan(seed, tuple(task) if task else None) if quick else CampaignPlan(seed=seed)
     if task and not quick:
-        plan = CampaignPlan(tuple(task), plan.models, plan.trials, plan.anomalies_per_node, seed)
+        plan = replace(plan, tasks=tuple(task))
+    plan = replace(plan, monitor_reverts=monitor_reverts)
     summary = run_reproduction(
         out,
         plan,
@@ -92,7 +98,8 @@ def reproduce(
         n_workers=workers or None,
         address=address,
         progress=not as_json,
-        command="revertive reproduce" + (" --quick" if quick else ""),
+        command="revertive reproduce" + (" --quick" if quick else "")
+        + (" --monitor-reverts" if monitor_reverts else ""),
     )
     _print_summary(out, as_json, summary)
 

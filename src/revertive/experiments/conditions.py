@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import TrialSpec
@@ -47,6 +47,10 @@ class CampaignPlan:
     trials: dict[tuple[str, str, str], int] = field(default_factory=lambda: dict(PAPER_TRIALS))
     anomalies_per_node: int = 5
     seed: int = 0
+    #: Introspect the revert motions too (an extension; the paper switched introspection off during
+    #: reverts). Off by default: a revert starts wherever a collision left the arm, a state no
+    #: nominal training run covers, and in the quick campaigns its models raised most false alarms.
+    monitor_reverts: bool = False
 
     def __post_init__(self) -> None:
         for task in self.tasks:
@@ -71,7 +75,7 @@ class CampaignPlan:
     def scaled(self, factor: float, minimum: int = 1) -> CampaignPlan:
         """The same plan with every trial count multiplied by `factor` (at least `minimum`)."""
         trials = {k: max(minimum, round(n * factor)) for k, n in self.trials.items() if n > 0}
-        return CampaignPlan(self.tasks, self.models, trials, self.anomalies_per_node, self.seed)
+        return replace(self, trials=trials)
 
     def specs(self) -> list[TrialSpec]:
         """One `TrialSpec` per trial. Both models see the same seeds (paired comparison)."""
@@ -92,7 +96,8 @@ class CampaignPlan:
                             index=i,
                             campaign_seed=self.seed,
                             seed_key=(*key, i),
-                            params={"anomalies_per_node": self.anomalies_per_node},
+                            params={"anomalies_per_node": self.anomalies_per_node,
+                                    "monitor_reverts": self.monitor_reverts},
                         )
                     )
         return out

@@ -239,20 +239,22 @@ MIN_REVERT_EXECUTIONS = 6
 
 
 def training_sequences(runs: list[Recording], max_per_skill: int | None,
-                       min_revert: int = MIN_REVERT_EXECUTIONS) -> dict[str, list[np.ndarray]]:
+                       min_revert: int = MIN_REVERT_EXECUTIONS,
+                       reverts: bool = True) -> dict[str, list[np.ndarray]]:
     """Each skill's executions across `runs`, at most `max_per_skill` of them.
 
     Leave-one-out calibration refits a skill's model once per execution, so its cost grows with
     the square of their number; beyond the cap, executions are taken at an even stride (a fixed,
     seed-free choice that keeps every kind of training run represented). Revert motions with
-    fewer than `min_revert` executions are left out (see `MIN_REVERT_EXECUTIONS`).
+    fewer than `min_revert` executions are left out (see `MIN_REVERT_EXECUTIONS`), all of them
+    with `reverts=False`.
     """
     groups: dict[str, list[np.ndarray]] = {}
     for rec in runs:
         for name, seqs in rec.by_skill().items():
             groups.setdefault(name, []).extend(seqs)
     groups = {n: s for n, s in groups.items()
-              if not n.startswith("revert:") or len(s) >= min_revert}
+              if not n.startswith("revert:") or (reverts and len(s) >= min_revert)}
     if max_per_skill is None:
         return groups
     out = {}
@@ -277,8 +279,12 @@ def prepare_task(
     model_params: dict[str, dict] | None = None,
     n_jobs: int = 1,
     max_sequences_per_skill: int | None = 12,
+    revert_models: bool = False,
 ) -> PreparedTask:
-    """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`."""
+    """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`.
+
+    `revert_models`: also train models of the revert motions (for campaigns that monitor them).
+    """
     root = Path(root) / task
     root.mkdir(parents=True, exist_ok=True)
     if n_demos < 3:
@@ -296,13 +302,13 @@ def prepare_task(
     for model in models:
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification
         kind, det = ("hmm", "envelope") if model == "envelope" else (model, detector)
-        path = root / "libraries" / f"{kind}-{det}"
+        path = root / "libraries" / (f"{kind}-{det}" + ("-reverts" if revert_models else ""))
         if not (path / "library.json").is_file() and not (path / "manifest.json").is_file():
             lib = SkillLibrary(model=kind, detector=det, target_false_alarm=target_false_alarm,
                                random_state=seed, model_params=params.get(kind) or None,
                                detector_params=DEFAULT_DETECTOR_PARAMS.get(det) or None,
                                n_jobs=n_jobs, cache_dir=root / "loo-cache")
-            lib.fit(training_sequences(runs, max_sequences_per_skill))
+            lib.fit(training_sequences(runs, max_sequences_per_skill, reverts=revert_models))
             lib.save(path)
         libraries[model] = path
     prepared = PreparedTask(task, root, motions_path, libraries)

@@ -6,6 +6,7 @@ import json
 import platform
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from revertive.experiments.campaign import run_campaign, write_json_atomic
@@ -29,7 +30,7 @@ def provenance(command: str, plan: CampaignPlan, n_demos: int) -> dict:
         commit = ""
     return {
         "command": command, "seed": plan.seed, "n_demos": n_demos,
-        "anomalies_per_node": plan.anomalies_per_node,
+        "anomalies_per_node": plan.anomalies_per_node, "monitor_reverts": plan.monitor_reverts,
         "revertive": revertive.__version__, "commit": commit or "unknown",
         "python": sys.version.split()[0], "numpy": numpy.__version__, "mujoco": mujoco.__version__,
         "platform": platform.platform(),
@@ -61,7 +62,8 @@ def run_reproduction(
     for task in plan.tasks:
         p = prepare_task(task, out / "artefacts", models=plan.models, n_demos=n_demos,
                          seed=plan.seed, n_jobs=n_workers or -1,
-                         max_sequences_per_skill=max_sequences_per_skill)
+                         max_sequences_per_skill=max_sequences_per_skill,
+                         revert_models=plan.monitor_reverts)
         prepared[task] = p.to_dict()
     specs = [s for s in plan.specs() if s.task in prepared]
     prog = run_campaign(specs, simulated_trial, out, context={"prepared": prepared},
@@ -93,7 +95,7 @@ def quick_plan(seed: int = 0, tasks: tuple[str, ...] | None = None) -> CampaignP
     """Every cell of the paper's campaign with about a fifth of its trials."""
     plan = CampaignPlan(seed=seed).scaled(0.2, minimum=2)
     if tasks:
-        plan = CampaignPlan(tuple(tasks), plan.models, plan.trials, plan.anomalies_per_node, seed)
+        plan = replace(plan, tasks=tuple(tasks))
     return plan
 
 

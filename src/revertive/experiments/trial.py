@@ -89,6 +89,7 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         max_recoveries=max(20, 4 * n_per_node),
         recovery=spec.condition != "no_recovery",
         max_duration=float(context.get("max_duration", 120.0)),
+        monitor_reverts=bool(spec.params.get("monitor_reverts", False)),
     )
     episode = executor.run(graph, env, monitor, RevertPolicy(), rng)
     truth = [

@@ -137,6 +137,11 @@ class SimEnv:
         spec = mujoco.MjSpec.from_string(robot_xml())
         spec.option.timestep = self.timestep
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        # Elliptic friction cones with impratio 10 (MuJoCo's advice for grasping): with the default
+        # pyramidal cones and impratio 1 a held object crept 7 cm down the fingers in transport
+        # and fell out when the arm stopped after a push; now it moves < 5 mm.
+        spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+        spec.option.impratio = 10.0
         spec.compiler.inertiagrouprange = [0, 5]
         hand = spec.body("hand")
         # The hand's geoms and fingers sit rotated -45 deg about z in the flange frame: the sensor
@@ -311,7 +316,8 @@ class SimEnv:
         """Poses (7,) of the task's frames by name (see `revertive.sim.scenes`).
 
         Scene frames carry `perception_noise` on their positions; "start" (the TCP pose at reset)
-        and "ee" (the TCP pose now) are the robot's own and exact.
+        and "ee" (the TCP pose now) are the robot's own and exact, and so is "gripper" (not a
+        pose: [opening in m, 1 if commanded closed else 0], `revertive.task.GRIPPER`).
         """
         frames = self.scene.frames(self.model, self.data)
         if self.perception_noise > 0:
@@ -319,6 +325,7 @@ class SimEnv:
                 frames[name][:3] += self._perception_rng.normal(0.0, self.perception_noise, 3)
         frames["start"] = self._start_pose.copy()
         frames["ee"] = self.tcp_pose()  # proprioception: exact, not camera-noisy
+        frames["gripper"] = np.array([self.gripper_width(), float(self._gripper == "close")])
         return frames
 
     def set_active_node(self, name: str | None) -> None:
@@ -331,8 +338,7 @@ class SimEnv:
             raise ValidationError(f"node name must be a string or None, got {name!r}")
         self._node = name
         self._node_start = float(self.data.time)
-        for s in self._schedule:
-            s.onset = self._node_start + s.at if s.node == name else None
+        self._arm()
 
     set_node = set_active_node
 
@@ -410,9 +416,16 @@ class SimEnv:
         """Replace the disturbances (kept across resets); random fields are drawn now."""
         self._disturbance_specs = list(disturbances or [])
         self._schedule = [self._resolve(x) for x in self._disturbance_specs]
+        self._arm()
+
+    def _arm(self) -> None:
+        # One disturbance per run of a node: with several on one node ("many per node"), the
+        # next waits for the node's next run (after the recovery), as in the paper's protocol.
+        armed = False
         for s in self._schedule:
-            if s.node == self._node:
-                s.onset = self._node_start + s.at
+            s.onset = None
+            if s.node == self._node and not armed:
+                s.onset, armed = self._node_start + s.at, True
 
     def disturbance_log(self) -> list[dict]:
         """Ground truth of the disturbances fired since reset (onset, node, kind, magnitude...)."""

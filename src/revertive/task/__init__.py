@@ -6,7 +6,9 @@ Pictures live in `revertive.task.draw` (`render_ascii`, `to_dot`, `draw`).
 from revertive.task.episode import OUTCOMES, Episode
 from revertive.task.executor import REVERT_PREFIX, Executor, revert_skill_name
 from revertive.task.graph import (
+    GRIPPER,
     DependencyChart,
+    Held,
     Near,
     TaskGraph,
     TaskNode,
@@ -30,7 +32,9 @@ __all__ = [
     "DependencyChart",
     "Episode",
     "Executor",
+    "GRIPPER",
     "GoalSpec",
+    "Held",
     "LearnedRevertPolicy",
     "Near",
     "NodeSpec",

@@ -23,6 +23,8 @@ from revertive.task.spec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, pa
 
 __all__ = [
     "DependencyChart",
+    "GRIPPER",
+    "Held",
     "Near",
     "TaskGraph",
     "TaskNode",
@@ -33,6 +35,8 @@ __all__ = [
 
 #: World key the executor adds for the end-effector pose (last observation) when evaluating conditions.
 EE_FRAME = "ee"
+#: World key of the gripper's own state, for robots that report one: [opening (m), closed (0 or 1)].
+GRIPPER = "gripper"
 
 
 @dataclass(frozen=True)
@@ -61,17 +65,56 @@ class Near:
         return f"{self.frame} within {self.within:g} m of {self.to}"
 
 
-def condition_from_dict(d: Any, where: str) -> Near:
-    """Parse a `stable_if` table ({near = FRAME, to = FRAME, within = METRES})."""
-    if not isinstance(d, Mapping) or "near" not in d:
-        raise ValidationError(f"{where}: stable_if must be a table like {{ near = \"object\" }}, got {d!r}")
-    unknown = set(d) - {"near", "to", "within"}
+@dataclass(frozen=True)
+class Held:
+    """Condition: frame `frame` is held, i.e. within `within` metres of the end effector while the
+    gripper is closed but kept at least `min_width` metres open by something between its fingers.
+
+    Nearness alone cannot tell an object in the hand from one knocked out of it that stands just
+    below the fingers (seen in the simulator after tool strikes); a closed gripper with nothing
+    between its fingers shuts. Needs the robot's gripper state in the world (`GRIPPER`); without
+    it the condition is false, so the chart reverts further back (the safe side).
+    """
+
+    frame: str
+    within: float = 0.10
+    min_width: float = 0.005
+
+    def __call__(self, world: Mapping[str, np.ndarray]) -> bool:
+        if GRIPPER not in world or not Near(self.frame, EE_FRAME, self.within)(world):
+            return False
+        width, closed = (float(v) for v in np.asarray(world[GRIPPER], dtype=float).reshape(-1)[:2])
+        return bool(closed >= 0.5 and width >= self.min_width)
+
+    def to_dict(self) -> dict:
+        return {"held": self.frame, "within": float(self.within), "min_width": float(self.min_width)}
+
+    def describe(self) -> str:
+        return f"{self.frame} held (within {self.within:g} m of {EE_FRAME}, gripper closed on it)"
+
+
+def _positive(d: Mapping, key: str, default: float, where: str) -> float:
+    value = d.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise ValidationError(f"{where}: stable_if.{key} must be a positive number, got {value!r}")
+    return float(value)
+
+
+def condition_from_dict(d: Any, where: str) -> Near | Held:
+    """Parse a `stable_if` table: {near = FRAME, to = FRAME, within = METRES} or
+    {held = FRAME, within = METRES, min_width = METRES}."""
+    if not isinstance(d, Mapping) or ("near" in d) == ("held" in d):
+        raise ValidationError(
+            f"{where}: stable_if must be a table like {{ near = \"object\" }} or {{ held = \"object\" }}, "
+            f"got {d!r}"
+        )
+    allowed = {"near", "to", "within"} if "near" in d else {"held", "within", "min_width"}
+    unknown = set(d) - allowed
     if unknown:
         raise ValidationError(f"{where}: stable_if has unknown key(s) {sorted(unknown)}")
-    within = d.get("within", 0.05)
-    if isinstance(within, bool) or not isinstance(within, (int, float)) or not within > 0:
-        raise ValidationError(f"{where}: stable_if.within must be a positive number, got {within!r}")
-    return Near(str(d["near"]), str(d.get("to", EE_FRAME)), float(within))
+    if "held" in d:
+        return Held(str(d["held"]), _positive(d, "within", 0.10, where), _positive(d, "min_width", 0.005, where))
+    return Near(str(d["near"]), str(d.get("to", EE_FRAME)), _positive(d, "within", 0.05, where))
 
 
 @dataclass(frozen=True)
@@ -87,7 +130,7 @@ class TaskNode:
     goal: GoalSpec | Callable[[Mapping[str, np.ndarray]], np.ndarray]
     next: tuple[str, ...] = ()
     depends_on: str | None = None
-    stable_if: Near | None = None
+    stable_if: Near | Held | None = None
     duration: float = 2.0
     motion: Any = "dmp"
     gripper_before: str | None = None
