@@ -71,6 +71,26 @@ class Recording:
                 out.append((str(self.skill[a]), int(a), int(b)))
         return out
 
+    def segment_goals(self) -> list[np.ndarray | None]:
+        """The goal pose (7,) each of `segments()` was started with, or None where unknown.
+
+        Read from the executor's events: the last "node_start" (its "goal") or "revert_start"
+        (its "revert_pose") of that segment's label at or before the segment's first sample.
+        """
+        starts = []
+        for e in self.events:
+            if not isinstance(e, dict) or e.get("type") not in ("node_start", "revert_start"):
+                continue
+            label = e.get("skill") if e["type"] == "revert_start" else e.get("node")
+            pose = e.get("goal") if e["type"] == "node_start" else e.get("revert_pose")
+            if label is not None and pose is not None:
+                starts.append((float(e["t"]), str(label), pose))
+        out: list[np.ndarray | None] = []
+        for name, a, _ in self.segments():
+            found = [p for t, lab, p in starts if lab == name and t <= self.t[a] + 1e-9]
+            out.append(np.asarray(found[-1], dtype=float).reshape(-1) if found else None)
+        return out
+
     def by_skill(self) -> dict[str, list[np.ndarray]]:
         """Samples grouped by skill: each contiguous execution of a skill is one sequence."""
         groups: dict[str, list[np.ndarray]] = {}

@@ -11,12 +11,29 @@ from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+from revertive.exceptions import ValidationError
+
 #: Names of the 13 channels of one sample, in order: end-effector position (m, robot base
 #: frame), orientation quaternion (x, y, z, w), wrist force (N) and torque (N m) in the sensor frame.
 CHANNELS: tuple[str, ...] = (
     "x", "y", "z", "qx", "qy", "qz", "qw", "fx", "fy", "fz", "tx", "ty", "tz",
 )
 N_CHANNELS = len(CHANNELS)
+
+
+def goal_position(goal) -> np.ndarray:
+    """The position (3,) of a goal pose (7,), checked finite."""
+    g = np.asarray(goal, dtype=float).reshape(-1)
+    if g.shape[0] < 3 or not np.all(np.isfinite(g[:3])):
+        raise ValidationError(f"goal must be a pose with a finite position, got {g.tolist()}")
+    return g[:3].copy()
+
+
+def to_goal_frame(X, goal) -> np.ndarray:
+    """A copy of samples `X` (n, 13) or (13,) with the goal's position subtracted from x, y, z."""
+    out = np.array(X, dtype=float, copy=True)
+    out[..., :3] -= goal_position(goal)
+    return out
 
 
 @dataclass(frozen=True)

@@ -120,10 +120,17 @@ def test_training_sequences_keep_revert_motions_only_when_asked():
     from revertive.recording import Recording
 
     labels = np.array(["pick"] * 5 + ["revert:pick"] * 5 + ["pick"] * 5, dtype=object)
-    rec = Recording(np.arange(15) * 0.005, np.zeros((15, 13)), labels)
-    with_reverts = training_sequences([rec] * 3, None, min_revert=3)
+    t = np.arange(15) * 0.005
+    events = [{"t": 0.0, "type": "node_start", "node": "pick", "goal": [1.0, 0, 0, 0, 0, 0, 1]},
+              {"t": t[5], "type": "revert_start", "node": "pick", "skill": "revert:pick",
+               "revert_pose": [2.0, 0, 0, 0, 0, 0, 1]},
+              {"t": t[9], "type": "node_start", "node": "pick", "goal": [3.0, 0, 0, 0, 0, 0, 1]}]
+    rec = Recording(t, np.zeros((15, 13)), labels, events)
+    with_reverts, goals = training_sequences([rec] * 3, None, min_revert=3)
     assert set(with_reverts) == {"pick", "revert:pick"} and len(with_reverts["pick"]) == 6
-    assert set(training_sequences([rec] * 3, None, min_revert=3, reverts=False)) == {"pick"}
-    assert set(training_sequences([rec] * 2, None, min_revert=3)) == {"pick"}  # too few reverts
-    capped = training_sequences([rec] * 3, 4, min_revert=3)
+    assert [g[0] for g in goals["pick"][:2]] == [1.0, 3.0] and goals["revert:pick"][0][0] == 2.0
+    assert set(training_sequences([rec] * 3, None, min_revert=3, reverts=False)[0]) == {"pick"}
+    assert set(training_sequences([rec] * 2, None, min_revert=3)[0]) == {"pick"}  # too few reverts
+    capped, capped_goals = training_sequences([rec] * 3, 4, min_revert=3)
     assert len(capped["pick"]) == 4 and len(capped["revert:pick"]) == 3
+    assert len(capped_goals["pick"]) == 4

@@ -190,3 +190,53 @@ def test_shdp_library_fits_monitors_and_round_trips(tmp_path, train_data, genera
     lib.save(tmp_path / "shdp")
     back = SkillLibrary.load(tmp_path / "shdp")
     assert back.monitor().run("skill_0", X) == lib.monitor().run("skill_0", X)
+
+
+def _moved(X: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    out = X.copy()
+    out[:, :3] += offset
+    return out
+
+
+def test_goal_frame_makes_a_moved_goal_look_nominal(train_data, hmm_params, generator, tmp_path):
+    rng = np.random.default_rng(5)
+    seqs = train_data["skill_0"]
+    goals = [np.r_[rng.normal(0.0, 0.01, 3), 0, 0, 0, 1] for _ in seqs]  # a few mm of layout jitter
+    moved = [_moved(X, g[:3]) for X, g in zip(seqs, goals, strict=True)]
+    world = SkillLibrary(model="hmm", detector="f2", model_params=hmm_params).fit({"skill_0": moved})
+    lib = SkillLibrary(model="hmm", detector="f2", model_params=hmm_params, frame="goal").fit(
+        {"skill_0": moved}, goals={"skill_0": goals})
+    X = generator.nominal("skill_0", 1, np.random.default_rng(23))[0]
+    far = np.array([0.3, -0.2, 0.1, 0, 0, 0, 1.0])  # a goal no training execution had
+    verdicts = lib.monitor().run("skill_0", _moved(X, far[:3]), goal=far)
+    assert not any(v.anomalous for v in verdicts)
+    assert any(v.anomalous for v in world.monitor().run("skill_0", _moved(X, far[:3])))
+    # the same execution scores the same wherever its goal is
+    near = np.array([0.0, 0.0, 0.0, 0, 0, 0, 1.0])
+    assert lib.log_likelihoods(_moved(X, far[:3]), far)["skill_0"] == pytest.approx(
+        lib.log_likelihoods(X, near)["skill_0"])
+    again = SkillLibrary.load(lib.save(tmp_path / "lib"))
+    assert again.frame == "goal" and again.monitor().uses_goal
+    with pytest.raises(ValidationError, match="frame='goal'"):
+        lib.monitor().start("skill_0")
+    with pytest.raises(ValidationError, match="execution 0: .*give the goal pose"):
+        SkillLibrary(model="hmm", model_params=hmm_params, frame="goal").fit({"skill_0": moved})
+    with pytest.raises(ValidationError, match="2 goals for 5 executions"):
+        SkillLibrary(model="hmm", model_params=hmm_params, frame="goal").fit(
+            {"skill_0": moved}, goals={"skill_0": goals[:2]})
+    with pytest.raises(ValidationError, match="frame must be one of"):
+        SkillLibrary(model="hmm", model_params=hmm_params, frame="tool").fit({"skill_0": moved})
+
+
+def test_goal_frame_reads_goals_from_recording_events(train_data, hmm_params):
+    recs = []
+    for i in range(3):
+        goal = [0.1 * i, 0.0, 0.0, 0, 0, 0, 1]
+        X = _moved(train_data["skill_0"][i], np.asarray(goal[:3]))
+        events = [{"t": 0.0, "type": "node_start", "node": "skill_0", "goal": goal}]
+        recs.append(Recording(np.arange(len(X)) * 0.01, X, np.array(["skill_0"] * len(X)), events))
+    lib = SkillLibrary(model="hmm", detector="f1", model_params=hmm_params, frame="goal").fit(recs)
+    assert lib.calibration_["skill_0"]["n_sequences"] == 3
+    bare = [Recording(r.t, r.X, r.skill) for r in recs]
+    with pytest.raises(ValidationError, match="give the goal pose"):
+        SkillLibrary(model="hmm", model_params=hmm_params, frame="goal").fit(bare)

@@ -244,3 +244,48 @@ def test_revert_monitoring_can_be_switched_off_like_the_paper():
     assert ep.success and len(ep.anomalies) == 1
     off = [e for e in ep.events if e["type"] == "introspection_unavailable"]
     assert [e["skill"] for e in off] == ["revert:pre_pick"] and "monitor_reverts=False" in off[0]["error"]
+
+
+def test_a_monitor_that_uses_goals_gets_each_segments_goal():
+    class GoalMonitor(ScriptedMonitor):
+        uses_goal = True
+
+        def __init__(self, script):
+            super().__init__(script)
+            self.goals = []
+
+        def start(self, skill, goal=None):
+            super().start(skill)
+            self.goals.append((skill, None if goal is None else np.asarray(goal).copy()))
+
+    mon = GoalMonitor([("pick", 0.2)])
+    ep, _ = run(mon)
+    assert ep.success
+    starts = [e for e in ep.events if e["type"] in ("node_start", "revert_start")]
+    assert [s for s, _ in mon.goals] == [e.get("skill", e["node"]) for e in starts]
+    for (_, goal), e in zip(mon.goals, starts, strict=True):
+        expected = e["goal"] if e["type"] == "node_start" else e["revert_pose"]
+        assert goal is not None and np.allclose(goal, expected)
+    # what the library reads back for training is what the monitor was given
+    rec_goals = ep.recording.segment_goals()
+    assert len(rec_goals) == len(mon.goals)
+    assert all(np.allclose(a, b) for a, (_, b) in zip(rec_goals, mon.goals, strict=True))
+
+
+def test_a_revert_first_sets_the_gripper_the_target_starts_with():
+    # an anomaly in pick: the chart reverts to pre_pick, which starts with an open gripper, so the
+    # revert opens it before it moves (it never drags a grasp along)
+    r = robot(())
+    log = []
+    command = r.command
+    r.command = lambda c: (log.append((r.time(), c.gripper)), command(c))[1]
+    ep = Executor().run(fast_pick_and_place(), r, ScriptedMonitor([("pick", 0.2)]), None,
+                        np.random.default_rng(0))
+    assert ep.success and ep.reverts[0]["target"] == "pre_pick"
+    t_revert = ep.reverts[0]["t_revert"]
+    revert_done = next(e["t"] for e in ep.events if e["type"] == "revert_done")
+    during = [g for t, g in log if t_revert <= t < revert_done and g is not None]
+    assert during and during[0] == "open"  # by the revert itself, not by pre_pick afterwards
+    pre_pick_again = next(e["t"] for e in ep.events if e["type"] == "node_start" and e["node"] == "pre_pick_again")
+    # a revert into the carrying phase keeps the grasp
+    assert fast_pick_and_place().gripper_at_start("pre_pick_again") == "close" and pre_pick_again > t_revert

@@ -148,3 +148,14 @@ def test_goal_resolution_uses_the_world():
     assert np.allclose(goal, [0.5, 0.1, 0.14, 1.0, 0, 0, 0])
     callable_goal = TaskNode("x", lambda w: w["object"])
     assert np.allclose(callable_goal.resolve_goal(world), world["object"])
+
+
+def test_gripper_at_start_follows_the_nominal_chain():
+    pp = load_task("pick_and_place")
+    assert [pp.gripper_at_start(n) for n in ("pre_pick", "pick", "pre_pick_again", "pre_place", "place")] == [
+        "open", "open", "close", "close", "close"]
+    dr = load_task("drawer")
+    assert [dr.gripper_at_start(n) for n in ("pre_grip", "grip", "pull_to_open", "push_to_close",
+                                             "go_back_to_start")] == ["open", "open", "close", "close", "open"]
+    bare = chain("a", "b")
+    assert bare.gripper_at_start("b") is None  # nothing sets it: leave the gripper alone

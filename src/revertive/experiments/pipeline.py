@@ -239,31 +239,29 @@ MIN_REVERT_EXECUTIONS = 6
 
 
 def training_sequences(runs: list[Recording], max_per_skill: int | None,
-                       min_revert: int = MIN_REVERT_EXECUTIONS,
-                       reverts: bool = True) -> dict[str, list[np.ndarray]]:
-    """Each skill's executions across `runs`, at most `max_per_skill` of them.
+                       min_revert: int = MIN_REVERT_EXECUTIONS, reverts: bool = True,
+                       ) -> tuple[dict[str, list[np.ndarray]], dict[str, list[np.ndarray | None]]]:
+    """Each skill's executions across `runs` (at most `max_per_skill`), and the goal of each.
 
     Leave-one-out calibration refits a skill's model once per execution, so its cost grows with
     the square of their number; beyond the cap, executions are taken at an even stride (a fixed,
     seed-free choice that keeps every kind of training run represented). Revert motions with
     fewer than `min_revert` executions are left out (see `MIN_REVERT_EXECUTIONS`), all of them
-    with `reverts=False`.
+    with `reverts=False`. Goals come from the executor's events (`Recording.segment_goals`).
     """
-    groups: dict[str, list[np.ndarray]] = {}
+    groups: dict[str, list[tuple[np.ndarray, np.ndarray | None]]] = {}
     for rec in runs:
-        for name, seqs in rec.by_skill().items():
-            groups.setdefault(name, []).extend(seqs)
+        for (name, a, b), goal in zip(rec.segments(), rec.segment_goals(), strict=True):
+            groups.setdefault(name, []).append((rec.X[a:b], goal))
     groups = {n: s for n, s in groups.items()
               if not n.startswith("revert:") or (reverts and len(s) >= min_revert)}
-    if max_per_skill is None:
-        return groups
-    out = {}
-    for name, seqs in groups.items():
-        if len(seqs) > max_per_skill:
-            idx = np.linspace(0, len(seqs) - 1, max_per_skill).round().astype(int)
-            seqs = [seqs[i] for i in idx]
-        out[name] = seqs
-    return out
+    if max_per_skill is not None:
+        for name, items in groups.items():
+            if len(items) > max_per_skill:
+                idx = np.linspace(0, len(items) - 1, max_per_skill).round().astype(int)
+                groups[name] = [items[i] for i in idx]
+    return ({n: [x for x, _ in items] for n, items in groups.items()},
+            {n: [g for _, g in items] for n, items in groups.items()})
 
 
 def prepare_task(
@@ -280,10 +278,14 @@ def prepare_task(
     n_jobs: int = 1,
     max_sequences_per_skill: int | None = 12,
     revert_models: bool = False,
+    frame: str = "goal",
 ) -> PreparedTask:
     """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`.
 
     `revert_models`: also train models of the revert motions (for campaigns that monitor them).
+    `frame`: the libraries' position frame (`SkillLibrary`); "goal" by default, because a skill
+    re-executed after a collision moved its object (or left the drawer half open) heads for a
+    goal no nominal execution had.
     """
     root = Path(root) / task
     root.mkdir(parents=True, exist_ok=True)
@@ -302,13 +304,13 @@ def prepare_task(
     for model in models:
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification
         kind, det = ("hmm", "envelope") if model == "envelope" else (model, detector)
-        path = root / "libraries" / (f"{kind}-{det}" + ("-reverts" if revert_models else ""))
+        path = root / "libraries" / (f"{kind}-{det}-{frame}" + ("-reverts" if revert_models else ""))
         if not (path / "library.json").is_file() and not (path / "manifest.json").is_file():
             lib = SkillLibrary(model=kind, detector=det, target_false_alarm=target_false_alarm,
                                random_state=seed, model_params=params.get(kind) or None,
                                detector_params=DEFAULT_DETECTOR_PARAMS.get(det) or None,
-                               n_jobs=n_jobs, cache_dir=root / "loo-cache")
-            lib.fit(training_sequences(runs, max_sequences_per_skill, reverts=revert_models))
+                               n_jobs=n_jobs, cache_dir=root / "loo-cache", frame=frame)
+            lib.fit(*training_sequences(runs, max_sequences_per_skill, reverts=revert_models))
             lib.save(path)
         libraries[model] = path
     prepared = PreparedTask(task, root, motions_path, libraries)

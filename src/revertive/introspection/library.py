@@ -15,6 +15,13 @@ Directory format (version 1), pickle-free::
 Skill names are free text (revert motions such as "revert:pre_pick" included): files are named by
 the skill's index, never by its name.
 
+Frames: with `frame="goal"` the position channels (x, y, z) are modelled relative to the goal the
+skill was started with (the executor's re-perceived goal), so an execution towards an object
+that was pushed elsewhere looks like the nominal ones; fitting then needs each execution's goal
+(read from the executor's events in `Recording`s, or given as `goals`) and monitors need
+`start(skill, goal=...)`. The default `"world"` models the raw channels (recordings without goals,
+such as the Baxter bags).
+
 Unknown skills: `monitor().start(name)` raises `UnknownSkillError` for a skill the library does not
 know, unless the library was built with `unknown_skill="unmonitored"`: then the monitor runs and
 every verdict says `anomalous=False, reason="unmonitored"` (never a silent "nominal"). Callers can
@@ -44,14 +51,16 @@ from revertive.introspection.calibration import (
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.thresholds import CURVE_DETECTORS
 from revertive.recording import Recording
-from revertive.robot import N_CHANNELS
+from revertive.robot import N_CHANNELS, to_goal_frame
 
-__all__ = ["DETECTORS", "SkillLibrary", "UnknownSkillError", "make_detector"]
+__all__ = ["DETECTORS", "FRAMES", "SkillLibrary", "UnknownSkillError", "make_detector", "to_goal_frame"]
 
 FORMAT_NAME = "revertive-skill-library"
 FORMAT_VERSION = 1
 DETECTORS: dict[str, type] = {**CURVE_DETECTORS, "envelope": EnvelopeDetector}
 _UNKNOWN_POLICIES = ("raise", "unmonitored")
+#: Coordinates of the position channels: as recorded, or relative to the skill's goal.
+FRAMES = ("world", "goal")
 
 
 class UnknownSkillError(ValidationError, KeyError):
@@ -77,24 +86,40 @@ def _skill_seed(random_state: int, name: str) -> int:
     return int(seq.generate_state(1)[0])
 
 
-def _group_data(data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording]
-                ) -> dict[str, list[np.ndarray]]:
+def _group_data(data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording],
+                goals: Mapping[str, Sequence[Any]] | None = None,
+                ) -> tuple[dict[str, list[np.ndarray]], dict[str, list[Any]]]:
+    """Executions per skill, and the goal of each (None where unknown)."""
     if isinstance(data, Mapping):
         if not data:
             raise ValidationError("no skills to fit: the mapping is empty")
-        return {str(k): list(v) if not isinstance(v, np.ndarray) else [v] for k, v in data.items()}
-    groups: dict[str, list[np.ndarray]] = {}
+        groups = {str(k): list(v) if not isinstance(v, np.ndarray) else [v] for k, v in data.items()}
+        goal_groups: dict[str, list[Any]] = {k: [None] * len(v) for k, v in groups.items()}
+        for k, g in (goals or {}).items():
+            if str(k) not in groups:
+                raise ValidationError(f"goals given for skill {k!r}, which has no executions")
+            g = list(g)
+            if len(g) != len(groups[str(k)]):
+                raise ValidationError(
+                    f"skill {k!r}: {len(g)} goals for {len(groups[str(k)])} executions"
+                )
+            goal_groups[str(k)] = g
+        return groups, goal_groups
+    if goals is not None:
+        raise ValidationError("goals are read from the recordings' events; pass goals only with a mapping")
+    groups, goal_groups = {}, {}
     for i, rec in enumerate(data):
         if not isinstance(rec, Recording):
             raise ValidationError(
                 f"item {i} is a {type(rec).__name__}; expected a Recording (or pass a mapping "
                 "{skill: [X, ...]})"
             )
-        for name, seqs in rec.by_skill().items():
-            groups.setdefault(name, []).extend(seqs)
+        for (name, a, b), goal in zip(rec.segments(), rec.segment_goals(), strict=True):
+            groups.setdefault(name, []).append(rec.X[a:b])
+            goal_groups.setdefault(name, []).append(goal)
     if not groups:
         raise ValidationError("no labelled skill segments in the recordings")
-    return groups
+    return groups, goal_groups
 
 
 class SkillLibrary:
@@ -117,6 +142,8 @@ class SkillLibrary:
         Where leave-one-out folds are cached (reused across fits with the same data and model).
     unknown_skill : {"raise", "unmonitored"}, default "raise"
         What a monitor does when started on a skill the library does not know.
+    frame : {"world", "goal"}, default "world"
+        Coordinates of the position channels (see the module docstring).
 
     Attributes
     ----------
@@ -138,6 +165,7 @@ class SkillLibrary:
         n_jobs: int = 1,
         cache_dir: str | os.PathLike | None = None,
         unknown_skill: str = "raise",
+        frame: str = "world",
     ) -> None:
         self.model = model
         self.detector = detector
@@ -148,6 +176,7 @@ class SkillLibrary:
         self.n_jobs = n_jobs
         self.cache_dir = cache_dir
         self.unknown_skill = unknown_skill
+        self.frame = frame
 
     def get_params(self) -> dict[str, Any]:
         return {
@@ -156,7 +185,7 @@ class SkillLibrary:
             "model_params": self.model_params, "detector_params": self.detector_params,
             "n_jobs": self.n_jobs,
             "cache_dir": None if self.cache_dir is None else os.fspath(self.cache_dir),
-            "unknown_skill": self.unknown_skill,
+            "unknown_skill": self.unknown_skill, "frame": self.frame,
         }
 
     def __repr__(self) -> str:
@@ -178,21 +207,37 @@ class SkillLibrary:
             )
         if self.random_state is not None:
             check_scalar(self.random_state, "random_state", kind=(int, np.integer))
+        if self.frame not in FRAMES:
+            raise ValidationError(f"frame must be one of {FRAMES}, got {self.frame!r}")
 
-    def fit(self, data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording]) -> SkillLibrary:
+    def to_model_frame(self, X: np.ndarray, goal: Any = None, where: str = "X") -> np.ndarray:
+        """`X` in the library's coordinates (a no-op for frame="world")."""
+        if getattr(self, "frame", "world") == "world":
+            return X
+        if goal is None:
+            raise ValidationError(
+                f"{where}: this library models positions relative to the skill's goal "
+                "(frame='goal'); give the goal pose the skill was started with"
+            )
+        return to_goal_frame(X, goal)
+
+    def fit(self, data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording],
+            goals: Mapping[str, Sequence[Any]] | None = None) -> SkillLibrary:
         """Fit every skill's model and detector, calibrated by leave-one-out.
 
         Parameters
         ----------
         data : {skill: [X_i of shape (n_i, 13), ...]} (at least 2 executions per skill), or a
             list of `Recording`s whose labelled segments are grouped by skill.
+        goals : {skill: [goal_i (7,), ...]}, optional
+            With a mapping and frame="goal": each execution's goal (Recordings carry theirs).
 
         Returns
         -------
         self
         """
         self._validate_params()
-        groups = _group_data(data)
+        groups, goal_groups = _group_data(data, goals)
         base_seed = (self.random_state if self.random_state is not None
                      else int(np.random.SeedSequence().generate_state(1)[0]))
         model_params = dict(self.model_params or {})
@@ -203,6 +248,8 @@ class SkillLibrary:
                                        name=f"skill {name!r}")
             except ValidationError as exc:
                 raise ValidationError(f"skill {name!r}: {exc}") from None
+            seqs = [self.to_model_frame(X, g, f"skill {name!r}, execution {i}")
+                    for i, (X, g) in enumerate(zip(seqs, goal_groups[name], strict=True))]
             if len(seqs) < 2:
                 raise ValidationError(
                     f"skill {name!r} has {len(seqs)} execution; leave-one-out calibration needs "
@@ -263,15 +310,16 @@ class SkillLibrary:
                 f"skill {skill!r} is not in the library; known skills: {list(self.skills_)}"
             )
 
-    def log_likelihoods(self, X: np.ndarray) -> dict[str, float]:
-        """log p(X | model of each skill), one float per skill."""
+    def log_likelihoods(self, X: np.ndarray, goal: Any = None) -> dict[str, float]:
+        """log p(X | model of each skill), one float per skill (`goal`: with frame="goal")."""
         check_is_fitted(self, "skills_")
         (X,) = check_sequences([X], n_features=N_CHANNELS, name="X")
+        X = self.to_model_frame(X, goal)
         return {name: self.models_[name].score(X) for name in self.skills_}
 
-    def identify(self, X: np.ndarray) -> str:
+    def identify(self, X: np.ndarray, goal: Any = None) -> str:
         """The skill whose model explains the whole execution X (n, 13) best."""
-        scores = self.log_likelihoods(X)
+        scores = self.log_likelihoods(X, goal)
         return max(scores, key=scores.__getitem__)
 
     def monitor(self, *, debounce: int = 1, max_dropouts: int = 5, warmup: int = 0

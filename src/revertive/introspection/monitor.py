@@ -28,7 +28,7 @@ from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.verdict import Verdict
-from revertive.robot import N_CHANNELS, Observation
+from revertive.robot import N_CHANNELS, Observation, goal_position
 
 __all__ = ["OnlineMonitor"]
 
@@ -62,9 +62,14 @@ class OnlineMonitor:
         self.skill: str | None = None
         self.n_dropouts = 0
 
+    @property
+    def uses_goal(self) -> bool:
+        """Whether `start` needs the skill's goal (a library with frame="goal")."""
+        return getattr(self.library, "frame", "world") == "goal"
+
     # -------------------------------------------------------------------------- lifecycle
-    def start(self, skill: str) -> None:
-        """Begin monitoring `skill` from its first sample."""
+    def start(self, skill: str, goal: np.ndarray | None = None) -> None:
+        """Begin monitoring `skill` from its first sample (`goal`: its goal pose, if `uses_goal`)."""
         lib = self.library
         self._unmonitored = skill not in lib
         if self._unmonitored and lib.unknown_skill != "unmonitored":
@@ -79,6 +84,14 @@ class OnlineMonitor:
         self._last_threshold = _NAN
         if self._unmonitored:
             return
+        self._goal = None
+        if self.uses_goal:
+            if goal is None:
+                raise ValidationError(
+                    f"skill {skill!r}: the library models positions relative to the goal "
+                    "(frame='goal'); call start(skill, goal=pose)"
+                )
+            self._goal = goal_position(goal)
         if skill not in self._filters:
             self._filters[skill] = lib.models_[skill].filter()
         self._filter = self._filters[skill]
@@ -123,6 +136,9 @@ class OnlineMonitor:
             return Verdict(t, self.skill, flagged, self._last_metric, self._last_threshold,
                            self._log_lik, "dropout" if flagged else "missing")
         self._consecutive_missing = 0
+        if self._goal is not None:
+            x = x.copy()
+            x[:3] -= self._goal
         step = self._filter.update(x)
         self._log_lik = step.cum_log_lik
         score, metric, threshold = self._stream.update(x if self._raw_input else step.cum_log_lik)
@@ -136,9 +152,9 @@ class OnlineMonitor:
             return Verdict(t, self.skill, True, metric, threshold, self._log_lik, "threshold")
         return Verdict(t, self.skill, False, metric, threshold, self._log_lik, "nominal")
 
-    def run(self, skill: str, X: np.ndarray) -> list[Verdict]:
+    def run(self, skill: str, X: np.ndarray, goal: np.ndarray | None = None) -> list[Verdict]:
         """Monitor a whole execution (n, 13) of `skill` sample by sample (start, updates, stop)."""
-        self.start(skill)
+        self.start(skill, goal)
         try:
             return [self.update(x) for x in np.asarray(X, dtype=float)]
         finally:

@@ -32,7 +32,7 @@ class Verdict(NamedTuple):
 @runtime_checkable
 class Monitor(Protocol):
     """What the executor needs of introspection: one verdict per observation of the running
-    skill."""
+    skill. A monitor with a true `uses_goal` attribute is started as `start(skill, goal=pose)`."""
 
     def start(self, skill: str) -> None: ...
 

@@ -8,6 +8,9 @@ node). Introspection stays on during reverts, under the skill name ``"revert:<ta
 are then re-perceived and execution resumes at the target. Recoveries are bounded per node and
 per episode. All run state lives in the returned `Episode`.
 
+Monitors whose `uses_goal` attribute is true get the segment's goal pose: `start(name, goal=...)`
+(the node's re-perceived goal, or the revert motion's target pose).
+
 Monitors that do not know a skill name (e.g. no model was trained for a revert motion): if the
 monitor supports ``name in monitor`` and the name is absent, or if ``monitor.start(name)`` raises
 a `KeyError`/`LookupError`/`ValueError`, that segment runs without introspection and an
@@ -181,7 +184,7 @@ class _Run:
         if callable(setter):
             setter(name)
 
-    def _monitor_start(self, name: str, t: float) -> None:
+    def _monitor_start(self, name: str, t: float, goal: np.ndarray) -> None:
         self.monitoring = False
         if self.monitor is None:
             return
@@ -189,7 +192,10 @@ class _Run:
             self.ep.log(t, "introspection_unavailable", self.node, skill=name, error="no model for this skill")
             return
         try:
-            self.monitor.start(name)
+            if getattr(self.monitor, "uses_goal", False):
+                self.monitor.start(name, goal=goal)
+            else:
+                self.monitor.start(name)
         except (KeyError, LookupError, ValueError) as exc:
             self.ep.log(t, "introspection_unavailable", self.node, skill=name, error=str(exc))
             return
@@ -215,7 +221,7 @@ class _Run:
         self.last_goal[name] = goal
         self._set_active(name)
         self.ep.log(t, "node_start", name, goal=goal)
-        self._monitor_start(name, t)
+        self._monitor_start(name, t, goal)
 
     def _revert_pose(self, target: str) -> tuple[np.ndarray, str]:
         preds = self.task.predecessors(target)
@@ -232,7 +238,8 @@ class _Run:
         distance = float(np.linalg.norm(pose[:3] - pose_now[:3]))
         duration = max(self.ex.min_revert_duration, distance / self.ex.revert_speed)
         name = revert_skill_name(target)
-        skill = Skill(name, InterpolatedMotion(duration=duration), **(self.ex.skill_params or {}))
+        skill = Skill(name, InterpolatedMotion(duration=duration),
+                      gripper_before=self.task.gripper_at_start(target), **(self.ex.skill_params or {}))
         skill.setup(self.robot)
         skill.initialise(pose)
         self.node, self.reverting, self.label, self.skill = target, True, name, skill
@@ -240,7 +247,7 @@ class _Run:
         # motion is no task node, so none is active during it (nor during the hold before it).
         self._set_active(None)
         if self.ex.monitor_reverts:
-            self._monitor_start(name, t)
+            self._monitor_start(name, t, pose)
         else:
             self.monitoring = False
             self.ep.log(t, "introspection_unavailable", target, skill=name, error="monitor_reverts=False")

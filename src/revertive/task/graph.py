@@ -316,6 +316,26 @@ class TaskGraph:
         self[name]
         return [n for n, v in self.nodes.items() if name in v.next]
 
+    def gripper_at_start(self, name: str) -> str | None:
+        """The gripper state ("open"/"close") node `name` starts its motion with in a nominal run.
+
+        Its own `gripper_before`, else the state its predecessors leave (None when unknown: no
+        predecessor sets it, or they disagree).
+        """
+        seen: set[str] = set()
+
+        def start(n: str) -> str | None:
+            node = self[n]
+            if node.gripper_before is not None:
+                return node.gripper_before
+            if n in seen:  # a cycle through the successor edges
+                return None
+            seen.add(n)
+            ends = {self[p].gripper or start(p) for p in self.predecessors(n)}
+            return ends.pop() if len(ends) == 1 else None
+
+        return start(name)
+
     def ancestors(self, name: str) -> list[str]:
         """Nodes from which `name` is reachable (excluding itself), nearest first."""
         out, todo = [], [name]
