@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import (
     TrialSpec,
     load_records,
@@ -111,6 +112,9 @@ def test_ray_executor_matches_local(tmp_path):
 def test_plan_carries_revert_monitoring_into_every_trial():
     plan = CampaignPlan(tasks=("drawer",), trials={("drawer", "human", "one_per_node"): 2})
     assert {s.params["monitor_reverts"] for s in plan.specs()} == {False}  # the paper's protocol
+    assert {s.params["escalate_after"] for s in plan.specs()} == {2}
+    with pytest.raises(ValidationError, match="escalate_after"):
+        dataclasses.replace(plan, escalate_after=0)
     on = dataclasses.replace(plan, monitor_reverts=True).scaled(0.5)
     assert on.monitor_reverts and {s.params["monitor_reverts"] for s in on.specs()} == {True}
 

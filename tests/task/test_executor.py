@@ -289,3 +289,18 @@ def test_a_revert_first_sets_the_gripper_the_target_starts_with():
     pre_pick_again = next(e["t"] for e in ep.events if e["type"] == "node_start" and e["node"] == "pre_pick_again")
     # a revert into the carrying phase keeps the grasp
     assert fast_pick_and_place().gripper_at_start("pre_pick_again") == "close" and pre_pick_again > t_revert
+
+
+def test_a_recurring_anomaly_escalates_one_chart_step_per_repeat():
+    script = [("pre_pick_again", 0.2)] * 4
+    ep, _ = run(ScriptedMonitor(list(script)), escalate_after=2)
+    # object in hand: the chart's target is pre_pick_again itself; the 3rd anomaly in a row goes
+    # one step back (pick: release, re-grasp), the 4th two steps (pre_pick)
+    assert [r["target"] for r in ep.reverts] == ["pre_pick_again", "pre_pick_again", "pick", "pre_pick"]
+    assert [r["escalated"] for r in ep.reverts] == [0, 0, 1, 2]
+    assert all(r["policy_target"] == "pre_pick_again" for r in ep.reverts)
+    assert ep.success
+    plain, _ = run(ScriptedMonitor(list(script)))
+    assert [r["target"] for r in plain.reverts] == ["pre_pick_again"] * 4  # the paper's behaviour
+    with pytest.raises(ValidationError, match="escalate_after"):
+        run(ScriptedMonitor([]), escalate_after=0)

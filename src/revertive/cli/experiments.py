@@ -76,6 +76,10 @@ def reproduce(
     monitor_reverts: Annotated[
         bool, typer.Option(help="Also introspect the revert motions (trains models of them).")
     ] = False,
+    escalate_after: Annotated[
+        int, typer.Option(help="Revert one chart step further per anomaly after this many in a "
+                               "row in one node (0: never, the paper's behaviour).")
+    ] = 2,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print machine-readable results.")
     ] = False,
@@ -89,7 +93,7 @@ def reproduce(
     plan = quick_plan(seed, tuple(task) if task else None) if quick else CampaignPlan(seed=seed)
     if task and not quick:
         plan = replace(plan, tasks=tuple(task))
-    plan = replace(plan, monitor_reverts=monitor_reverts)
+    plan = replace(plan, monitor_reverts=monitor_reverts, escalate_after=escalate_after or None)
     summary = run_reproduction(
         out,
         plan,
@@ -99,7 +103,8 @@ def reproduce(
         address=address,
         progress=not as_json,
         command="revertive reproduce" + (" --quick" if quick else "")
-        + (" --monitor-reverts" if monitor_reverts else ""),
+        + (" --monitor-reverts" if monitor_reverts else "")
+        + (f" --escalate-after {escalate_after}" if escalate_after != 2 else ""),
     )
     _print_summary(out, as_json, summary)
 

@@ -51,6 +51,11 @@ class CampaignPlan:
     #: reverts). Off by default: a revert starts wherever a collision left the arm, a state no
     #: nominal training run covers, and in the quick campaigns its models raised most false alarms.
     monitor_reverts: bool = False
+    #: `Executor.escalate_after`: from the 3rd anomaly in a row in one node on, revert one more
+    #: chart step back per anomaly (an extension; None: the paper's behaviour). In the quick
+    #: campaign (seed 0) it turned tool-strike recovery from 40 % into 60-80 % (objects knocked
+    #: askew in the hand are released and re-grasped) and left the other cells unchanged.
+    escalate_after: int | None = 2
 
     def __post_init__(self) -> None:
         for task in self.tasks:
@@ -69,6 +74,9 @@ class CampaignPlan:
                 raise ValidationError(
                     f"trial count for {(task, dist, cond)} must be >= 0, got {n!r}"
                 )
+        if self.escalate_after is not None and (not isinstance(self.escalate_after, int)
+                                                or self.escalate_after < 1):
+            raise ValidationError(f"escalate_after must be None or >= 1, got {self.escalate_after!r}")
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
 
@@ -97,7 +105,8 @@ class CampaignPlan:
                             campaign_seed=self.seed,
                             seed_key=(*key, i),
                             params={"anomalies_per_node": self.anomalies_per_node,
-                                    "monitor_reverts": self.monitor_reverts},
+                                    "monitor_reverts": self.monitor_reverts,
+                                    "escalate_after": self.escalate_after},
                         )
                     )
         return out

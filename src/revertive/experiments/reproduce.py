@@ -31,6 +31,7 @@ def provenance(command: str, plan: CampaignPlan, n_demos: int) -> dict:
     return {
         "command": command, "seed": plan.seed, "n_demos": n_demos,
         "anomalies_per_node": plan.anomalies_per_node, "monitor_reverts": plan.monitor_reverts,
+        "escalate_after": plan.escalate_after,
         "revertive": revertive.__version__, "commit": commit or "unknown",
         "python": sys.version.split()[0], "numpy": numpy.__version__, "mujoco": mujoco.__version__,
         "platform": platform.platform(),

@@ -90,6 +90,7 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         recovery=spec.condition != "no_recovery",
         max_duration=float(context.get("max_duration", 120.0)),
         monitor_reverts=bool(spec.params.get("monitor_reverts", False)),
+        escalate_after=spec.params.get("escalate_after"),
     )
     episode = executor.run(graph, env, monitor, RevertPolicy(), rng)
     truth = [

@@ -70,6 +70,12 @@ class Executor:
     final_settle : float
         Seconds observed after the last node, the robot stopped (no skill, samples labelled ""),
         so the scene comes to rest before the robot's own success check, if any.
+    escalate_after : int or None
+        Persistent faults: after this many anomalies in a row in one node (none completed it),
+        each further one reverts one more step back along the chart than the policy's target
+        (its static dependency, ignoring `stable_if`). A revert that leaves the fault in place,
+        e.g. an object knocked askew in the hand, flags again at once; going further back (to
+        "pick": release and re-grasp) removes it. None (default): the paper's behaviour.
     revert_speed, min_revert_duration : float
         The revert motion lasts max(min_revert_duration, distance / revert_speed) seconds.
     skill_params : dict, optional
@@ -89,6 +95,7 @@ class Executor:
         hold_after_anomaly: float = 1.0,
         final_settle: float = 0.5,
         monitor_reverts: bool = True,
+        escalate_after: int | None = None,
         revert_speed: float = 0.15,
         min_revert_duration: float = 1.0,
         skill_params: dict | None = None,
@@ -101,6 +108,7 @@ class Executor:
         self.hold_after_anomaly = hold_after_anomaly
         self.final_settle = final_settle
         self.monitor_reverts = monitor_reverts
+        self.escalate_after = escalate_after
         self.revert_speed = revert_speed
         self.min_revert_duration = min_revert_duration
         self.skill_params = skill_params
@@ -115,6 +123,8 @@ class Executor:
         check_scalar(self.final_settle, "final_settle", min_val=0.0)
         check_scalar(self.revert_speed, "revert_speed", min_val=0.0, include_min=False)
         check_scalar(self.min_revert_duration, "min_revert_duration", min_val=0.0, include_min=False)
+        if self.escalate_after is not None:
+            check_scalar(self.escalate_after, "escalate_after", kind=int, min_val=1)
         if not isinstance(task, TaskGraph):
             raise ValidationError(f"task must be a TaskGraph, got {type(task).__name__}")
         branching = [n.name for n in task if len(n.next) > 1]
@@ -169,6 +179,7 @@ class _Run:
                           metadata={"max_recoveries_per_node": ex.max_recoveries_per_node,
                                     "max_recoveries": ex.max_recoveries})
         self.recoveries_at: dict[str, int] = {}
+        self.in_a_row: dict[str, int] = {}   # anomalies per node since it last completed
         self.last_goal: dict[str, np.ndarray] = {}
         self.label = ""
         self.node: str | None = None          # the task node being executed or reverted to
@@ -311,6 +322,7 @@ class _Run:
                 continue
             done = self.node
             self.ep.log(obs.t, "node_done", done)
+            self.in_a_row.pop(done, None)
             for r in self.ep.reverts:
                 if r["outcome"] == "pending" and r["node"] == done:
                     r["outcome"], r["t_recovered"] = "recovered", obs.t
@@ -358,6 +370,7 @@ class _Run:
             self.ep.log(t, "anomaly_stopped", node)
             return self._finish(t, "anomaly_stopped", f"anomaly in {label!r} at t={t:.3f} s with recovery disabled")
         self.recoveries_at[node] = self.recoveries_at.get(node, 0) + 1
+        self.in_a_row[node] = self.in_a_row.get(node, 0) + 1
         n_total = len(self.ep.anomalies)
         if self.recoveries_at[node] > self.ex.max_recoveries_per_node:
             reason = (f"node {node!r} needed more than max_recoveries_per_node="
@@ -386,9 +399,17 @@ class _Run:
                 f"policy {self.ep.policy!r} chose {target!r} for node {node!r}; allowed: {allowed}"
             )
         path = self.task.chart.revert_path(node, world)
+        chosen, steps = target, 0
+        if self.ex.escalate_after is not None:
+            for _ in range(self.in_a_row.get(node, 0) - self.ex.escalate_after):
+                further = self.task.chart.depends_on.get(target)
+                if further is None:
+                    break
+                target, steps = further, steps + 1
         event = self._start_revert(target, obs.t, obs.pose)
         self.ep.reverts.append({
             "t": t, "node": node, "skill": label, "target": target, "chart_path": path,
             "revert_pose": event["revert_pose"], "pose_of": event["pose_of"],
             "t_revert": obs.t, "outcome": "pending", "t_recovered": None,
+            "policy_target": chosen, "escalated": steps,
         })
