@@ -201,3 +201,22 @@ def test_crossval_never_trains_on_anomalous_trials(tmp_path):
     assert result["overall"]["n_nominal_executions"] == 6  # the 2 skills of the 3 nominal trials
     grasp = result["folds"][3]["result"]["per_skill"]["grasp"]
     assert grasp["n_tp"] + grasp["n_fn"] == 1
+
+
+def test_train_in_the_goal_frame_reads_goals_from_the_trials(tmp_path):
+    bare = Dataset.create(tmp_path / "bare")
+    with_goals = Dataset.create(tmp_path / "ds")
+    for seed in range(3):
+        rec = smooth_trial(seed)
+        bare.add(rec, name=f"s{seed}")
+        goals = [{"t": float(rec.t[a]), "type": "node_start", "node": s, "goal": [0.1 * seed, 0, 0, 0, 0, 0, 1]}
+                 for s, a, _ in rec.segments()]
+        with_goals.add(smooth_trial(seed, events=goals), name=f"s{seed}")
+    args = ["--model", "hmm", "--model-param", "n_states=2", "--model-param", "n_iter=10", "--frame", "goal"]
+    res = runner.invoke(app, ["train", str(tmp_path / "bare"), "--out", str(tmp_path / "lib0"), *args])
+    assert res.exit_code == 1 and "give the goal pose" in res.output
+    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib"), *args])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"), "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["overall"]["n_nominal_executions"] == 6

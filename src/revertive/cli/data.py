@@ -130,6 +130,9 @@ def train(
     detector_param: Annotated[
         list[str] | None, typer.Option(help="Detector parameter key=value.")
     ] = None,
+    frame: Annotated[
+        str, typer.Option(help="Position frame: world | goal (needs the executor's goal events).")
+    ] = "world",
 ) -> None:
     """Train per-skill models with leave-one-out calibrated thresholds; save the library."""
     from revertive.introspection import SkillLibrary
@@ -151,8 +154,9 @@ def train(
             random_state=seed,
             model_params=_params(model_param, "model parameter") or None,
             detector_params=_params(detector_param, "detector parameter") or None,
+            frame=frame,
         )
-        library.fit(ds.samples_by_skill(names))
+        library.fit(ds.samples_by_skill(names) if frame == "world" else [ds.load(n) for n in names])
         library.save(out)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None

@@ -6,10 +6,12 @@
    undisturbed runs; `n_revert_runs` runs in which a `ScheduledFlagMonitor` raises one scripted
    flag in every node (no physical contact); and `n_revert_runs` runs with a real push in every
    node and flags at the true onsets (`GroundTruthMonitor`), whose pushed segments are blanked.
-   These give nominal executions of the revert motions ("revert:<target>"), from undisturbed and
-   from pushed states, and of nodes re-executed after a revert, which the paper never modelled
-   (it switched introspection off during reverts).
-4. Train and calibrate (leave-one-out) one `SkillLibrary` per model on those executions.
+   These give nominal executions of nodes re-executed after a revert (from where a collision
+   left the arm and the object) and of the revert motions themselves ("revert:<target>"; models
+   of those only with `revert_models=True`: the paper switched introspection off during reverts,
+   and so do the campaigns by default).
+4. Train and calibrate (leave-one-out) one `SkillLibrary` per model on those executions, in the
+   goal frame by default (positions relative to each execution's goal, see `SkillLibrary`).
 
 Everything is written under one directory (demos and training runs as `revertive.io.Dataset`s,
 motions and libraries in their pickle-free formats) and reused when it already exists.

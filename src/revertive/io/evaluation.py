@@ -66,11 +66,11 @@ def evaluate_library(
     for name in chosen:
         rec = dataset.load(name)
         anomalies = anomaly_labels(rec)
-        for skill, a, b in rec.segments():
+        for (skill, a, b), goal in zip(rec.segments(), rec.segment_goals(), strict=True):
             if skill not in library:
                 unmonitored[skill] = unmonitored.get(skill, 0) + 1
                 continue
-            verdicts = monitor.run(skill, rec.X[a:b])
+            verdicts = monitor.run(skill, rec.X[a:b], goal if monitor.uses_goal else None)
             flags = flag_times([v.anomalous for v in verdicts], rec.t[a:b])
             t0, t1 = float(rec.t[a]), float(rec.t[b - 1])
             onsets = [_onset(e) for e in anomalies if t0 <= _onset(e) <= t1]
