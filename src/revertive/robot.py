@@ -99,6 +99,10 @@ class Robot(Protocol):
     advances physics by one sample period. `command()` only sets the controller's set-point and
     returns at once. `stop()` holds the current pose. `perceive()` returns the poses (7,) of the
     objects of interest by name (the goals that skills re-read when re-executed).
+
+    Optional extras the executor uses when present: `set_active_node(name)`, `success()` (the
+    robot's own task check), `reachable(pose) -> bool` (a goal outside the workspace ends the
+    episode as "goal_unreachable" instead of a futile execution).
     """
 
     def reset(self, rng: np.random.Generator) -> Observation: ...

@@ -137,3 +137,11 @@ def test_one_push_per_node_run_and_overlapping_pushes_add_up():
         env.observe()
     assert env.data.xfrc_applied[env._hand_body, 0] == pytest.approx(40.0, rel=0.03)
     assert len(env.disturbance_log()) == 2
+
+
+def test_reachable_rejects_goals_off_the_table_or_beyond_reach():
+    env = make("pick_and_place", seed=0)
+    assert env.reachable(env.perceive()["object"])
+    assert not env.reachable(np.array([0.5, 0.0, -2.0, 0, 0, 0, 1.0]))  # fell off the table
+    assert not env.reachable(np.array([1.2, 0.7, 0.05, 0, 0, 0, 1.0]))  # far corner of the table
+    assert not env.reachable(np.array([np.nan, 0.0, 0.1, 0, 0, 0, 1.0]))

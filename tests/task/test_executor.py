@@ -304,3 +304,13 @@ def test_a_recurring_anomaly_escalates_one_chart_step_per_repeat():
     assert [r["target"] for r in plain.reverts] == ["pre_pick_again"] * 4  # the paper's behaviour
     with pytest.raises(ValidationError, match="escalate_after"):
         run(ScriptedMonitor([]), escalate_after=0)
+
+
+def test_an_unreachable_goal_ends_the_episode_instead_of_a_futile_run():
+    r = robot(())
+    r.reachable = lambda pose: bool(pose[2] > -0.5)  # the object "falls off the table" below
+    r.initial_frames["object"][2] = -3.0  # reset() restores the frames from these
+    ep = Executor().run(fast_pick_and_place(), r, ScriptedMonitor([]), None, np.random.default_rng(0))
+    assert ep.outcome == "goal_unreachable" and not ep.success
+    assert "pre_pick" in ep.reason and "outside the workspace" in ep.reason
+    assert [e["type"] for e in ep.events if e["type"] in ("goal_unreachable", "node_start")] == ["goal_unreachable"]

@@ -398,6 +398,17 @@ class SimEnv:
     def gripper_speed(self) -> float:
         return float(np.abs(self.data.qvel[self._finger_dofs]).max())
 
+    #: Workspace of `reachable`: the TCP within this distance (m) of the shoulder (0, 0, 0.333)
+    #: (the Panda's 0.855 m reach plus the hand) and no lower than the table top.
+    reach = 0.95
+    min_height = -0.01
+
+    def reachable(self, pose: np.ndarray) -> bool:
+        """Whether a goal pose lies in the arm's workspace (an object knocked off the table does not)."""
+        p = np.asarray(pose, dtype=float).reshape(-1)[:3]
+        return bool(np.all(np.isfinite(p)) and p[2] >= self.min_height
+                    and np.linalg.norm(p - np.array([0.0, 0.0, 0.333])) <= self.reach)
+
     def tcp_pose(self) -> np.ndarray:
         """Noise-free TCP pose (7,)."""
         pos, quat = self.controller.site_pose(self.data)

@@ -24,6 +24,7 @@ OUTCOMES = (
     "recovery_failed",  # a recovery bound was exceeded; the robot was stopped
     "anomaly_stopped",  # an anomaly with recovery disabled; the robot was stopped
     "timeout",          # the episode exceeded its time budget
+    "goal_unreachable",  # a re-perceived goal lay outside the robot's workspace (`robot.reachable`)
     "running",          # not finished (only while the executor runs)
 )
 

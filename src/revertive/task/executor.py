@@ -223,9 +223,16 @@ class _Run:
             world[EE_FRAME] = self.last_obs.pose.copy()
         return world
 
-    def _start_node(self, name: str, t: float) -> None:
+    def _start_node(self, name: str, t: float) -> Episode | None:
         node = self.task[name]
         goal = node.resolve_goal(self.robot.perceive())  # goals re-read from the world every time
+        reachable = getattr(self.robot, "reachable", None)
+        if callable(reachable) and not reachable(goal):
+            # e.g. the object was knocked off the table: no re-execution can reach it
+            self.node = name
+            self.ep.log(t, "goal_unreachable", name, goal=goal)
+            return self._finish(t, "goal_unreachable",
+                                f"the goal of {name!r} at {np.round(goal[:3], 3).tolist()} is outside the workspace")
         self.node, self.reverting, self.label = name, False, name
         self.skill = self.skills[name]
         self.skill.initialise(goal)
@@ -233,6 +240,7 @@ class _Run:
         self._set_active(name)
         self.ep.log(t, "node_start", name, goal=goal)
         self._monitor_start(name, t, goal)
+        return None
 
     def _revert_pose(self, target: str) -> tuple[np.ndarray, str]:
         preds = self.task.predecessors(target)
@@ -288,7 +296,9 @@ class _Run:
         self.ep.add_sample(obs, "")
         self.ep.metadata["home"] = self.home.tolist()
         t0 = obs.t
-        self._start_node(self.task.start, obs.t)
+        end = self._start_node(self.task.start, obs.t)
+        if end is not None:
+            return end
         while True:
             obs = self.robot.observe()
             self.last_obs = obs
@@ -318,7 +328,9 @@ class _Run:
             self._monitor_stop()
             if self.reverting:
                 self.ep.log(obs.t, "revert_done", self.node, skill=self.label)
-                self._start_node(self.node, obs.t)
+                end = self._start_node(self.node, obs.t)
+                if end is not None:
+                    return end
                 continue
             done = self.node
             self.ep.log(obs.t, "node_done", done)
@@ -328,7 +340,9 @@ class _Run:
                     r["outcome"], r["t_recovered"] = "recovered", obs.t
             nxt = self.task[done].next
             if nxt:
-                self._start_node(nxt[0], obs.t)
+                end = self._start_node(nxt[0], obs.t)
+                if end is not None:
+                    return end
                 continue
             # Task done: hold still where the hand is (a hand still pressing towards an unreached
             # contact goal can jam the opening fingers) and let the scene come to rest.
