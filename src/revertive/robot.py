@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
+import numpy.typing as npt
 
 from revertive.exceptions import ValidationError
 
@@ -21,7 +22,7 @@ CHANNELS: tuple[str, ...] = (
 N_CHANNELS = len(CHANNELS)
 
 
-def goal_position(goal) -> np.ndarray:
+def goal_position(goal: npt.ArrayLike) -> np.ndarray:
     """The position (3,) of a goal pose (7,), checked finite."""
     g = np.asarray(goal, dtype=float).reshape(-1)
     if g.shape[0] < 3 or not np.all(np.isfinite(g[:3])):
@@ -29,7 +30,7 @@ def goal_position(goal) -> np.ndarray:
     return g[:3].copy()
 
 
-def to_goal_frame(X, goal) -> np.ndarray:
+def to_goal_frame(X: npt.ArrayLike, goal: npt.ArrayLike) -> np.ndarray:
     """A copy of samples `X` (n, 13) or (13,) with the goal's position subtracted from x, y, z."""
     out = np.array(X, dtype=float, copy=True)
     out[..., :3] -= goal_position(goal)
