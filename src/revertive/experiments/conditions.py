@@ -53,7 +53,7 @@ class CampaignPlan:
     monitor_reverts: bool = False
     #: `Executor.escalate_after`: from the 3rd anomaly in a row in one node on, revert one more
     #: chart step back per anomaly (an extension; None: the paper's behaviour). In the quick
-    #: campaign (seed 0) it turned tool-strike recovery from 40 % into 60-80 % (objects knocked
+    #: campaign (seed 0) it turned tool-strike recovery from 40 % into 80 % (objects knocked
     #: askew in the hand are released and re-grasped) and left the other cells unchanged.
     escalate_after: int | None = 2
 
