@@ -91,6 +91,11 @@ class Recording:
             out.append(np.asarray(found[-1], dtype=float).reshape(-1) if found else None)
         return out
 
+    def executions(self) -> list[tuple[str, np.ndarray, np.ndarray | None]]:
+        """(skill, X, goal) for each of `segments()`, the goal from `segment_goals()`."""
+        return [(name, self.X[a:b], goal)
+                for (name, a, b), goal in zip(self.segments(), self.segment_goals(), strict=True)]
+
     def by_skill(self) -> dict[str, list[np.ndarray]]:
         """Samples grouped by skill: each contiguous execution of a skill is one sequence."""
         groups: dict[str, list[np.ndarray]] = {}

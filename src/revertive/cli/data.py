@@ -156,7 +156,7 @@ def train(
             detector_params=_params(detector_param, "detector parameter") or None,
             frame=frame,
         )
-        library.fit(ds.samples_by_skill(names) if frame == "world" else [ds.load(n) for n in names])
+        library.fit([ds.load(n) for n in names])  # Recordings carry the goals frame="goal" needs
         library.save(out)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None

@@ -19,7 +19,7 @@ DISTURBANCES = ("human", "tool")
 #: Introspection variants a campaign can compare: the paper's two models (with the F2 detector),
 #: and the model-free envelope yardstick (issue 8).
 INTROSPECTION = ("hmm", "shdp", "envelope")
-MODELS = ("hmm", "shdp", "envelope")
+MODELS = INTROSPECTION
 
 #: Trial counts of the paper (section VII). Conditions (i) and (ii) are the paper's baselines; it
 #: gives no counts for them, so we use its 10-trial batches.

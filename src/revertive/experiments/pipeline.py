@@ -253,8 +253,8 @@ def training_sequences(runs: list[Recording], max_per_skill: int | None,
     """
     groups: dict[str, list[tuple[np.ndarray, np.ndarray | None]]] = {}
     for rec in runs:
-        for (name, a, b), goal in zip(rec.segments(), rec.segment_goals(), strict=True):
-            groups.setdefault(name, []).append((rec.X[a:b], goal))
+        for name, X, goal in rec.executions():
+            groups.setdefault(name, []).append((X, goal))
     groups = {n: s for n, s in groups.items()
               if not n.startswith("revert:") or (reverts and len(s) >= min_revert)}
     if max_per_skill is not None:
@@ -307,7 +307,7 @@ def prepare_task(
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification
         kind, det = ("hmm", "envelope") if model == "envelope" else (model, detector)
         path = root / "libraries" / (f"{kind}-{det}-{frame}" + ("-reverts" if revert_models else ""))
-        if not (path / "library.json").is_file() and not (path / "manifest.json").is_file():
+        if not (path / "manifest.json").is_file():
             lib = SkillLibrary(model=kind, detector=det, target_false_alarm=target_false_alarm,
                                random_state=seed, model_params=params.get(kind) or None,
                                detector_params=DEFAULT_DETECTOR_PARAMS.get(det) or None,

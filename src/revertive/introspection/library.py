@@ -53,7 +53,7 @@ from revertive.introspection.thresholds import CURVE_DETECTORS
 from revertive.recording import Recording
 from revertive.robot import N_CHANNELS, to_goal_frame
 
-__all__ = ["DETECTORS", "FRAMES", "SkillLibrary", "UnknownSkillError", "make_detector", "to_goal_frame"]
+__all__ = ["DETECTORS", "FRAMES", "SkillLibrary", "UnknownSkillError", "make_detector"]
 
 FORMAT_NAME = "revertive-skill-library"
 FORMAT_VERSION = 1
@@ -114,8 +114,8 @@ def _group_data(data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording],
                 f"item {i} is a {type(rec).__name__}; expected a Recording (or pass a mapping "
                 "{skill: [X, ...]})"
             )
-        for (name, a, b), goal in zip(rec.segments(), rec.segment_goals(), strict=True):
-            groups.setdefault(name, []).append(rec.X[a:b])
+        for name, X, goal in rec.executions():
+            groups.setdefault(name, []).append(X)
             goal_groups.setdefault(name, []).append(goal)
     if not groups:
         raise ValidationError("no labelled skill segments in the recordings")
@@ -212,7 +212,7 @@ class SkillLibrary:
 
     def to_model_frame(self, X: np.ndarray, goal: Any = None, where: str = "X") -> np.ndarray:
         """`X` in the library's coordinates (a no-op for frame="world")."""
-        if getattr(self, "frame", "world") == "world":
+        if self.frame == "world":
             return X
         if goal is None:
             raise ValidationError(

@@ -84,14 +84,15 @@ class OnlineMonitor:
         self._last_threshold = _NAN
         if self._unmonitored:
             return
-        self._goal = None
+        self._offset = None  # subtracted from every sample: the goal's position, with frame="goal"
         if self.uses_goal:
             if goal is None:
                 raise ValidationError(
                     f"skill {skill!r}: the library models positions relative to the goal "
                     "(frame='goal'); call start(skill, goal=pose)"
                 )
-            self._goal = goal_position(goal)
+            self._offset = np.zeros(N_CHANNELS)
+            self._offset[:3] = goal_position(goal)
         if skill not in self._filters:
             self._filters[skill] = lib.models_[skill].filter()
         self._filter = self._filters[skill]
@@ -136,9 +137,8 @@ class OnlineMonitor:
             return Verdict(t, self.skill, flagged, self._last_metric, self._last_threshold,
                            self._log_lik, "dropout" if flagged else "missing")
         self._consecutive_missing = 0
-        if self._goal is not None:
-            x = x.copy()
-            x[:3] -= self._goal
+        if self._offset is not None:
+            x = x - self._offset  # a new array: the caller's sample is left as it was
         step = self._filter.update(x)
         self._log_lik = step.cum_log_lik
         score, metric, threshold = self._stream.update(x if self._raw_input else step.cum_log_lik)

@@ -229,7 +229,6 @@ class _Run:
         reachable = getattr(self.robot, "reachable", None)
         if callable(reachable) and not reachable(goal):
             # e.g. the object was knocked off the table: no re-execution can reach it
-            self.node = name
             self.ep.log(t, "goal_unreachable", name, goal=goal)
             return self._finish(t, "goal_unreachable",
                                 f"the goal of {name!r} at {np.round(goal[:3], 3).tolist()} is outside the workspace")
@@ -416,7 +415,7 @@ class _Run:
         chosen, steps = target, 0
         if self.ex.escalate_after is not None:
             for _ in range(self.in_a_row.get(node, 0) - self.ex.escalate_after):
-                further = self.task.chart.depends_on.get(target)
+                further = self.task.chart.dependency(target)  # static: stable_if ignored
                 if further is None:
                     break
                 target, steps = further, steps + 1
