@@ -74,14 +74,15 @@ class Recording:
     def segment_goals(self) -> list[np.ndarray | None]:
         """The goal pose (7,) each of `segments()` was started with, or None where unknown.
 
-        Read from the executor's events: the last "node_start" (its "goal") or "revert_start"
-        (its "revert_pose") of that segment's label at or before the segment's first sample.
+        Read from the executor's events: the last "node_start" (its "goal"), "revert_start" or
+        "revert_leg" (their "revert_pose") of that segment's label at or before the segment's
+        first sample.
         """
         starts = []
         for e in self.events:
-            if not isinstance(e, dict) or e.get("type") not in ("node_start", "revert_start"):
+            if not isinstance(e, dict) or e.get("type") not in ("node_start", "revert_start", "revert_leg"):
                 continue
-            label = e.get("skill") if e["type"] == "revert_start" else e.get("node")
+            label = e.get("node") if e["type"] == "node_start" else e.get("skill")
             pose = e.get("goal") if e["type"] == "node_start" else e.get("revert_pose")
             if label is not None and pose is not None:
                 starts.append((float(e["t"]), str(label), pose))

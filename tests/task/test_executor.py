@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 from _task_helpers import (
+    OBJECT,
     ScriptedMonitor,
     WrenchMonitor,
     fast_pick_and_place,
@@ -314,3 +315,48 @@ def test_an_unreachable_goal_ends_the_episode_instead_of_a_futile_run():
     assert ep.outcome == "goal_unreachable" and not ep.success
     assert "pre_pick" in ep.reason and "outside the workspace" in ep.reason
     assert [e["type"] for e in ep.events if e["type"] in ("goal_unreachable", "node_start")] == ["goal_unreachable"]
+
+
+def _spy_releases(r):
+    """Where the object is each time an open command lets go of it."""
+    releases, command = [], r.command
+
+    def spy(c):
+        was_holding = r.holding
+        command(c)
+        if c.gripper == "open" and was_holding:
+            releases.append(r.frames["object"][:3].copy())
+
+    r.command = spy
+    return releases
+
+
+def test_a_revert_that_releases_a_carried_object_puts_it_back_where_it_was_grasped():
+    # five anomalies in a row in place, escalating: the 4th reverts to pick, which starts with an
+    # open gripper while the object is in the hand above the place zone; the revert carries it
+    # back along the executed path and opens only at the grasp pose (a straight revert would
+    # have dropped it over the place zone, wherever the arm stopped)
+    r = robot(())
+    releases = _spy_releases(r)
+    ep = Executor(escalate_after=2).run(fast_pick_and_place(), r, ScriptedMonitor([("place", 0.1)] * 5),
+                                        None, np.random.default_rng(0))
+    assert ep.success and r.success()
+    assert [x["target"] for x in ep.reverts] == ["pre_place", "pre_place", "pre_pick_again", "pick", "pre_pick"]
+    retraced = ep.reverts[2]
+    assert retraced["legs"] == 3 and retraced["put_back_at"] is None  # carried back, kept in the hand
+    put_back = ep.reverts[3]
+    assert put_back["legs"] == 4 and put_back["put_back_at"] == "pick"
+    assert len(releases) >= 2  # the put-back, then the final place
+    assert np.allclose(releases[0], OBJECT[:3], atol=0.01)  # released where it had stood
+    legs = [e for e in ep.events if e["type"] in ("revert_start", "revert_leg")]
+    assert {e["skill"] for e in legs} >= {"revert:pick/retrace", "revert:pick"}
+    goals = dict(zip([s[0] for s in ep.recording.segments()], ep.recording.segment_goals(), strict=True))
+    assert np.allclose(goals["revert:pick"], put_back["revert_pose"])  # the last leg's pose
+    # the paper's straight revert lets go wherever the arm stopped, over the place zone
+    r2 = robot(())
+    releases2 = _spy_releases(r2)
+    ep2 = Executor(escalate_after=2, retrace=False).run(fast_pick_and_place(), r2,
+                                                        ScriptedMonitor([("place", 0.1)] * 4), None,
+                                                        np.random.default_rng(0))
+    assert ep2.reverts[3]["legs"] == 1
+    assert np.linalg.norm(releases2[0][:2] - OBJECT[:2]) > 0.1

@@ -52,7 +52,7 @@ class Episode:
     ----------
     events : list of dict
         Every transition in order, each with "t" (s, robot clock), "type" and "node"; types:
-        node_start, node_done, anomaly, skill_failed, revert_start, revert_done,
+        node_start, node_done, anomaly, skill_failed, revert_start, revert_leg, revert_done,
         introspection_unavailable, recovery_failed, anomaly_stopped, timeout, end.
     anomalies : list of dict
         Every verdict that fired (t, node, skill running, metric, threshold, log_lik, reason), and
@@ -61,7 +61,9 @@ class Episode:
         Each recovery: t (of the anomaly), node (where it happened; for an anomaly during a revert
         towards X, X), skill (the running label), target (the policy's choice), chart_path (the
         chart's recursion in the perceived world), revert_pose and pose_of (the node whose last
-        goal it is, or "home"), t_revert (start of the revert motion), outcome ("recovered": the
+        goal it is, or "home"), legs (1, or more for a retracing revert), put_back_at (the node
+        at whose goal a carried object was put down, or None), t_revert (start of the revert
+        motion), outcome ("recovered": the
         failed node was completed afterwards with no anomaly in between; "interrupted": another
         anomaly came first; "unresolved": the episode ended before either), t_recovered.
     Non-finite numbers (e.g. a detector metric of NaN) are written to JSON as null.

@@ -4,7 +4,7 @@ Per sample: ``obs = robot.observe()``; ``verdict = monitor.update(obs)``; on an 
 running skill is terminated with INVALID, the robot stopped, the event recorded, the policy asked
 for a target, and the REVERT MOTION executed: an interpolated motion back to the goal pose that
 precedes the target node (the goal its predecessor last reached; the home pose for the start
-node). Introspection stays on during reverts, under the skill name ``"revert:<target>"``. Goals
+node), retracing the executed path when it carries an object (see `retrace`). Introspection stays on during reverts, under the skill name ``"revert:<target>"``. Goals
 are then re-perceived and execution resumes at the target. Recoveries are bounded per node and
 per episode. All run state lives in the returned `Episode`.
 
@@ -28,12 +28,14 @@ from revertive.robot import Observation, Robot
 from revertive.skills.motion import InterpolatedMotion
 from revertive.skills.skill import Skill, Status
 from revertive.task.episode import Episode
-from revertive.task.graph import EE_FRAME, TaskGraph, TaskNode
+from revertive.task.graph import EE_FRAME, TaskGraph, TaskNode, gripper_holds
 from revertive.task.policies import RevertPolicy, candidate_targets
 
 __all__ = ["Executor", "REVERT_PREFIX", "revert_skill_name"]
 
 REVERT_PREFIX = "revert:"
+#: Label suffix of the legs of a retracing revert before its last one ("revert:pick/retrace").
+RETRACE_SUFFIX = "/retrace"
 #: Skill settings a node may set in its task file (else the executor's `skill_params`, else defaults).
 SKILL_PARAMS = ("gripper_time", "goal_tolerance", "settle_time", "max_goal_error", "stiffness")
 
@@ -76,8 +78,16 @@ class Executor:
         (its static dependency, ignoring `stable_if`). A revert that leaves the fault in place,
         e.g. an object knocked askew in the hand, flags again at once; going further back (to
         "pick": release and re-grasp) removes it. None (default): the paper's behaviour.
+    retrace : bool
+        A revert that carries a held object (the robot reports its gripper closed on something)
+        back over more than the current node retraces the executed path: a leg to the start pose
+        of every node it undoes, latest first (the path the object came along); and if the target
+        starts with an open gripper, the object is put down where it was grasped before the
+        gripper opens (never dropped from where the arm happens to be). Legs before the last are
+        labelled "revert:<target>/retrace" (a "revert_leg" event each). False: one straight leg
+        to the target's start pose (the paper).
     revert_speed, min_revert_duration : float
-        The revert motion lasts max(min_revert_duration, distance / revert_speed) seconds.
+        Each revert leg lasts max(min_revert_duration, distance / revert_speed) seconds.
     skill_params : dict, optional
         Keyword arguments for every node's `Skill` (gripper_time, goal_tolerance, settle_time,
         max_goal_error, stiffness). A node's own values (TOML keys of the same names) win.
@@ -96,6 +106,7 @@ class Executor:
         final_settle: float = 0.5,
         monitor_reverts: bool = True,
         escalate_after: int | None = None,
+        retrace: bool = True,
         revert_speed: float = 0.15,
         min_revert_duration: float = 1.0,
         skill_params: dict | None = None,
@@ -109,6 +120,7 @@ class Executor:
         self.final_settle = final_settle
         self.monitor_reverts = monitor_reverts
         self.escalate_after = escalate_after
+        self.retrace = retrace
         self.revert_speed = revert_speed
         self.min_revert_duration = min_revert_duration
         self.skill_params = skill_params
@@ -188,6 +200,7 @@ class _Run:
         self.monitoring = False
         self.last_obs: Observation | None = None
         self.hold: dict | None = None        # set between an anomaly and the start of its revert
+        self.legs: list[dict] = []           # revert legs still to run after the current one
 
     # --- helpers -------------------------------------------------------------------------------
     def _set_active(self, name: str | None) -> None:
@@ -251,26 +264,76 @@ class _Run:
                                              if e["type"] == "node_start" and e["node"] == p))
         return self.last_goal[latest].copy(), latest
 
-    def _start_revert(self, target: str, t: float, pose_now: np.ndarray) -> dict:
+    def _undo_chain(self, target: str) -> list[str] | None:
+        """[current node, its predecessor, ..., target]: the nodes a revert to `target` undoes."""
+        chain = [self.node]
+        while chain[-1] != target:
+            preds = self.task.predecessors(chain[-1])
+            if len(preds) != 1 or preds[0] in chain:
+                return None
+            chain.append(preds[0])
+        return chain
+
+    def _revert_legs(self, target: str, world: dict) -> list[dict]:
+        """The revert motion as legs: {pose, pose_of, label, gripper_before, gripper}.
+
+        One straight leg to the target's start pose, unless the hand holds an object and the revert
+        undoes more than the current node (`Executor.retrace`): then one leg to the start pose of
+        every undone node in turn (the path the object came along, backwards), and, if the
+        target starts with an open gripper, the object is put down where it was grasped (the goal
+        of the node that closed the gripper) before the gripper opens.
+        """
         pose, source = self._revert_pose(target)
-        distance = float(np.linalg.norm(pose[:3] - pose_now[:3]))
+        final = {"pose": pose, "pose_of": source, "label": revert_skill_name(target),
+                 "gripper_before": self.task.gripper_at_start(target), "gripper": None}
+        chain = self._undo_chain(target) if self.ex.retrace and gripper_holds(world) else None
+        if chain is None or len(chain) < 2:
+            return [final]
+        legs = []
+        for u in chain:
+            pose, source = self._revert_pose(u)
+            legs.append({"pose": pose, "pose_of": source, "label": revert_skill_name(target) + RETRACE_SUFFIX,
+                         "gripper_before": None, "gripper": None})
+        legs[-1]["label"] = final["label"]
+        if self.task.gripper_at_start(target) == "open":
+            # The most recent grasp among the undone nodes: release at its goal, where the object
+            # was picked up (the current node's own grasp: release right here, before moving).
+            grasped = next((u for u in chain if self.task[u].gripper == "close"), None)
+            if grasped == chain[0] or grasped is None:
+                legs[0]["gripper_before"] = "open"
+            else:
+                legs[chain.index(grasped) - 1]["gripper"] = "open"
+        return legs
+
+    def _start_leg(self, leg: dict, t: float, pose_now: np.ndarray, first: bool, **info) -> dict:
+        distance = float(np.linalg.norm(leg["pose"][:3] - pose_now[:3]))
         duration = max(self.ex.min_revert_duration, distance / self.ex.revert_speed)
-        name = revert_skill_name(target)
-        skill = Skill(name, InterpolatedMotion(duration=duration),
-                      gripper_before=self.task.gripper_at_start(target), **(self.ex.skill_params or {}))
+        skill = Skill(leg["label"], InterpolatedMotion(duration=duration), gripper_before=leg["gripper_before"],
+                      gripper=leg["gripper"], **(self.ex.skill_params or {}))
         skill.setup(self.robot)
-        skill.initialise(pose)
-        self.node, self.reverting, self.label, self.skill = target, True, name, skill
+        skill.initialise(leg["pose"])
+        self.reverting, self.label, self.skill = True, leg["label"], skill
         # The simulator schedules disturbances by task node and rejects other names: a revert
         # motion is no task node, so none is active during it (nor during the hold before it).
         self._set_active(None)
         if self.ex.monitor_reverts:
-            self._monitor_start(name, t, pose)
+            self._monitor_start(leg["label"], t, leg["pose"])
         else:
             self.monitoring = False
-            self.ep.log(t, "introspection_unavailable", target, skill=name, error="monitor_reverts=False")
-        return self.ep.log(t, "revert_start", target, skill=name, target=target, revert_pose=pose, pose_of=source,
-                           duration=duration)
+            self.ep.log(t, "introspection_unavailable", self.node, skill=leg["label"], error="monitor_reverts=False")
+        return self.ep.log(t, "revert_start" if first else "revert_leg", self.node, skill=leg["label"],
+                           target=self.node, revert_pose=leg["pose"], pose_of=leg["pose_of"], duration=duration,
+                           **info)
+
+    def _start_revert(self, target: str, t: float, pose_now: np.ndarray, world: dict) -> dict:
+        legs = self._revert_legs(target, world)
+        self.node, self.legs = target, legs[1:]
+        info = {"legs": len(legs)} if len(legs) > 1 else {}
+        put_back = [leg["pose_of"] for leg in legs if leg["gripper"] == "open"]
+        if put_back:
+            info["put_back_at"] = put_back[0]
+        event = self._start_leg(legs[0], t, pose_now, True, **info)
+        return {**event, "revert_pose": legs[-1]["pose"], "pose_of": legs[-1]["pose_of"], **info}
 
     def _finish(self, t: float, outcome: str, reason: str) -> Episode:
         if self.skill is not None and self.skill.status == Status.RUNNING:
@@ -278,7 +341,7 @@ class _Run:
         self._monitor_stop()
         self.robot.stop()
         self._set_active(None)
-        self.hold = None
+        self.hold, self.legs = None, []
         for r in self.ep.reverts:
             if r["outcome"] == "pending":
                 r["outcome"] = "unresolved"
@@ -325,6 +388,9 @@ class _Run:
                     return end
                 continue
             self._monitor_stop()
+            if self.reverting and self.legs:
+                self._start_leg(self.legs.pop(0), obs.t, obs.pose, False)
+                continue
             if self.reverting:
                 self.ep.log(obs.t, "revert_done", self.node, skill=self.label)
                 end = self._start_node(self.node, obs.t)
@@ -376,6 +442,7 @@ class _Run:
                       "message": failure, "during_revert": self.reverting}
             self.ep.log(t, "skill_failed", node, skill=label, message=failure)
         self.ep.anomalies.append(record)
+        self.legs = []
         for r in self.ep.reverts:
             if r["outcome"] == "pending":
                 r["outcome"], r["t_interrupted"] = "interrupted", t
@@ -419,10 +486,11 @@ class _Run:
                 if further is None:
                     break
                 target, steps = further, steps + 1
-        event = self._start_revert(target, obs.t, obs.pose)
+        event = self._start_revert(target, obs.t, obs.pose, world)
         self.ep.reverts.append({
             "t": t, "node": node, "skill": label, "target": target, "chart_path": path,
             "revert_pose": event["revert_pose"], "pose_of": event["pose_of"],
+            "legs": event.get("legs", 1), "put_back_at": event.get("put_back_at"),
             "t_revert": obs.t, "outcome": "pending", "t_recovered": None,
             "policy_target": chosen, "escalated": steps,
         })

@@ -29,6 +29,7 @@ __all__ = [
     "TaskGraph",
     "TaskNode",
     "condition_from_dict",
+    "gripper_holds",
     "load_task",
     "revert_target",
 ]
@@ -37,6 +38,16 @@ __all__ = [
 EE_FRAME = "ee"
 #: World key of the gripper's own state, for robots that report one: [opening (m), closed (0 or 1)].
 GRIPPER = "gripper"
+#: A closed gripper kept at least this far open (m) has something between its fingers.
+MIN_HELD_WIDTH = 0.005
+
+
+def gripper_holds(world: Mapping[str, np.ndarray], min_width: float = MIN_HELD_WIDTH) -> bool | None:
+    """Whether the gripper is closed on something (`GRIPPER` in `world`); None if not reported."""
+    if GRIPPER not in world:
+        return None
+    width, closed = (float(v) for v in np.asarray(world[GRIPPER], dtype=float).reshape(-1)[:2])
+    return bool(closed >= 0.5 and width >= min_width)
 
 
 @dataclass(frozen=True)
@@ -78,13 +89,12 @@ class Held:
 
     frame: str
     within: float = 0.10
-    min_width: float = 0.005
+    min_width: float = MIN_HELD_WIDTH
 
     def __call__(self, world: Mapping[str, np.ndarray]) -> bool:
-        if GRIPPER not in world or not Near(self.frame, EE_FRAME, self.within)(world):
+        if not Near(self.frame, EE_FRAME, self.within)(world):
             return False
-        width, closed = (float(v) for v in np.asarray(world[GRIPPER], dtype=float).reshape(-1)[:2])
-        return bool(closed >= 0.5 and width >= self.min_width)
+        return bool(gripper_holds(world, self.min_width))
 
     def to_dict(self) -> dict:
         return {"held": self.frame, "within": float(self.within), "min_width": float(self.min_width)}
