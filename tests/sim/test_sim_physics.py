@@ -120,7 +120,7 @@ def test_tool_parks_after_its_sweep_and_random_fields_are_in_range():
     assert 0.4 <= log["magnitude"] <= 1.0 and log["unit"] == "m/s"
     assert log["duration"] == pytest.approx(0.6 / log["magnitude"])
     assert 0.15 * 2.5 <= log["at"] <= 0.75 * 2.5
-    assert env.data.mocap_pos[env._tool_mocap][2] < -1.0  # parked under the table again
+    assert env.tool_position[2] < -1.0  # parked under the table again
 
 
 def test_one_push_per_node_run_and_overlapping_pushes_add_up():

@@ -9,9 +9,13 @@ a dropped object, a drawer left open) comes from physics only.
 - `HumanCollision`: a force on one arm link or the hand, at its centre of mass, with a smooth
   raised-cosine profile (peak `force` N, `duration` s) in a random direction (horizontal azimuth,
   elevation within +-0.3 rad) unless `direction` is given.
-- `ToolCollision`: a kinematic (mocap) sphere of radius 4 cm, the head of a swung tool, sweeping
-  horizontally at `speed` m/s along a 0.6 m straight line aimed at the link's current position
-  (with a random miss distance of at most 3 cm); it hits whatever of the arm is in its way.
+- `ToolCollision`: the head of a swung tool, a 4 cm sphere of 1 kg (its weight carried by the
+  person), sweeping horizontally at `speed` m/s along a 0.6 m straight line aimed at the link's
+  current position (with a random miss distance of at most 3 cm); it hits whatever of the arm is
+  in its way. The person drives it along the line with a force of at most 150 N (the strongest
+  push above), so a strike is an impact of momentum m * speed followed by a push the arm can
+  resist. (A kinematic head, which nothing can slow down, pinned links against the table and
+  the object with contact forces of 1-12 kN and threw objects off the table.)
 """
 
 from __future__ import annotations
@@ -33,6 +37,11 @@ TOOL_SPEED_RANGE = (0.4, 1.0)
 #: Where `at=None` falls within a node, as fractions of the node's nominal duration.
 AT_RANGE = (0.15, 0.75)
 TOOL_RADIUS = 0.04
+TOOL_MASS = 1.0
+#: The largest force (N) with which the person drives the tool head along its line.
+TOOL_MAX_FORCE = FORCE_RANGE[1]
+#: Gains (N/m, N s/m) of the person's tracking of the swing line (about 6 Hz with the head's mass).
+TOOL_KP, TOOL_KD = 1600.0, 80.0
 TOOL_SWEEP = 0.6
 TOOL_PARKED = np.array([0.0, 0.0, -3.0])
 

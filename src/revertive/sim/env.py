@@ -171,12 +171,12 @@ class SimEnv:
                           name2=FINGER_JOINTS[1], objtype=mujoco.mjtObj.mjOBJ_JOINT,
                           data=[0.0, 1.0, 0.0, 0.0, 0.0] + [0.0] * 7)
         self.scene.build(spec)
-        tool = spec.worldbody.add_body(name="tool", mocap=True, pos=dist.TOOL_PARKED)
+        # The tool head: a free body whose weight the person carries (gravcomp), driven along its
+        # swing line by a bounded force (see `_drive_tool`); it collides with the robot only.
+        tool = spec.worldbody.add_body(name="tool", pos=dist.TOOL_PARKED, gravcomp=1.0)
+        tool.add_freejoint(name="tool_free")
         tool.add_geom(name="tool", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[dist.TOOL_RADIUS, 0, 0],
-                      rgba=[0.9, 0.8, 0.1, 1.0], contype=TOOL_BIT, conaffinity=0, mass=0.0,
-                      # A soft (padded) tool head: a kinematic body cannot yield, so a stiff
-                      # contact crushes whatever the arm holds against it and the solver blows up.
-                      solref=[0.08, 1.0], solimp=[0.3, 0.9, 0.02, 0.5, 2.0])
+                      rgba=[0.9, 0.8, 0.1, 1.0], contype=TOOL_BIT, conaffinity=0, mass=dist.TOOL_MASS)
         self.mjspec = spec
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
@@ -191,7 +191,10 @@ class SimEnv:
         self._tcp_site = m.site("tcp").id
         self._ft_site = m.site("ft_sensor").id
         self._hand_body = m.body("hand").id
-        self._tool_mocap = int(m.body_mocapid[m.body("tool").id])
+        self._tool_body = m.body("tool").id
+        tool_joint = m.joint("tool_free")
+        self._tool_qpos = int(tool_joint.qposadr[0])
+        self._tool_dof = int(tool_joint.dofadr[0])
         self._tool_geom = m.geom("tool").id
         self._body_ids = {m.body(i).name: i for i in range(m.nbody)}
         finger_bodies = {m.body(n).id for n in ("panda0_leftfinger", "panda0_rightfinger")}
@@ -245,7 +248,6 @@ class SimEnv:
         self.layout = self.scene.randomize(m, d, rng)
         self._noise_rng, self._perception_rng, self._disturbance_rng = rng.spawn(3)
         d.ctrl[self._finger_act] = 0.04
-        d.mocap_pos[self._tool_mocap] = dist.TOOL_PARKED
         self.controller.set_stiffness(self.stiffness)  # a Command may have changed it
         mujoco.mj_forward(m, d)
         # Settle the sensors: with the holding torques applied the hand is static at t = 0.
@@ -460,7 +462,7 @@ class SimEnv:
             tau = t - s.onset
             if tau >= s.duration:
                 if s.kind == "tool_collision":
-                    d.mocap_pos[self._tool_mocap] = dist.TOOL_PARKED
+                    self._place_tool(dist.TOOL_PARKED, np.zeros(3))
                 continue
             still.append(s)
             body = self._body_ids[s.link]
@@ -468,7 +470,7 @@ class SimEnv:
                 d.xfrc_applied[body, :3] += s.magnitude * dist.raised_cosine(tau, s.duration) * s.direction
                 self._pushed_bodies.add(body)
             else:
-                d.mocap_pos[self._tool_mocap] = s.start + s.direction * s.magnitude * tau
+                self._drive_tool(s, tau)
                 s.log["peak_contact_force"] = max(s.log["peak_contact_force"], self._tool_force())
         self._active = still
 
@@ -485,11 +487,38 @@ class SimEnv:
             aim = self.data.xpos[self._body_ids[s.link]] + s.miss
             start = aim - s.direction * dist.TOOL_SWEEP / 2
             s.start = start
+            self._place_tool(start, s.direction * s.magnitude)  # already swinging
             entry["start"] = start.tolist()
             entry["peak_contact_force"] = 0.0
         s.log = entry
         self._log.append(entry)
         self._active.append(s)
+
+    def _place_tool(self, position: np.ndarray, velocity: np.ndarray) -> None:
+        d, a, v = self.data, self._tool_qpos, self._tool_dof
+        d.qpos[a:a + 3] = position
+        d.qpos[a + 3:a + 7] = [1.0, 0.0, 0.0, 0.0]
+        d.qvel[v:v + 6] = 0.0
+        d.qvel[v:v + 3] = velocity
+        d.xfrc_applied[self._tool_body] = 0.0
+
+    def _drive_tool(self, s: dist.ScheduledDisturbance, tau: float) -> None:
+        # The person's hand: a PD pull towards the swing line's point for now, capped in force,
+        # so a link in the way slows the head down instead of being pinned by it.
+        d, a, v = self.data, self._tool_qpos, self._tool_dof
+        velocity = s.direction * s.magnitude
+        error = s.start + velocity * tau - d.qpos[a:a + 3]
+        force = dist.TOOL_KP * error + dist.TOOL_KD * (velocity - d.qvel[v:v + 3])
+        norm = float(np.linalg.norm(force))
+        if norm > dist.TOOL_MAX_FORCE:
+            force *= dist.TOOL_MAX_FORCE / norm
+        d.xfrc_applied[self._tool_body, :3] = force
+        self._pushed_bodies.add(self._tool_body)
+
+    @property
+    def tool_position(self) -> np.ndarray:
+        """Where the tool head is (parked far under the table when no strike is under way)."""
+        return self.data.xpos[self._tool_body].copy()
 
     def _tool_force(self) -> float:
         d, m = self.data, self.model
