@@ -360,3 +360,27 @@ def test_a_revert_that_releases_a_carried_object_puts_it_back_where_it_was_grasp
                                                         np.random.default_rng(0))
     assert ep2.reverts[3]["legs"] == 1
     assert np.linalg.norm(releases2[0][:2] - OBJECT[:2]) > 0.1
+
+
+def test_only_a_grasp_that_carries_its_frame_is_retraced_and_carries_is_validated():
+    # a grasp without `carries` (a drawer handle: held, not carried) reverts straight, as before
+    from dataclasses import replace
+
+    from revertive.task import TaskGraph
+    from revertive.task.spec import parse_task_spec
+
+    task = fast_pick_and_place()
+    held_only = TaskGraph(task.name, [replace(n, extra={k: v for k, v in n.extra.items() if k != "carries"})
+                                      for n in task], task.start, task.source)
+    ep = Executor(escalate_after=2).run(held_only, robot(()), ScriptedMonitor([("place", 0.1)] * 4), None,
+                                        np.random.default_rng(0))
+    assert [x["legs"] for x in ep.reverts] == [1, 1, 1, 1]
+    toml = load_task("pick_and_place").to_toml()
+    assert 'carries = "object"' in toml
+    bad = toml.replace('carries = "object"', "carries = 3")
+    with pytest.raises(ValidationError, match="carries"):
+        TaskGraph.from_spec(parse_task_spec(bad, "bad.toml"))
+    no_grasp = toml.replace('carries = "object"', "").replace(
+        "[nodes.pre_pick_again]", '[nodes.pre_pick_again]\ncarries = "object"', 1)
+    with pytest.raises(ValidationError, match="pre_pick_again.*carries"):
+        TaskGraph.from_spec(parse_task_spec(no_grasp, "bad.toml"))

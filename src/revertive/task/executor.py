@@ -79,8 +79,9 @@ class Executor:
         e.g. an object knocked askew in the hand, flags again at once; going further back (to
         "pick": release and re-grasp) removes it. None (default): the paper's behaviour.
     retrace : bool
-        A revert that carries a held object (the robot reports its gripper closed on something)
-        back over more than the current node retraces the executed path: a leg to the start pose
+        A revert that carries an object (the robot reports its gripper closed on something, and the
+        node that grasped it declares `carries = "<frame>"` in the task file) back over more than
+        the current node retraces the executed path: a leg to the start pose
         of every node it undoes, latest first (the path the object came along); and if the target
         starts with an open gripper, the object is put down where it was grasped before the
         gripper opens (never dropped from where the arm happens to be). Legs before the last are
@@ -274,11 +275,30 @@ class _Run:
             chain.append(preds[0])
         return chain
 
+    def _carrying(self, world: dict) -> bool:
+        """Whether the hand carries a free object: the gripper holds something and the latest grasp
+        on the way here (the current node or before) is a node that `carries` a frame. A grasped
+        drawer handle is held, not carried: it cannot be put back."""
+        if not gripper_holds(world):
+            return False
+        name, seen = self.node, set()
+        while name is not None and name not in seen:
+            seen.add(name)
+            node = self.task[name]
+            if node.gripper == "close":
+                return bool(node.extra.get("carries"))
+            # (the current node's own closing "open" has not happened: the gripper still holds)
+            if node.gripper_before == "open" or (node.gripper == "open" and name != self.node):
+                return False
+            preds = self.task.predecessors(name)
+            name = preds[0] if len(preds) == 1 else None
+        return False
+
     def _revert_legs(self, target: str, world: dict) -> list[dict]:
         """The revert motion as legs: {pose, pose_of, label, gripper_before, gripper}.
 
-        One straight leg to the target's start pose, unless the hand holds an object and the revert
-        undoes more than the current node (`Executor.retrace`): then one leg to the start pose of
+        One straight leg to the target's start pose, unless the hand carries an object (see
+        `_carrying`) and the revert undoes more than the current node (`Executor.retrace`): then one leg to the start pose of
         every undone node in turn (the path the object came along, backwards), and, if the
         target starts with an open gripper, the object is put down where it was grasped (the goal
         of the node that closed the gripper) before the gripper opens.
@@ -286,7 +306,7 @@ class _Run:
         pose, source = self._revert_pose(target)
         final = {"pose": pose, "pose_of": source, "label": revert_skill_name(target),
                  "gripper_before": self.task.gripper_at_start(target), "gripper": None}
-        chain = self._undo_chain(target) if self.ex.retrace and gripper_holds(world) else None
+        chain = self._undo_chain(target) if self.ex.retrace and self._carrying(world) else None
         if chain is None or len(chain) < 2:
             return [final]
         legs = []

@@ -380,6 +380,12 @@ class TaskGraph:
                 raise ValidationError(
                     f"{spec.source}: node {ns.name!r}: depends_on must be a node name, got {ns.depends_on!r}"
                 )
+            if "carries" in extra and (not isinstance(extra["carries"], str) or ns.gripper != "close"):
+                raise ValidationError(
+                    f"{spec.source}: node {ns.name!r}: carries must name the frame the node's grasp "
+                    f"(gripper = \"close\") picks up, got carries = {extra['carries']!r} with "
+                    f"gripper = {ns.gripper!r}"
+                )
             if ns.motion not in ("dmp", "interpolated"):
                 raise ValidationError(
                     f"{spec.source}: node {ns.name!r}: motion must be 'dmp' or 'interpolated', got {ns.motion!r}"
