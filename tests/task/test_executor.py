@@ -384,3 +384,13 @@ def test_only_a_grasp_that_carries_its_frame_is_retraced_and_carries_is_validate
         "[nodes.pre_pick_again]", '[nodes.pre_pick_again]\ncarries = "object"', 1)
     with pytest.raises(ValidationError, match="pre_pick_again.*carries"):
         TaskGraph.from_spec(parse_task_spec(no_grasp, "bad.toml"))
+
+
+def test_a_node_whose_precondition_fails_ends_the_episode_instead_of_a_futile_loop():
+    r = robot(())
+    r.initial_frames["object"][3:] = [np.sin(0.8), 0.0, 0.0, np.cos(0.8)]  # lying tilted by 1.6 rad
+    ep = Executor().run(fast_pick_and_place(), r, ScriptedMonitor([]), None, np.random.default_rng(0))
+    assert ep.outcome == "precondition_failed" and not ep.success
+    assert "'pre_pick' requires object upright" in ep.reason
+    assert [e["type"] for e in ep.events if e["type"] in ("precondition_failed", "node_start")] == [
+        "precondition_failed"]

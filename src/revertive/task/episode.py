@@ -25,6 +25,7 @@ OUTCOMES = (
     "anomaly_stopped",  # an anomaly with recovery disabled; the robot was stopped
     "timeout",          # the episode exceeded its time budget
     "goal_unreachable",  # a re-perceived goal lay outside the robot's workspace (`robot.reachable`)
+    "precondition_failed",  # a node's `requires` did not hold in the world it was (re)started in
     "running",          # not finished (only while the executor runs)
 )
 

@@ -239,13 +239,19 @@ class _Run:
 
     def _start_node(self, name: str, t: float) -> Episode | None:
         node = self.task[name]
-        goal = node.resolve_goal(self.robot.perceive())  # goals re-read from the world every time
+        world = self._world()
+        goal = node.resolve_goal(world)  # goals re-read from the world every time
         reachable = getattr(self.robot, "reachable", None)
         if callable(reachable) and not reachable(goal):
             # e.g. the object was knocked off the table: no re-execution can reach it
             self.ep.log(t, "goal_unreachable", name, goal=goal)
             return self._finish(t, "goal_unreachable",
                                 f"the goal of {name!r} at {np.round(goal[:3], 3).tolist()} is outside the workspace")
+        if node.requires is not None and not node.requires(world):
+            # e.g. the object lies on its side: re-running the node cannot work, a person must help
+            self.ep.log(t, "precondition_failed", name, requires=node.requires.to_dict())
+            return self._finish(t, "precondition_failed", f"{name!r} requires {node.requires.describe()}, "
+                                "which does not hold in the perceived world")
         self.node, self.reverting, self.label = name, False, name
         self.skill = self.skills[name]
         self.skill.initialise(goal)

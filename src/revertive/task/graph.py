@@ -27,6 +27,7 @@ __all__ = [
     "Held",
     "Near",
     "TaskGraph",
+    "Upright",
     "TaskNode",
     "condition_from_dict",
     "gripper_holds",
@@ -103,28 +104,63 @@ class Held:
         return f"{self.frame} held (within {self.within:g} m of {EE_FRAME}, gripper closed on it)"
 
 
+@dataclass(frozen=True)
+class Upright:
+    """Condition: frame `frame` stands upright, its z axis within `within` radians of the world's.
+
+    E.g. a precondition of a top grasp: a bottle lying on its side cannot be picked from above.
+    A frame missing from the world makes the condition false.
+    """
+
+    frame: str
+    within: float = 0.5
+
+    def __call__(self, world: Mapping[str, np.ndarray]) -> bool:
+        if self.frame not in world:
+            return False
+        qx, qy = (float(v) for v in np.asarray(world[self.frame], dtype=float)[3:5])
+        cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # z component of the frame's z axis (unit quaternion)
+        return bool(np.arccos(np.clip(cos_tilt, -1.0, 1.0)) <= self.within)
+
+    def to_dict(self) -> dict:
+        return {"upright": self.frame, "within": float(self.within)}
+
+    def describe(self) -> str:
+        return f"{self.frame} upright (within {self.within:g} rad of vertical)"
+
+
+Condition = Near | Held | Upright
+#: Keys of the condition tables of task files, and each kind's own keys.
+_CONDITION_KEYS = {"near": {"to", "within"}, "held": {"within", "min_width"}, "upright": {"within"}}
+
+
 def _positive(d: Mapping, key: str, default: float, where: str) -> float:
     value = d.get(key, default)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-        raise ValidationError(f"{where}: stable_if.{key} must be a positive number, got {value!r}")
+        raise ValidationError(f"{where}.{key} must be a positive number, got {value!r}")
     return float(value)
 
 
-def condition_from_dict(d: Any, where: str) -> Near | Held:
-    """Parse a `stable_if` table: {near = FRAME, to = FRAME, within = METRES} or
-    {held = FRAME, within = METRES, min_width = METRES}."""
-    if not isinstance(d, Mapping) or ("near" in d) == ("held" in d):
+def condition_from_dict(d: Any, where: str, field_name: str = "stable_if") -> Condition:
+    """Parse a condition table (a node's `stable_if` or `requires`):
+    {near = FRAME, to = FRAME, within = METRES}, {held = FRAME, within = METRES, min_width = METRES}
+    or {upright = FRAME, within = RADIANS}."""
+    kinds = [k for k in _CONDITION_KEYS if isinstance(d, Mapping) and k in d]
+    if len(kinds) != 1:
         raise ValidationError(
-            f"{where}: stable_if must be a table like {{ near = \"object\" }} or {{ held = \"object\" }}, "
-            f"got {d!r}"
+            f"{where}: {field_name} must be a table like {{ near = \"object\" }}, {{ held = \"object\" }} "
+            f"or {{ upright = \"object\" }}, got {d!r}"
         )
-    allowed = {"near", "to", "within"} if "near" in d else {"held", "within", "min_width"}
-    unknown = set(d) - allowed
+    kind = kinds[0]
+    unknown = set(d) - _CONDITION_KEYS[kind] - {kind}
     if unknown:
-        raise ValidationError(f"{where}: stable_if has unknown key(s) {sorted(unknown)}")
-    if "held" in d:
-        return Held(str(d["held"]), _positive(d, "within", 0.10, where), _positive(d, "min_width", 0.005, where))
-    return Near(str(d["near"]), str(d.get("to", EE_FRAME)), _positive(d, "within", 0.05, where))
+        raise ValidationError(f"{where}: {field_name} has unknown key(s) {sorted(unknown)}")
+    at = f"{where}: {field_name}"
+    if kind == "held":
+        return Held(str(d["held"]), _positive(d, "within", 0.10, at), _positive(d, "min_width", MIN_HELD_WIDTH, at))
+    if kind == "upright":
+        return Upright(str(d["upright"]), _positive(d, "within", 0.5, at))
+    return Near(str(d["near"]), str(d.get("to", EE_FRAME)), _positive(d, "within", 0.05, at))
 
 
 @dataclass(frozen=True)
@@ -133,14 +169,17 @@ class TaskNode:
 
     `goal` is a `GoalSpec` or any callable `world -> pose (7,)`; `motion` is a kind ("dmp",
     "interpolated") or a motion generator object; `next` the successors; `depends_on` the chart
-    edge; `stable_if` the optional condition that makes this node its own revert target.
+    edge; `stable_if` the optional condition that makes this node its own revert target;
+    `requires` an optional precondition on the world at every (re)start (the executor ends the
+    episode as "precondition_failed" when it does not hold: no revert can fix that world).
     """
 
     name: str
     goal: GoalSpec | Callable[[Mapping[str, np.ndarray]], np.ndarray]
     next: tuple[str, ...] = ()
     depends_on: str | None = None
-    stable_if: Near | Held | None = None
+    stable_if: Condition | None = None
+    requires: Condition | None = None
     duration: float = 2.0
     motion: Any = "dmp"
     gripper_before: str | None = None
@@ -376,6 +415,10 @@ class TaskGraph:
             stable_if = None
             if "stable_if" in extra:
                 stable_if = condition_from_dict(extra.pop("stable_if"), f"{spec.source}: node {ns.name!r}")
+            requires = None
+            if "requires" in extra:
+                requires = condition_from_dict(extra.pop("requires"), f"{spec.source}: node {ns.name!r}",
+                                               "requires")
             if ns.depends_on is not None and not isinstance(ns.depends_on, str):
                 raise ValidationError(
                     f"{spec.source}: node {ns.name!r}: depends_on must be a node name, got {ns.depends_on!r}"
@@ -392,7 +435,7 @@ class TaskGraph:
                 )
             nodes.append(TaskNode(
                 name=ns.name, goal=ns.goal, next=ns.next, depends_on=ns.depends_on, stable_if=stable_if,
-                duration=ns.duration, motion=ns.motion, gripper_before=ns.gripper_before,
+                requires=requires, duration=ns.duration, motion=ns.motion, gripper_before=ns.gripper_before,
                 gripper=ns.gripper, extra=extra,
             ))
         return cls(spec.name, nodes, spec.start, spec.source)
@@ -406,6 +449,8 @@ class TaskGraph:
             extra = dict(n.extra)
             if n.stable_if is not None:
                 extra["stable_if"] = n.stable_if.to_dict()
+            if n.requires is not None:
+                extra["requires"] = n.requires.to_dict()
             kind = n.motion if isinstance(n.motion, str) else (
                 "dmp" if type(n.motion).__name__ == "DMPMotion" else "interpolated")
             nodes[n.name] = NodeSpec(n.name, n.goal, n.duration, n.gripper, n.gripper_before, kind,
@@ -442,6 +487,7 @@ class TaskGraph:
             "name": self.name, "start": self.start,
             "nodes": {n.name: {"goal": repr(n.goal), "next": list(n.next), "depends_on": n.depends_on,
                                "stable_if": None if n.stable_if is None else n.stable_if.to_dict(),
+                               "requires": None if n.requires is None else n.requires.to_dict(),
                                "duration": n.duration, "motion": n.motion_kind,
                                "gripper_before": n.gripper_before, "gripper": n.gripper,
                                "extra": n.extra} for n in self},
