@@ -52,7 +52,7 @@ def failure_kind(result: dict) -> str:
     phys = result["physical"]
     if result["outcome"] == "goal_unreachable" or phys.get("height", 0.0) < -0.1:
         return "object out of reach"
-    if phys.get("tilt", 0.0) > 1.0:
+    if result["outcome"] == "precondition_failed" or phys.get("tilt", 0.0) > 1.0:
         return "object on its side"
     return result["outcome"]
 
