@@ -156,3 +156,26 @@ def test_streams_keep_constant_memory():
     for L in np.cumsum(np.full(5000, 30.0)):
         stream.update(L)
     assert {k: np.shape(v) for k, v in vars(stream._deriv).items()} == sizes
+
+
+def test_a_tolerance_bound_covers_the_tail_of_unseen_nominal_peaks_more_often():
+    # peaks of new nominal executions drawn from the same log-normal law as 12 training peaks:
+    # the point estimate lets through more than the 1 % target, the 95 % tolerance bound keeps
+    # the rate at or below it in most draws
+    rng = np.random.default_rng(3)
+    over_point, over_bound = [], []
+    for _ in range(200):
+        train = np.exp(rng.normal(2.0, 0.2, size=12))
+        fresh = np.exp(rng.normal(2.0, 0.2, size=2000))
+        point = threshold_for_false_alarm(train, 0.01)
+        bound = threshold_for_false_alarm(train, 0.01, confidence=0.95)
+        assert bound > point
+        over_point.append(np.mean(fresh > point) > 0.01)
+        over_bound.append(np.mean(fresh > bound) > 0.01)
+    assert np.mean(over_point) > 0.3
+    assert np.mean(over_bound) <= 0.1
+    # fewer peaks, less known about the tail: a higher bound
+    few = threshold_for_false_alarm(train[:4], 0.01, confidence=0.95)
+    assert few > threshold_for_false_alarm(train[:4], 0.01)
+    with pytest.raises(ValidationError, match="confidence"):
+        threshold_for_false_alarm(train, 0.01, confidence=1.0)

@@ -80,6 +80,10 @@ def reproduce(
         int, typer.Option(help="Revert one chart step further per anomaly after this many in a "
                                "row in one node (0: never, the paper's behaviour).")
     ] = 2,
+    threshold_confidence: Annotated[
+        float, typer.Option(help="Thresholds from a tolerance bound of this confidence on the "
+                                 "leave-one-out peaks (0: the point estimate).")
+    ] = 0.95,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print machine-readable results.")
     ] = False,
@@ -93,7 +97,8 @@ def reproduce(
     plan = quick_plan(seed, tuple(task) if task else None) if quick else CampaignPlan(seed=seed)
     if task and not quick:
         plan = replace(plan, tasks=tuple(task))
-    plan = replace(plan, monitor_reverts=monitor_reverts, escalate_after=escalate_after or None)
+    plan = replace(plan, monitor_reverts=monitor_reverts, escalate_after=escalate_after or None,
+                   threshold_confidence=threshold_confidence or None)
     summary = run_reproduction(
         out,
         plan,
@@ -104,7 +109,8 @@ def reproduce(
         progress=not as_json,
         command="revertive reproduce" + (" --quick" if quick else "")
         + (" --monitor-reverts" if monitor_reverts else "")
-        + (f" --escalate-after {escalate_after}" if escalate_after != 2 else ""),
+        + (f" --escalate-after {escalate_after}" if escalate_after != 2 else "")
+        + (f" --threshold-confidence {threshold_confidence:g}" if threshold_confidence != 0.95 else ""),
     )
     _print_summary(out, as_json, summary)
 

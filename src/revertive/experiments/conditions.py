@@ -56,6 +56,11 @@ class CampaignPlan:
     #: campaign (seed 0) it turned tool-strike recovery from 40 % into 80 % (objects knocked
     #: askew in the hand are released and re-grasped) and left the other cells unchanged.
     escalate_after: int | None = 2
+    #: `SkillLibrary.threshold_confidence`: thresholds from a 95 % tolerance bound on the
+    #: leave-one-out peaks (None: the point estimate). Chosen on the seed-0 full campaign, where
+    #: the point estimate from 12 executions put the sHDP-HMM's pre_pick_again threshold at 8.9
+    #: with nominal peaks of new layouts at 9.2-10.1 (one nominal trial in ten flagged).
+    threshold_confidence: float | None = 0.95
 
     def __post_init__(self) -> None:
         for task in self.tasks:
@@ -77,6 +82,9 @@ class CampaignPlan:
         if self.escalate_after is not None and (not isinstance(self.escalate_after, int)
                                                 or self.escalate_after < 1):
             raise ValidationError(f"escalate_after must be None or >= 1, got {self.escalate_after!r}")
+        if self.threshold_confidence is not None and not 0.0 < self.threshold_confidence < 1.0:
+            raise ValidationError(
+                f"threshold_confidence must be None or in (0, 1), got {self.threshold_confidence!r}")
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
 

@@ -31,7 +31,7 @@ def provenance(command: str, plan: CampaignPlan, n_demos: int) -> dict:
     return {
         "command": command, "seed": plan.seed, "n_demos": n_demos,
         "anomalies_per_node": plan.anomalies_per_node, "monitor_reverts": plan.monitor_reverts,
-        "escalate_after": plan.escalate_after,
+        "escalate_after": plan.escalate_after, "threshold_confidence": plan.threshold_confidence,
         "revertive": revertive.__version__, "commit": commit or "unknown",
         "python": sys.version.split()[0], "numpy": numpy.__version__, "mujoco": mujoco.__version__,
         "platform": platform.platform(),
@@ -64,7 +64,8 @@ def run_reproduction(
         p = prepare_task(task, out / "artefacts", models=plan.models, n_demos=n_demos,
                          seed=plan.seed, n_jobs=n_workers or -1,
                          max_sequences_per_skill=max_sequences_per_skill,
-                         revert_models=plan.monitor_reverts)
+                         revert_models=plan.monitor_reverts,
+                         threshold_confidence=plan.threshold_confidence)
         prepared[task] = p.to_dict()
     specs = [s for s in plan.specs() if s.task in prepared]
     prog = run_campaign(specs, simulated_trial, out, context={"prepared": prepared},

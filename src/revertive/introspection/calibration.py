@@ -207,10 +207,11 @@ def leave_one_out_folds(
     return [Fold(i, tuple(results[i][0]), results[i][1]) for i in range(len(seqs))]
 
 
-def set_calibrated_threshold(detector: Any, peaks: np.ndarray, target_false_alarm: float) -> Any:
+def set_calibrated_threshold(detector: Any, peaks: np.ndarray, target_false_alarm: float,
+                             confidence: float | None = None) -> Any:
     """Set `threshold_`, `loo_peaks_`, `loo_false_alarm_rate_`, `margin_` from held-out peaks."""
     peaks = np.asarray(peaks, dtype=float)
-    detector.threshold_ = threshold_for_false_alarm(peaks, target_false_alarm)
+    detector.threshold_ = threshold_for_false_alarm(peaks, target_false_alarm, confidence)
     detector.loo_peaks_ = peaks
     detector.loo_false_alarm_rate_ = float(np.mean(peaks > detector.threshold_))
     detector.margin_ = float(detector.threshold_ - np.max(peaks))
@@ -218,18 +219,18 @@ def set_calibrated_threshold(detector: Any, peaks: np.ndarray, target_false_alar
     return detector
 
 
-def calibrate_curve_detector(detector: Any, folds: Sequence[Fold], target_false_alarm: float
-                             ) -> Any:
+def calibrate_curve_detector(detector: Any, folds: Sequence[Fold], target_false_alarm: float,
+                             confidence: float | None = None) -> Any:
     """Calibrate a fitted F1/F2/gradient detector on leave-one-out folds (in place; returns it)."""
     peaks = []
     for fold in folds:
         fold_detector = detector.clone().fit(list(fold.train_curves))
         peaks.append(float(np.max(fold_detector.score_curve(fold.heldout_curve))))
-    return set_calibrated_threshold(detector, np.array(peaks), target_false_alarm)
+    return set_calibrated_threshold(detector, np.array(peaks), target_false_alarm, confidence)
 
 
 def calibrate_envelope(detector: EnvelopeDetector, sequences: Sequence[np.ndarray],
-                       target_false_alarm: float) -> EnvelopeDetector:
+                       target_false_alarm: float, confidence: float | None = None) -> EnvelopeDetector:
     """Calibrate a fitted envelope detector by leave-one-out on the raw executions (no model)."""
     seqs = list(sequences)
     if len(seqs) < 2:
@@ -237,4 +238,4 @@ def calibrate_envelope(detector: EnvelopeDetector, sequences: Sequence[np.ndarra
             f"leave-one-out calibration needs at least 2 nominal executions, got {len(seqs)}"
         )
     peaks = [detector._peak_on(seqs[:i] + seqs[i + 1:], seqs[i]) for i in range(len(seqs))]
-    return set_calibrated_threshold(detector, np.array(peaks), target_false_alarm)
+    return set_calibrated_threshold(detector, np.array(peaks), target_false_alarm, confidence)

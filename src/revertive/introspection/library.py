@@ -132,6 +132,10 @@ class SkillLibrary:
     detector : {"f2", "f1", "gradient", "envelope"}, default "f2"
     target_false_alarm : float, default 0.01
         Target fraction of nominal executions that raise at least one false alarm.
+    threshold_confidence : float or None, default None
+        Calibrate to a tolerance bound: thresholds that keep the false-alarm rate at or below
+        the target with this probability, given how few executions the tail is estimated from
+        (`threshold_for_false_alarm`); None: the point estimate.
     random_state : int or None, default 0
         Base seed; each skill's model and each leave-one-out fold get their own derived seed.
     model_params, detector_params : dict or None
@@ -166,6 +170,7 @@ class SkillLibrary:
         cache_dir: str | os.PathLike | None = None,
         unknown_skill: str = "raise",
         frame: str = "world",
+        threshold_confidence: float | None = None,
     ) -> None:
         self.model = model
         self.detector = detector
@@ -177,6 +182,7 @@ class SkillLibrary:
         self.cache_dir = cache_dir
         self.unknown_skill = unknown_skill
         self.frame = frame
+        self.threshold_confidence = threshold_confidence
 
     def get_params(self) -> dict[str, Any]:
         return {
@@ -186,6 +192,7 @@ class SkillLibrary:
             "n_jobs": self.n_jobs,
             "cache_dir": None if self.cache_dir is None else os.fspath(self.cache_dir),
             "unknown_skill": self.unknown_skill, "frame": self.frame,
+            "threshold_confidence": self.threshold_confidence,
         }
 
     def __repr__(self) -> str:
@@ -201,6 +208,9 @@ class SkillLibrary:
             )
         check_scalar(self.target_false_alarm, "target_false_alarm", min_val=0.0, max_val=1.0,
                      include_min=False, include_max=False)
+        if self.threshold_confidence is not None:
+            check_scalar(self.threshold_confidence, "threshold_confidence", min_val=0.0, max_val=1.0,
+                         include_min=False, include_max=False)
         if self.unknown_skill not in _UNKNOWN_POLICIES:
             raise ValidationError(
                 f"unknown_skill must be one of {_UNKNOWN_POLICIES}, got {self.unknown_skill!r}"
@@ -264,14 +274,14 @@ class SkillLibrary:
                 raise ValidationError(f"skill {name!r}: {exc}") from None
             if isinstance(det, EnvelopeDetector):
                 det.fit(seqs)
-                calibrate_envelope(det, seqs, self.target_false_alarm)
+                calibrate_envelope(det, seqs, self.target_false_alarm, self.threshold_confidence)
             else:
                 det.fit(curves)
                 folds = leave_one_out_folds(
                     seqs, self.model, model_params, random_state=seed, n_jobs=self.n_jobs,
                     cache_dir=self.cache_dir,
                 )
-                calibrate_curve_detector(det, folds, self.target_false_alarm)
+                calibrate_curve_detector(det, folds, self.target_false_alarm, self.threshold_confidence)
             models[name] = est
             detectors[name] = det
             calibration[name] = {

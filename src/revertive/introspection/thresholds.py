@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy.stats import norm
+from scipy.stats import nct, norm
 
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
@@ -76,7 +76,8 @@ def aligned_stats(
     return mean, np.maximum(std, min_std), count
 
 
-def threshold_for_false_alarm(peaks: np.ndarray, target_false_alarm: float) -> float:
+def threshold_for_false_alarm(peaks: np.ndarray, target_false_alarm: float,
+                              confidence: float | None = None) -> float:
     """Threshold on per-sequence peak scores for a target per-sequence false-alarm rate.
 
     With few nominal sequences the empirical quantile is the maximum and says nothing about the
@@ -85,6 +86,12 @@ def threshold_for_false_alarm(peaks: np.ndarray, target_false_alarm: float) -> f
     that of a log-normal fit (peaks of F2 and of the envelope are positive and right-skewed, and a
     normal fit underestimates their tail). A sequence raises a false alarm iff its peak exceeds
     the threshold.
+
+    `confidence` (e.g. 0.95): the fits give a one-sided tolerance bound instead of the point
+    estimate, i.e. a threshold that the (1 - target) quantile stays below with this probability
+    (the normal tolerance factor k = t'_{confidence}(n - 1, z sqrt(n)) / sqrt(n) replaces z;
+    k = 3.75 for 12 peaks at 1 % and 0.95, against z = 2.33): with a dozen training executions the
+    estimated tail is itself uncertain. None: the point estimate.
     """
     peaks = np.asarray(peaks, dtype=float).reshape(-1)
     if peaks.size == 0:
@@ -94,13 +101,18 @@ def threshold_for_false_alarm(peaks: np.ndarray, target_false_alarm: float) -> f
         raise ValidationError(f"held-out peak score {bad} is not finite ({peaks[bad]})")
     check_scalar(target_false_alarm, "target_false_alarm", min_val=0.0, max_val=1.0,
                  include_min=False, include_max=False)
+    if confidence is not None:
+        check_scalar(confidence, "confidence", min_val=0.0, max_val=1.0, include_min=False,
+                     include_max=False)
     z = float(norm.ppf(1.0 - target_false_alarm))
     candidates = [float(np.quantile(peaks, 1.0 - target_false_alarm, method="higher"))]
     if peaks.size > 1:
-        candidates.append(float(np.mean(peaks) + z * np.std(peaks, ddof=1)))
+        n = peaks.size
+        k = z if confidence is None else float(nct.ppf(confidence, n - 1, z * np.sqrt(n)) / np.sqrt(n))
+        candidates.append(float(np.mean(peaks) + k * np.std(peaks, ddof=1)))
         if np.all(peaks > 0):
             logs = np.log(peaks)
-            candidates.append(float(np.exp(np.mean(logs) + z * np.std(logs, ddof=1))))
+            candidates.append(float(np.exp(np.mean(logs) + k * np.std(logs, ddof=1))))
     return max(candidates)
 
 
