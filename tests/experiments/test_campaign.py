@@ -115,6 +115,9 @@ def test_plan_carries_revert_monitoring_into_every_trial():
     assert {s.params["escalate_after"] for s in plan.specs()} == {2}
     with pytest.raises(ValidationError, match="escalate_after"):
         dataclasses.replace(plan, escalate_after=0)
+    assert plan.threshold_confidence == 0.95  # a training setting: not a trial parameter
+    with pytest.raises(ValidationError, match="threshold_confidence"):
+        dataclasses.replace(plan, threshold_confidence=1.0)
     on = dataclasses.replace(plan, monitor_reverts=True).scaled(0.5)
     assert on.monitor_reverts and {s.params["monitor_reverts"] for s in on.specs()} == {True}
 

@@ -240,3 +240,17 @@ def test_goal_frame_reads_goals_from_recording_events(train_data, hmm_params):
     bare = [Recording(r.t, r.X, r.skill) for r in recs]
     with pytest.raises(ValidationError, match="give the goal pose"):
         SkillLibrary(model="hmm", model_params=hmm_params, frame="goal").fit(bare)
+
+
+def test_threshold_confidence_raises_every_threshold_over_the_same_peaks_and_round_trips(
+        tmp_path, library, train_data, hmm_params):
+    bounded = SkillLibrary(model="hmm", detector="f2", model_params=hmm_params, random_state=0,
+                           threshold_confidence=0.95).fit(train_data)
+    for name in library.skills:
+        np.testing.assert_array_equal(bounded.detectors_[name].loo_peaks_, library.detectors_[name].loo_peaks_)
+        assert bounded.detectors_[name].threshold_ > library.detectors_[name].threshold_
+    bounded.save(tmp_path / "lib")
+    back = SkillLibrary.load(tmp_path / "lib")
+    assert back.threshold_confidence == 0.95 and back.calibration_ == bounded.calibration_
+    with pytest.raises(ValidationError, match="threshold_confidence"):
+        SkillLibrary(model="hmm", threshold_confidence=1.5).fit(train_data)
