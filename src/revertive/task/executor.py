@@ -4,9 +4,10 @@ Per sample: ``obs = robot.observe()``; ``verdict = monitor.update(obs)``; on an 
 running skill is terminated with INVALID, the robot stopped, the event recorded, the policy asked
 for a target, and the REVERT MOTION executed: an interpolated motion back to the goal pose that
 precedes the target node (the goal its predecessor last reached; the home pose for the start
-node), retracing the executed path when it carries an object (see `retrace`). Introspection stays on during reverts, under the skill name ``"revert:<target>"``. Goals
-are then re-perceived and execution resumes at the target. Recoveries are bounded per node and
-per episode. All run state lives in the returned `Episode`.
+node), retracing the executed path when it carries an object (see `retrace`). Introspection
+stays on during reverts, under the skill name ``"revert:<target>"``. Goals are then re-perceived
+and execution resumes at the target. Recoveries are bounded per node and per episode. All run
+state lives in the returned `Episode`.
 
 Monitors whose `uses_goal` attribute is true get the segment's goal pose: `start(name, goal=...)`
 (the node's re-perceived goal, or the revert motion's target pose).
@@ -81,10 +82,10 @@ class Executor:
     retrace : bool
         A revert that carries an object (the robot reports its gripper closed on something, and the
         node that grasped it declares `carries = "<frame>"` in the task file) back over more than
-        the current node retraces the executed path: a leg to the start pose
-        of every node it undoes, latest first (the path the object came along); and if the target
-        starts with an open gripper, the object is put down where it was grasped before the
-        gripper opens (never dropped from where the arm happens to be). Legs before the last are
+        the current node retraces the executed path: a leg to the start pose of every node it
+        undoes, latest first (the path the object came along); and if the target starts with an
+        open gripper, the object is put down where it was grasped before the gripper opens (never
+        dropped from where the arm happens to be). Legs before the last are
         labelled "revert:<target>/retrace" (a "revert_leg" event each). False: one straight leg
         to the target's start pose (the paper).
     revert_speed, min_revert_duration : float
@@ -304,9 +305,9 @@ class _Run:
         """The revert motion as legs: {pose, pose_of, label, gripper_before, gripper}.
 
         One straight leg to the target's start pose, unless the hand carries an object (see
-        `_carrying`) and the revert undoes more than the current node (`Executor.retrace`): then one leg to the start pose of
-        every undone node in turn (the path the object came along, backwards), and, if the
-        target starts with an open gripper, the object is put down where it was grasped (the goal
+        `_carrying`) and the revert undoes more than the current node (`Executor.retrace`): then
+        one leg to the start pose of every undone node in turn (the path the object came along,
+        backwards), and, if the target starts with an open gripper, the object is put down where it was grasped (the goal
         of the node that closed the gripper) before the gripper opens.
         """
         pose, source = self._revert_pose(target)
