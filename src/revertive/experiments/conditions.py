@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import TrialSpec
 
@@ -82,9 +83,9 @@ class CampaignPlan:
         if self.escalate_after is not None and (not isinstance(self.escalate_after, int)
                                                 or self.escalate_after < 1):
             raise ValidationError(f"escalate_after must be None or >= 1, got {self.escalate_after!r}")
-        if self.threshold_confidence is not None and not 0.0 < self.threshold_confidence < 1.0:
-            raise ValidationError(
-                f"threshold_confidence must be None or in (0, 1), got {self.threshold_confidence!r}")
+        if self.threshold_confidence is not None:
+            check_scalar(self.threshold_confidence, "threshold_confidence", min_val=0.0, max_val=1.0,
+                         include_min=False, include_max=False)
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
 

@@ -54,7 +54,8 @@ class Episode:
     events : list of dict
         Every transition in order, each with "t" (s, robot clock), "type" and "node"; types:
         node_start, node_done, anomaly, skill_failed, revert_start, revert_leg, revert_done,
-        introspection_unavailable, recovery_failed, anomaly_stopped, timeout, end.
+        introspection_unavailable, recovery_failed, anomaly_stopped, timeout, goal_unreachable,
+        precondition_failed, end.
     anomalies : list of dict
         Every verdict that fired (t, node, skill running, metric, threshold, log_lik, reason), and
         skill failures (reason "skill_failed").
@@ -64,9 +65,9 @@ class Episode:
         chart's recursion in the perceived world), revert_pose and pose_of (the node whose last
         goal it is, or "home"), legs (1, or more for a retracing revert), put_back_at (the node
         at whose goal a carried object was put down, or None), t_revert (start of the revert
-        motion), outcome ("recovered": the
-        failed node was completed afterwards with no anomaly in between; "interrupted": another
-        anomaly came first; "unresolved": the episode ended before either), t_recovered.
+        motion), outcome ("recovered": the failed node was completed afterwards with no anomaly
+        in between; "interrupted": another anomaly came first; "unresolved": the episode ended
+        before either), t_recovered.
     Non-finite numbers (e.g. a detector metric of NaN) are written to JSON as null.
     outcome, reason, success : the end (see `OUTCOMES`).
     """

@@ -274,13 +274,8 @@ class _Run:
 
     def _undo_chain(self, target: str) -> list[str] | None:
         """[current node, its predecessor, ..., target]: the nodes a revert to `target` undoes."""
-        chain = [self.node]
-        while chain[-1] != target:
-            preds = self.task.predecessors(chain[-1])
-            if len(preds) != 1 or preds[0] in chain:
-                return None
-            chain.append(preds[0])
-        return chain
+        back = [self.node, *self.task.ancestors(self.node)]  # a linear chain (see `_check`)
+        return back[:back.index(target) + 1] if target in back else None
 
     def _carrying(self, world: dict) -> bool:
         """Whether the hand carries a free object: the gripper holds something and the latest grasp
@@ -288,17 +283,13 @@ class _Run:
         drawer handle is held, not carried: it cannot be put back."""
         if not gripper_holds(world):
             return False
-        name, seen = self.node, set()
-        while name is not None and name not in seen:
-            seen.add(name)
+        for name in [self.node, *self.task.ancestors(self.node)]:
             node = self.task[name]
             if node.gripper == "close":
                 return bool(node.extra.get("carries"))
             # (the current node's own closing "open" has not happened: the gripper still holds)
             if node.gripper_before == "open" or (node.gripper == "open" and name != self.node):
                 return False
-            preds = self.task.predecessors(name)
-            name = preds[0] if len(preds) == 1 else None
         return False
 
     def _revert_legs(self, target: str, world: dict) -> list[dict]:
@@ -307,22 +298,24 @@ class _Run:
         One straight leg to the target's start pose, unless the hand carries an object (see
         `_carrying`) and the revert undoes more than the current node (`Executor.retrace`): then
         one leg to the start pose of every undone node in turn (the path the object came along,
-        backwards), and, if the target starts with an open gripper, the object is put down where it was grasped (the goal
-        of the node that closed the gripper) before the gripper opens.
+        backwards), and, if the target starts with an open gripper, the object is put down where
+        it was grasped (the goal of the node that closed the gripper) before the gripper opens.
         """
-        pose, source = self._revert_pose(target)
-        final = {"pose": pose, "pose_of": source, "label": revert_skill_name(target),
-                 "gripper_before": self.task.gripper_at_start(target), "gripper": None}
+        starts_open = self.task.gripper_at_start(target) == "open"
         chain = self._undo_chain(target) if self.ex.retrace and self._carrying(world) else None
         if chain is None or len(chain) < 2:
-            return [final]
+            chain, retrace = [target], False
+        else:
+            retrace = True
         legs = []
         for u in chain:
             pose, source = self._revert_pose(u)
             legs.append({"pose": pose, "pose_of": source, "label": revert_skill_name(target) + RETRACE_SUFFIX,
                          "gripper_before": None, "gripper": None})
-        legs[-1]["label"] = final["label"]
-        if self.task.gripper_at_start(target) == "open":
+        legs[-1]["label"] = revert_skill_name(target)
+        if not retrace:
+            legs[0]["gripper_before"] = self.task.gripper_at_start(target)
+        elif starts_open:
             # The most recent grasp among the undone nodes: release at its goal, where the object
             # was picked up (the current node's own grasp: release right here, before moving).
             grasped = next((u for u in chain if self.task[u].gripper == "close"), None)
