@@ -118,6 +118,9 @@ def test_plan_carries_revert_monitoring_into_every_trial():
     assert plan.threshold_confidence == 0.95  # a training setting: not a trial parameter
     with pytest.raises(ValidationError, match="threshold_confidence"):
         dataclasses.replace(plan, threshold_confidence=1.0)
+    assert plan.outlier_ratio == 10.0  # a training setting too
+    with pytest.raises(ValidationError, match="outlier_ratio"):
+        dataclasses.replace(plan, outlier_ratio=0.5)
     on = dataclasses.replace(plan, monitor_reverts=True).scaled(0.5)
     assert on.monitor_reverts and {s.params["monitor_reverts"] for s in on.specs()} == {True}
 

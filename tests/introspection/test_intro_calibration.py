@@ -82,3 +82,16 @@ def test_library_reuses_cached_models_and_folds(tmp_path, train_data, hmm_params
     assert len(list(tmp_path.glob("*.npz"))) == 4  # nothing refitted for another detector
     np.testing.assert_array_equal(first.models_["skill_0"].means_,
                                   second.models_["skill_0"].means_)
+
+
+def test_heldout_outliers_flags_peaks_far_above_the_median_only():
+    from revertive.introspection.calibration import heldout_outliers
+
+    peaks = np.array([30.0, 35.0, 40.0, 41.0, 45.0, 4.0e6, 52.0, 60.0])
+    assert heldout_outliers(peaks, 10.0).tolist() == [5]
+    assert heldout_outliers(peaks, 1e6).tolist() == []
+    assert heldout_outliers(np.r_[peaks, np.inf], 10.0).tolist() == [5, 8]  # non-finite: out
+    # half of the peaks or more "far out": that is the norm, nothing is left out
+    assert heldout_outliers(np.array([1.0, 1.0, 500.0, 500.0]), 10.0).tolist() == []
+    # no positive scale to compare with (e.g. F1 scores below zero)
+    assert heldout_outliers(np.array([-3.0, -2.0, -1.0, 50.0]), 10.0).tolist() == []

@@ -254,3 +254,26 @@ def test_threshold_confidence_raises_every_threshold_over_the_same_peaks_and_rou
     assert back.threshold_confidence == 0.95 and back.calibration_ == bounded.calibration_
     with pytest.raises(ValidationError, match="threshold_confidence"):
         SkillLibrary(model="hmm", threshold_confidence=1.5).fit(train_data)
+
+
+def test_outlier_ratio_leaves_out_an_off_nominal_training_execution(tmp_path, generator, train_data, hmm_params):
+    # one training execution of skill_0 was disturbed (a collision nobody noticed while recording)
+    bad, _ = generator.disturb(train_data["skill_0"][0], np.random.default_rng(5), strength=5.0)
+    data = {**train_data, "skill_0": [*train_data["skill_0"], bad]}
+    kw = dict(model="hmm", detector="f2", model_params=hmm_params, random_state=0)
+    plain = SkillLibrary(**kw).fit(data)
+    screened = SkillLibrary(**kw, outlier_ratio=10.0).fit(data)
+    peaks = plain.detectors_["skill_0"].loo_peaks_
+    assert peaks[-1] > 10 * np.median(peaks)  # the disturbed execution stands out ...
+    assert plain.calibration_["skill_0"]["excluded"] == []
+    assert screened.calibration_["skill_0"]["excluded"] == [len(data["skill_0"]) - 1]  # ... and only it
+    assert screened.calibration_["skill_0"]["n_sequences"] == len(train_data["skill_0"])
+    assert screened.detectors_["skill_0"].threshold_ < plain.detectors_["skill_0"].threshold_ / 5
+    for name in ("skill_1", "skill_2"):  # clean skills are untouched
+        assert screened.calibration_[name]["excluded"] == []
+        assert screened.detectors_[name].threshold_ == plain.detectors_[name].threshold_
+    screened.save(tmp_path / "lib")
+    back = SkillLibrary.load(tmp_path / "lib")
+    assert back.outlier_ratio == 10.0 and back.calibration_ == screened.calibration_
+    with pytest.raises(ValidationError, match="outlier_ratio"):
+        SkillLibrary(**kw, outlier_ratio=1.0).fit(train_data)

@@ -352,6 +352,8 @@ def test_a_revert_that_releases_a_carried_object_puts_it_back_where_it_was_grasp
     assert {e["skill"] for e in legs} >= {"revert:pick/retrace", "revert:pick"}
     goals = dict(zip([s[0] for s in ep.recording.segments()], ep.recording.segment_goals(), strict=True))
     assert np.allclose(goals["revert:pick"], put_back["revert_pose"])  # the last leg's pose
+    # ... re-read from the world after the put-down: above the object where it now stands
+    assert np.allclose(put_back["revert_pose"][:3], releases[0] + [0.0, 0.0, 0.12], atol=1e-9)
     # the paper's straight revert lets go wherever the arm stopped, over the place zone
     r2 = robot(())
     releases2 = _spy_releases(r2)
@@ -363,7 +365,7 @@ def test_a_revert_that_releases_a_carried_object_puts_it_back_where_it_was_grasp
 
 
 def test_only_a_grasp_that_carries_its_frame_is_retraced_and_carries_is_validated():
-    # a grasp without `carries` (a drawer handle: held, not carried) reverts straight, as before
+    # a grasp without `carries` (nor `restores`) reverts straight, as before
     from dataclasses import replace
 
     from revertive.task import TaskGraph
@@ -386,6 +388,38 @@ def test_only_a_grasp_that_carries_its_frame_is_retraced_and_carries_is_validate
         TaskGraph.from_spec(parse_task_spec(no_grasp, "bad.toml"))
 
 
+def test_a_restoring_grasp_goes_back_to_the_grasp_pose_lets_go_there_and_skips_the_path():
+    # `restores` (a drawer handle): the held part is dragged straight back to where it was
+    # grasped and released there; no leg through the start poses of the nodes in between
+    from dataclasses import replace
+
+    from revertive.task import TaskGraph
+    from revertive.task.spec import parse_task_spec
+
+    task = fast_pick_and_place()
+    restoring = TaskGraph(task.name, [replace(n, extra={("restores" if k == "carries" else k): v
+                                                        for k, v in n.extra.items()}) for n in task],
+                          task.start, task.source)
+    r = robot(())
+    releases = _spy_releases(r)
+    ep = Executor(escalate_after=2).run(restoring, r, ScriptedMonitor([("place", 0.1)] * 5), None,
+                                        np.random.default_rng(0))
+    assert ep.success and r.success()
+    assert [x["target"] for x in ep.reverts] == ["pre_place", "pre_place", "pre_pick_again", "pick", "pre_pick"]
+    assert ep.reverts[2]["legs"] == 1  # the target starts holding: straight, still holding
+    released = ep.reverts[3]
+    assert released["legs"] == 2 and released["put_back_at"] == "pick"
+    assert np.allclose(releases[0], OBJECT[:3], atol=0.01)  # let go where it was grasped
+    assert np.allclose(released["revert_pose"][:3], releases[0] + [0.0, 0.0, 0.12], atol=1e-9)
+    toml = restoring.to_toml()
+    assert 'restores = "object"' in toml
+    both = toml.replace('restores = "object"', 'restores = "object"\ncarries = "object"')
+    with pytest.raises(ValidationError, match="not both"):
+        TaskGraph.from_spec(parse_task_spec(both, "bad.toml"))
+    with pytest.raises(ValidationError, match="restores"):
+        TaskGraph.from_spec(parse_task_spec(toml.replace('restores = "object"', "restores = 1"), "bad.toml"))
+
+
 def test_a_node_whose_precondition_fails_ends_the_episode_instead_of_a_futile_loop():
     r = robot(())
     r.initial_frames["object"][3:] = [np.sin(0.8), 0.0, 0.0, np.cos(0.8)]  # lying tilted by 1.6 rad
@@ -394,3 +428,23 @@ def test_a_node_whose_precondition_fails_ends_the_episode_instead_of_a_futile_lo
     assert "'pre_pick' requires object upright" in ep.reason
     assert [e["type"] for e in ep.events if e["type"] in ("precondition_failed", "node_start")] == [
         "precondition_failed"]
+
+
+def test_the_hand_rests_at_the_end_of_a_revert_before_the_node_re_runs():
+    def revert_done(rest):
+        ep = Executor(rest_after_revert=rest).run(fast_pick_and_place(), robot(()),
+                                                  ScriptedMonitor([("pick", 0.1)]), None, np.random.default_rng(0))
+        assert ep.success
+        t = next(e["t"] for e in ep.events if e["type"] == "revert_done")
+        restart = next(e["t"] for e in ep.events if e["type"] == "node_start" and e["t"] >= t)
+        return ep, t, restart
+
+    ep0, t0, s0 = revert_done(0.0)
+    ep1, t1, s1 = revert_done(0.3)
+    assert s0 == t0 and s1 == t1  # the node re-runs as the revert is done ...
+    dt = float(np.median(np.diff(ep1.t)))
+    assert abs((t1 - t0) - 0.3) <= dt + 1e-9  # ... 0.3 s later with the rest
+    labels = np.asarray(ep1.recording.skill)[(np.asarray(ep1.t) > t0) & (np.asarray(ep1.t) < t1)]
+    assert len(labels) > 0 and set(labels) == {"revert:pre_pick"}  # resting samples keep the revert's label
+    with pytest.raises(ValidationError, match="rest_after_revert"):
+        Executor(rest_after_revert=-1.0).run(fast_pick_and_place(), robot(()), None, None, np.random.default_rng(0))

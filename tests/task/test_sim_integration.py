@@ -52,6 +52,12 @@ def test_reverts_in_every_drawer_node_recover_in_the_simulator():
     assert ep.success and env.success(), (ep.reason, env.outcome())
     assert [r["node"] for r in ep.reverts] == nodes
     assert all(r["target"] == "pre_grip" and r["outcome"] == "recovered" for r in ep.reverts)
+    # reverts holding the handle push the drawer back shut before letting go (`restores`) ...
+    assert [r["put_back_at"] for r in ep.reverts] == [None, None, "grip", "grip", None]
+    # ... so pre_grip always re-runs towards the handle of a shut drawer
+    starts = [e["goal"][:3] for e in ep.events if e["type"] == "node_start" and e["node"] == "pre_grip"]
+    assert len(starts) == 1 + len(nodes)
+    assert np.abs(np.asarray(starts) - starts[0]).max() < 0.01
 
 
 def test_object_in_hand_reverts_to_pre_place_in_the_simulator():

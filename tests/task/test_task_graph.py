@@ -183,3 +183,20 @@ def test_requires_is_parsed_round_trips_and_an_upright_condition_reads_the_tilt(
                                  'requires = { upright = "object", near = "object" }', 1)
     with pytest.raises(ValidationError, match="requires must be a table"):
         TaskGraph.from_spec(parse_task_spec(two, "bad.toml"))
+
+
+def test_the_drawer_pull_opens_to_a_fixed_distance_from_the_shut_position():
+    # a pull re-executed after a revert starts with the drawer part open: its goal must not move
+    # with the handle (20 cm from there dragged the hand into the drawer's end stop)
+    pull = load_task("drawer")["pull_to_open"]
+    q = np.array([0.0, 0.0, 0.0, 1.0])
+    closed = np.r_[0.62, 0.0, 0.2, q]
+    goals = []
+    for opening in (0.0, 0.08, 0.2):
+        handle = closed.copy()
+        handle[0] -= opening  # the drawer slides out along -x
+        world = {"handle": handle, "handle_closed": closed, "start": np.r_[0.3, 0.0, 0.5, q],
+                 "ee": handle.copy()}
+        goals.append(pull.resolve_goal(world))
+    for g in goals:
+        np.testing.assert_allclose(g[:3], closed[:3] + [-0.20, 0.0, 0.015])

@@ -84,6 +84,10 @@ def reproduce(
         float, typer.Option(help="Thresholds from a tolerance bound of this confidence on the "
                                  "leave-one-out peaks (0: the point estimate).")
     ] = 0.95,
+    outlier_ratio: Annotated[
+        float, typer.Option(help="Leave out training executions whose held-out peak exceeds "
+                                 "this multiple of the median (0: use all).")
+    ] = 10.0,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print machine-readable results.")
     ] = False,
@@ -98,7 +102,8 @@ def reproduce(
     if task and not quick:
         plan = replace(plan, tasks=tuple(task))
     plan = replace(plan, monitor_reverts=monitor_reverts, escalate_after=escalate_after or None,
-                   threshold_confidence=threshold_confidence or None)
+                   threshold_confidence=threshold_confidence or None,
+                   outlier_ratio=outlier_ratio or None)
     summary = run_reproduction(
         out,
         plan,
@@ -110,7 +115,8 @@ def reproduce(
         command="revertive reproduce" + (" --quick" if quick else "")
         + (" --monitor-reverts" if monitor_reverts else "")
         + (f" --escalate-after {escalate_after}" if escalate_after != 2 else "")
-        + (f" --threshold-confidence {threshold_confidence:g}" if threshold_confidence != 0.95 else ""),
+        + (f" --threshold-confidence {threshold_confidence:g}" if threshold_confidence != 0.95 else "")
+        + (f" --outlier-ratio {outlier_ratio:g}" if outlier_ratio != 10.0 else ""),
     )
     _print_summary(out, as_json, summary)
 

@@ -62,6 +62,12 @@ class CampaignPlan:
     #: the point estimate from 12 executions put the sHDP-HMM's pre_pick_again threshold at 8.9
     #: with nominal peaks of new layouts at 9.2-10.1 (one nominal trial in ten flagged).
     threshold_confidence: float | None = 0.95
+    #: `SkillLibrary.outlier_ratio`: training executions whose held-out peak is over 10 times
+    #: the median are left out of their skill's model (None: all used). The training runs
+    #: script reverts, and a few of those end physically off-nominal (a hand run into the open
+    #: drawer, 72 N): one such execution had put the drawer's pre_grip threshold at 5e6, with
+    #: the other peaks at 23-32.
+    outlier_ratio: float | None = 10.0
 
     def __post_init__(self) -> None:
         for task in self.tasks:
@@ -86,6 +92,8 @@ class CampaignPlan:
         if self.threshold_confidence is not None:
             check_scalar(self.threshold_confidence, "threshold_confidence", min_val=0.0, max_val=1.0,
                          include_min=False, include_max=False)
+        if self.outlier_ratio is not None:
+            check_scalar(self.outlier_ratio, "outlier_ratio", min_val=1.0, include_min=False)
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
 

@@ -282,6 +282,7 @@ def prepare_task(
     revert_models: bool = False,
     frame: str = "goal",
     threshold_confidence: float | None = None,
+    outlier_ratio: float | None = None,
 ) -> PreparedTask:
     """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`.
 
@@ -308,13 +309,15 @@ def prepare_task(
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification
         kind, det = ("hmm", "envelope") if model == "envelope" else (model, detector)
         path = root / "libraries" / (f"{kind}-{det}-{frame}" + ("-reverts" if revert_models else "")
-                                     + ("" if threshold_confidence is None else f"-tol{threshold_confidence:g}"))
+                                     + ("" if threshold_confidence is None else f"-tol{threshold_confidence:g}")
+                                     + ("" if outlier_ratio is None else f"-out{outlier_ratio:g}"))
         if not (path / "manifest.json").is_file():
             lib = SkillLibrary(model=kind, detector=det, target_false_alarm=target_false_alarm,
                                random_state=seed, model_params=params.get(kind) or None,
                                detector_params=DEFAULT_DETECTOR_PARAMS.get(det) or None,
                                n_jobs=n_jobs, cache_dir=root / "loo-cache", frame=frame,
-                               threshold_confidence=threshold_confidence)
+                               threshold_confidence=threshold_confidence,
+                               outlier_ratio=outlier_ratio)
             lib.fit(*training_sequences(runs, max_sequences_per_skill, reverts=revert_models))
             lib.save(path)
         libraries[model] = path

@@ -32,6 +32,7 @@ def provenance(command: str, plan: CampaignPlan, n_demos: int) -> dict:
         "command": command, "seed": plan.seed, "n_demos": n_demos,
         "anomalies_per_node": plan.anomalies_per_node, "monitor_reverts": plan.monitor_reverts,
         "escalate_after": plan.escalate_after, "threshold_confidence": plan.threshold_confidence,
+        "outlier_ratio": plan.outlier_ratio,
         "revertive": revertive.__version__, "commit": commit or "unknown",
         "python": sys.version.split()[0], "numpy": numpy.__version__, "mujoco": mujoco.__version__,
         "platform": platform.platform(),
@@ -65,7 +66,8 @@ def run_reproduction(
                          seed=plan.seed, n_jobs=n_workers or -1,
                          max_sequences_per_skill=max_sequences_per_skill,
                          revert_models=plan.monitor_reverts,
-                         threshold_confidence=plan.threshold_confidence)
+                         threshold_confidence=plan.threshold_confidence,
+                         outlier_ratio=plan.outlier_ratio)
         prepared[task] = p.to_dict()
     specs = [s for s in plan.specs() if s.task in prepared]
     prog = run_campaign(specs, simulated_trial, out, context={"prepared": prepared},

@@ -42,6 +42,7 @@ __all__ = [
     "calibrate_envelope",
     "fit_skill_model",
     "fold_seed",
+    "heldout_outliers",
     "leave_one_out_folds",
     "set_calibrated_threshold",
 ]
@@ -217,6 +218,26 @@ def set_calibrated_threshold(detector: Any, peaks: np.ndarray, target_false_alar
     detector.margin_ = float(detector.threshold_ - np.max(peaks))
     detector.calibrated_ = True
     return detector
+
+
+def heldout_outliers(peaks: np.ndarray, ratio: float) -> np.ndarray:
+    """Indices of held-out peaks above `ratio` times the median peak (non-finite ones too).
+
+    Such an execution is unlike every other one (in the simulator's training runs: a revert that
+    ran the hand into the drawer, a pull dragged against the end stop), and one of them sets a
+    tail-fitted threshold orders of magnitude above the typical peak. None are returned when the
+    median is not positive (no scale to compare with) or when they would be half the peaks or
+    more (then they are the norm, not outliers).
+    """
+    peaks = np.asarray(peaks, dtype=float)
+    finite = peaks[np.isfinite(peaks)]
+    if finite.size == 0:
+        return np.arange(0)
+    med = float(np.median(finite))
+    if med <= 0:
+        return np.flatnonzero(~np.isfinite(peaks))
+    out = np.flatnonzero(~np.isfinite(peaks) | (peaks > ratio * med))
+    return out if 2 * out.size < peaks.size else np.arange(0)
 
 
 def calibrate_curve_detector(detector: Any, folds: Sequence[Fold], target_false_alarm: float,

@@ -31,6 +31,7 @@ ask `name in library` first.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import zipfile
 import zlib
@@ -46,6 +47,7 @@ from revertive.introspection.calibration import (
     calibrate_curve_detector,
     calibrate_envelope,
     fit_skill_model,
+    heldout_outliers,
     leave_one_out_folds,
 )
 from revertive.introspection.envelope import EnvelopeDetector
@@ -54,6 +56,8 @@ from revertive.recording import Recording
 from revertive.robot import N_CHANNELS, to_goal_frame
 
 __all__ = ["DETECTORS", "FRAMES", "SkillLibrary", "UnknownSkillError", "make_detector"]
+
+logger = logging.getLogger(__name__)
 
 FORMAT_NAME = "revertive-skill-library"
 FORMAT_VERSION = 1
@@ -148,13 +152,19 @@ class SkillLibrary:
         What a monitor does when started on a skill the library does not know.
     frame : {"world", "goal"}, default "world"
         Coordinates of the position channels (see the module docstring).
+    outlier_ratio : float or None, default None
+        Screen the training executions: one whose held-out peak exceeds this multiple of the
+        median held-out peak (`heldout_outliers`) is left out, and the skill refitted and
+        recalibrated once on the others; `calibration_[skill]["excluded"]` lists them. None:
+        every execution is used.
 
     Attributes
     ----------
     skills_ : tuple of str
     models_ : dict skill -> fitted model
     detectors_ : dict skill -> fitted, calibrated detector
-    calibration_ : dict skill -> {"n_sequences", "loo_false_alarm_rate", "margin", "threshold"}
+    calibration_ : dict skill -> {"n_sequences", "loo_false_alarm_rate", "margin", "threshold",
+        "excluded"} (indices into the skill's executions as given to `fit`)
     """
 
     def __init__(
@@ -171,6 +181,7 @@ class SkillLibrary:
         unknown_skill: str = "raise",
         frame: str = "world",
         threshold_confidence: float | None = None,
+        outlier_ratio: float | None = None,
     ) -> None:
         self.model = model
         self.detector = detector
@@ -183,6 +194,7 @@ class SkillLibrary:
         self.unknown_skill = unknown_skill
         self.frame = frame
         self.threshold_confidence = threshold_confidence
+        self.outlier_ratio = outlier_ratio
 
     def get_params(self) -> dict[str, Any]:
         return {
@@ -193,6 +205,7 @@ class SkillLibrary:
             "cache_dir": None if self.cache_dir is None else os.fspath(self.cache_dir),
             "unknown_skill": self.unknown_skill, "frame": self.frame,
             "threshold_confidence": self.threshold_confidence,
+            "outlier_ratio": self.outlier_ratio,
         }
 
     def __repr__(self) -> str:
@@ -211,6 +224,8 @@ class SkillLibrary:
         if self.threshold_confidence is not None:
             check_scalar(self.threshold_confidence, "threshold_confidence", min_val=0.0, max_val=1.0,
                          include_min=False, include_max=False)
+        if self.outlier_ratio is not None:
+            check_scalar(self.outlier_ratio, "outlier_ratio", min_val=1.0, include_min=False)
         if self.unknown_skill not in _UNKNOWN_POLICIES:
             raise ValidationError(
                 f"unknown_skill must be one of {_UNKNOWN_POLICIES}, got {self.unknown_skill!r}"
@@ -266,26 +281,22 @@ class SkillLibrary:
                     "at least 2"
                 )
             seed = _skill_seed(base_seed, name)
-            det = make_detector(self.detector, **(self.detector_params or {}))
-            try:
-                est, curves = fit_skill_model(self.model, model_params, seed, seqs,
-                                              cache_dir=self.cache_dir)
-            except ValidationError as exc:
-                raise ValidationError(f"skill {name!r}: {exc}") from None
-            if isinstance(det, EnvelopeDetector):
-                det.fit(seqs)
-                calibrate_envelope(det, seqs, self.target_false_alarm, self.threshold_confidence)
-            else:
-                det.fit(curves)
-                folds = leave_one_out_folds(
-                    seqs, self.model, model_params, random_state=seed, n_jobs=self.n_jobs,
-                    cache_dir=self.cache_dir,
-                )
-                calibrate_curve_detector(det, folds, self.target_false_alarm, self.threshold_confidence)
+            est, det = self._fit_skill(name, seqs, seed, model_params)
+            kept = np.arange(len(seqs))
+            if self.outlier_ratio is not None:
+                out = heldout_outliers(det.loo_peaks_, self.outlier_ratio)
+                if out.size:
+                    kept = np.setdiff1d(kept, out)
+                    logger.warning("skill %r: leaving out training executions %s (held-out peaks "
+                                   "%s, median %.3g)", name, out.tolist(),
+                                   np.round(det.loo_peaks_[out], 3).tolist(),
+                                   float(np.median(det.loo_peaks_)))
+                    est, det = self._fit_skill(name, [seqs[i] for i in kept], seed, model_params)
             models[name] = est
             detectors[name] = det
             calibration[name] = {
-                "n_sequences": len(seqs),
+                "n_sequences": int(kept.size),
+                "excluded": np.setdiff1d(np.arange(len(seqs)), kept).tolist(),
                 "loo_false_alarm_rate": det.loo_false_alarm_rate_,
                 "margin": det.margin_,
                 "threshold": det.threshold_,
@@ -295,6 +306,27 @@ class SkillLibrary:
         self.detectors_ = detectors
         self.calibration_ = calibration
         return self
+
+    def _fit_skill(self, name: str, seqs: list[np.ndarray], seed: int, model_params: dict
+                   ) -> tuple[Any, Any]:
+        """One skill's model (on all of `seqs`) and its detector, calibrated by leave-one-out."""
+        det = make_detector(self.detector, **(self.detector_params or {}))
+        try:
+            est, curves = fit_skill_model(self.model, model_params, seed, seqs,
+                                          cache_dir=self.cache_dir)
+        except ValidationError as exc:
+            raise ValidationError(f"skill {name!r}: {exc}") from None
+        if isinstance(det, EnvelopeDetector):
+            det.fit(seqs)
+            calibrate_envelope(det, seqs, self.target_false_alarm, self.threshold_confidence)
+        else:
+            det.fit(curves)
+            folds = leave_one_out_folds(
+                seqs, self.model, model_params, random_state=seed, n_jobs=self.n_jobs,
+                cache_dir=self.cache_dir,
+            )
+            calibrate_curve_detector(det, folds, self.target_false_alarm, self.threshold_confidence)
+        return est, det
 
     # ------------------------------------------------------------------------------- queries
     @property

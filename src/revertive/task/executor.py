@@ -90,6 +90,12 @@ class Executor:
         to the target's start pose (the paper).
     revert_speed, min_revert_duration : float
         Each revert leg lasts max(min_revert_duration, distance / revert_speed) seconds.
+    rest_after_revert : float
+        Seconds the hand holds the revert's final pose before the target node re-runs (samples
+        keep the revert's label). The hand arrives still moving (the controller lags the
+        interpolated path), and a node started at once begins with a wrench transient that no
+        nominal execution has: in the simulator, a pick re-run after a put-down was flagged
+        within 0.1 s in most trials that escalated that far.
     skill_params : dict, optional
         Keyword arguments for every node's `Skill` (gripper_time, goal_tolerance, settle_time,
         max_goal_error, stiffness). A node's own values (TOML keys of the same names) win.
@@ -111,6 +117,7 @@ class Executor:
         retrace: bool = True,
         revert_speed: float = 0.15,
         min_revert_duration: float = 1.0,
+        rest_after_revert: float = 0.3,
         skill_params: dict | None = None,
         reset: bool = True,
     ) -> None:
@@ -125,6 +132,7 @@ class Executor:
         self.retrace = retrace
         self.revert_speed = revert_speed
         self.min_revert_duration = min_revert_duration
+        self.rest_after_revert = rest_after_revert
         self.skill_params = skill_params
         self.reset = reset
 
@@ -137,6 +145,7 @@ class Executor:
         check_scalar(self.final_settle, "final_settle", min_val=0.0)
         check_scalar(self.revert_speed, "revert_speed", min_val=0.0, include_min=False)
         check_scalar(self.min_revert_duration, "min_revert_duration", min_val=0.0, include_min=False)
+        check_scalar(self.rest_after_revert, "rest_after_revert", min_val=0.0)
         if self.escalate_after is not None:
             check_scalar(self.escalate_after, "escalate_after", kind=int, min_val=1)
         if not isinstance(task, TaskGraph):
@@ -203,6 +212,7 @@ class _Run:
         self.last_obs: Observation | None = None
         self.hold: dict | None = None        # set between an anomaly and the start of its revert
         self.legs: list[dict] = []           # revert legs still to run after the current one
+        self.rest_until: float | None = None  # set while the hand rests at the end of a revert
 
     # --- helpers -------------------------------------------------------------------------------
     def _set_active(self, name: str | None) -> None:
@@ -277,36 +287,52 @@ class _Run:
         back = [self.node, *self.task.ancestors(self.node)]  # a linear chain (see `_check`)
         return back[:back.index(target) + 1] if target in back else None
 
-    def _carrying(self, world: dict) -> bool:
-        """Whether the hand carries a free object: the gripper holds something and the latest grasp
-        on the way here (the current node or before) is a node that `carries` a frame. A grasped
-        drawer handle is held, not carried: it cannot be put back."""
+    def _grasp_held(self, world: dict) -> tuple[str, str] | None:
+        """(grasp node, "carries" or "restores") if the hand holds what that node grasped.
+
+        The gripper must hold something and the latest grasp on the way here (the current node or
+        before) must declare `carries` (a free object, put back where it was picked up) or
+        `restores` (a part of something articulated, such as a drawer handle: moved back to where
+        it was grasped before letting go).
+        """
         if not gripper_holds(world):
-            return False
+            return None
         for name in [self.node, *self.task.ancestors(self.node)]:
             node = self.task[name]
             if node.gripper == "close":
-                return bool(node.extra.get("carries"))
+                kind = next((k for k in ("carries", "restores") if node.extra.get(k)), None)
+                return (name, kind) if kind else None
             # (the current node's own closing "open" has not happened: the gripper still holds)
             if node.gripper_before == "open" or (node.gripper == "open" and name != self.node):
-                return False
-        return False
+                return None
+        return None
 
     def _revert_legs(self, target: str, world: dict) -> list[dict]:
         """The revert motion as legs: {pose, pose_of, label, gripper_before, gripper}.
 
-        One straight leg to the target's start pose, unless the hand carries an object (see
-        `_carrying`) and the revert undoes more than the current node (`Executor.retrace`): then
-        one leg to the start pose of every undone node in turn (the path the object came along,
-        backwards), and, if the target starts with an open gripper, the object is put down where
-        it was grasped (the goal of the node that closed the gripper) before the gripper opens.
+        One straight leg to the target's start pose, unless the hand holds what a `carries` or
+        `restores` grasp took (see `_grasp_held`) and the revert undoes more than the current
+        node (`Executor.retrace`). Carried: one leg to the start pose of every undone node in
+        turn (the path the object came along, backwards), and, if the target starts with an open
+        gripper, the object is put down where it was grasped (the goal of the node that closed
+        the gripper) before the gripper opens. Restored (the target starts open): one leg back to
+        the grasp pose, which drags the part (the drawer) back to how it was grasped, the gripper
+        opens there, then the legs from the grasp on. Legs after a release re-read their pose
+        from the world when they start: the object rarely stands exactly where it was grasped (it
+        shifts in the fingers under pushes), and the re-executed grasp must start where its
+        nominal executions start, above the object.
         """
         starts_open = self.task.gripper_at_start(target) == "open"
-        chain = self._undo_chain(target) if self.ex.retrace and self._carrying(world) else None
-        if chain is None or len(chain) < 2:
-            chain, retrace = [target], False
-        else:
-            retrace = True
+        held = self._grasp_held(world) if self.ex.retrace else None
+        chain = self._undo_chain(target) if held is not None else None
+        retrace = chain is not None and len(chain) >= 2
+        if retrace and held[1] == "restores":
+            if starts_open and held[0] in chain[1:]:
+                chain = chain[chain.index(held[0]) - 1:]  # from the leg back to the grasp pose
+            else:
+                retrace = False  # go on holding: drag the part straight to the target's start
+        if not retrace:
+            chain = [target]
         legs = []
         for u in chain:
             pose, source = self._revert_pose(u)
@@ -322,10 +348,17 @@ class _Run:
             if grasped == chain[0] or grasped is None:
                 legs[0]["gripper_before"] = "open"
             else:
-                legs[chain.index(grasped) - 1]["gripper"] = "open"
+                k = chain.index(grasped) - 1
+                legs[k]["gripper"] = "open"
+                for leg in legs[k + 1:]:
+                    leg["reperceive"] = leg["pose_of"] in self.task
         return legs
 
     def _start_leg(self, leg: dict, t: float, pose_now: np.ndarray, first: bool, **info) -> dict:
+        if leg.get("reperceive"):
+            leg["pose"] = self.task[leg["pose_of"]].resolve_goal(self._world())
+            if not self.legs and self.ep.reverts:  # the last leg: where the revert ends
+                self.ep.reverts[-1]["revert_pose"] = leg["pose"]
         distance = float(np.linalg.norm(leg["pose"][:3] - pose_now[:3]))
         duration = max(self.ex.min_revert_duration, distance / self.ex.revert_speed)
         skill = Skill(leg["label"], InterpolatedMotion(duration=duration), gripper_before=leg["gripper_before"],
@@ -361,7 +394,7 @@ class _Run:
         self._monitor_stop()
         self.robot.stop()
         self._set_active(None)
-        self.hold, self.legs = None, []
+        self.hold, self.legs, self.rest_until = None, [], None
         for r in self.ep.reverts:
             if r["outcome"] == "pending":
                 r["outcome"] = "unresolved"
@@ -393,6 +426,13 @@ class _Run:
                 if obs.t >= self.hold["until"]:
                     self._start_recovery(obs)
                 continue
+            if self.rest_until is not None:
+                if obs.t >= self.rest_until:
+                    self.rest_until = None
+                    end = self._end_revert(obs.t)
+                    if end is not None:
+                        return end
+                continue
             verdict: Verdict | None = self.monitor.update(obs) if self.monitoring else None
             if verdict is not None and verdict.anomalous:
                 end = self._handle_interruption(obs, verdict, None)
@@ -412,8 +452,10 @@ class _Run:
                 self._start_leg(self.legs.pop(0), obs.t, obs.pose, False)
                 continue
             if self.reverting:
-                self.ep.log(obs.t, "revert_done", self.node, skill=self.label)
-                end = self._start_node(self.node, obs.t)
+                if self.ex.rest_after_revert > 0:
+                    self.rest_until = obs.t + self.ex.rest_after_revert
+                    continue
+                end = self._end_revert(obs.t)
                 if end is not None:
                     return end
                 continue
@@ -442,6 +484,10 @@ class _Run:
             if verdict_ok is False:
                 return self._finish(obs.t, "task_failed", "all nodes completed but the robot's success check failed")
             return self._finish(obs.t, "success", "all nodes completed")
+
+    def _end_revert(self, t: float) -> Episode | None:
+        self.ep.log(t, "revert_done", self.node, skill=self.label)
+        return self._start_node(self.node, t)
 
     def _handle_interruption(self, obs: Observation, verdict: Verdict | None, failure: str | None):
         """An anomaly (verdict) or a skill failure: stop, record, bound, pick a target, revert."""

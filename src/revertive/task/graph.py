@@ -423,11 +423,17 @@ class TaskGraph:
                 raise ValidationError(
                     f"{spec.source}: node {ns.name!r}: depends_on must be a node name, got {ns.depends_on!r}"
                 )
-            if "carries" in extra and (not isinstance(extra["carries"], str) or ns.gripper != "close"):
+            for key in ("carries", "restores"):
+                if key in extra and (not isinstance(extra[key], str) or ns.gripper != "close"):
+                    raise ValidationError(
+                        f"{spec.source}: node {ns.name!r}: {key} must name the frame the node's grasp "
+                        f"(gripper = \"close\") takes hold of, got {key} = {extra[key]!r} with "
+                        f"gripper = {ns.gripper!r}"
+                    )
+            if "carries" in extra and "restores" in extra:
                 raise ValidationError(
-                    f"{spec.source}: node {ns.name!r}: carries must name the frame the node's grasp "
-                    f"(gripper = \"close\") picks up, got carries = {extra['carries']!r} with "
-                    f"gripper = {ns.gripper!r}"
+                    f"{spec.source}: node {ns.name!r}: a grasp either carries a free object or "
+                    "restores an articulated part, not both"
                 )
             if ns.motion not in ("dmp", "interpolated"):
                 raise ValidationError(
