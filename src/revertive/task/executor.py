@@ -4,7 +4,9 @@ Per sample: ``obs = robot.observe()``; ``verdict = monitor.update(obs)``; on an 
 running skill is terminated with INVALID, the robot stopped, the event recorded, the policy asked
 for a target, and the REVERT MOTION executed: an interpolated motion back to the goal pose that
 precedes the target node (the goal its predecessor last reached; the home pose for the start
-node), retracing the executed path when it carries an object (see `retrace`). Introspection
+node), retracing the executed path when it carries an object, and putting a held part back
+where it was grasped before letting go (see `retrace`); the hand then rests (see
+`rest_after_revert`). Introspection
 stays on during reverts, under the skill name ``"revert:<target>"``. Goals are then re-perceived
 and execution resumes at the target. Recoveries are bounded per node and per episode. All run
 state lives in the returned `Episode`.
@@ -85,7 +87,9 @@ class Executor:
         the current node retraces the executed path: a leg to the start pose of every node it
         undoes, latest first (the path the object came along); and if the target starts with an
         open gripper, the object is put down where it was grasped before the gripper opens (never
-        dropped from where the arm happens to be). Legs before the last are
+        dropped from where the arm happens to be). A grasp that declares `restores = "<frame>"`
+        (a drawer handle: held, not carried) instead goes straight back to the grasp pose, which
+        moves the part back to how it was grasped, and lets go there. Legs before the last are
         labelled "revert:<target>/retrace" (a "revert_leg" event each). False: one straight leg
         to the target's start pose (the paper).
     revert_speed, min_revert_duration : float
