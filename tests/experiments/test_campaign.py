@@ -144,18 +144,3 @@ def test_training_sequences_keep_revert_motions_only_when_asked():
     capped, capped_goals = training_sequences([rec] * 3, 4, min_revert=3)
     assert len(capped["pick"]) == 4 and len(capped["revert:pick"]) == 3
     assert len(capped_goals["pick"]) == 4
-
-
-def test_spread_executions_keeps_the_extreme_layouts():
-    from revertive.experiments.pipeline import spread_executions
-
-    # ten executions bunched at x = 0.50-0.55 and one each at the edges of the visited layouts
-    xs = [0.50, 0.505, 0.51, 0.515, 0.52, 0.525, 0.53, 0.535, 0.54, 0.55, 0.44, 0.60]
-    items = [(np.zeros((4, 13)), np.array([x, 0.0, 0.05, 1.0, 0.0, 0.0, 0.0])) for x in xs]
-    picked = spread_executions(items, 4)
-    assert picked == sorted(picked) and len(set(picked)) == 4
-    assert {10, 11} <= set(picked)  # an even stride (0, 4, 7, 11) would have dropped x = 0.44
-    assert spread_executions(items, 4) == picked  # seed-free and deterministic
-    assert spread_executions(items, 20) == list(range(len(items)))
-    no_goal = [(np.tile(np.r_[x, np.zeros(12)], (4, 1)), None) for x in xs]  # falls back to the end
-    assert {10, 11} <= set(spread_executions(no_goal, 4))

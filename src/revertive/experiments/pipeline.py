@@ -240,32 +240,14 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
 MIN_REVERT_EXECUTIONS = 6
 
 
-def spread_executions(items: list[tuple[np.ndarray, np.ndarray | None]], n: int) -> list[int]:
-    """Indices of `n` of the (X, goal) executions that spread over start and goal positions.
-
-    Greedy farthest-point selection on (start position, goal position; the last sample's
-    position without a goal), from the execution nearest the mean: every region of the layouts
-    the training runs visited keeps an execution. Deterministic; returned in the input order.
-    """
-    feats = np.array([np.r_[X[0, :3], (X[-1, :3] if g is None else np.asarray(g)[:3])] for X, g in items])
-    chosen = [int(np.argmin(np.linalg.norm(feats - feats.mean(0), axis=1)))]
-    dist = np.linalg.norm(feats - feats[chosen[0]], axis=1)
-    while len(chosen) < min(n, len(items)):
-        nxt = int(np.argmax(dist))
-        chosen.append(nxt)
-        dist = np.minimum(dist, np.linalg.norm(feats - feats[nxt], axis=1))
-    return sorted(chosen)
-
-
 def training_sequences(runs: list[Recording], max_per_skill: int | None,
                        min_revert: int = MIN_REVERT_EXECUTIONS, reverts: bool = True,
                        ) -> tuple[dict[str, list[np.ndarray]], dict[str, list[np.ndarray | None]]]:
     """Each skill's executions across `runs` (at most `max_per_skill`), and the goal of each.
 
     Leave-one-out calibration refits a skill's model once per execution, so its cost grows with
-    the square of their number; beyond the cap, `spread_executions` picks the ones that cover the
-    start and goal positions best (a fixed, seed-free choice: an even stride had left out the
-    layouts nearest the robot, and re-grasps there flagged on every attempt). Revert motions with
+    the square of their number; beyond the cap, executions are taken at an even stride (a fixed,
+    seed-free choice that keeps every kind of training run represented). Revert motions with
     fewer than `min_revert` executions are left out (see `MIN_REVERT_EXECUTIONS`), all of them
     with `reverts=False`. Goals come from the executor's events (`Recording.segment_goals`).
     """
@@ -278,7 +260,8 @@ def training_sequences(runs: list[Recording], max_per_skill: int | None,
     if max_per_skill is not None:
         for name, items in groups.items():
             if len(items) > max_per_skill:
-                groups[name] = [items[i] for i in spread_executions(items, max_per_skill)]
+                idx = np.linspace(0, len(items) - 1, max_per_skill).round().astype(int)
+                groups[name] = [items[i] for i in idx]
     return ({n: [x for x, _ in items] for n, items in groups.items()},
             {n: [g for _, g in items] for n, items in groups.items()})
 
