@@ -282,21 +282,21 @@ class SkillLibrary:
                 )
             seed = _skill_seed(base_seed, name)
             est, det = self._fit_skill(name, seqs, seed, model_params)
-            kept = np.arange(len(seqs))
+            excluded: list[int] = []
             if self.outlier_ratio is not None:
-                out = heldout_outliers(det.loo_peaks_, self.outlier_ratio)
-                if out.size:
-                    kept = np.setdiff1d(kept, out)
+                excluded = heldout_outliers(det.loo_peaks_, self.outlier_ratio).tolist()
+                if excluded:
                     logger.warning("skill %r: leaving out training executions %s (held-out peaks "
-                                   "%s, median %.3g)", name, out.tolist(),
-                                   np.round(det.loo_peaks_[out], 3).tolist(),
+                                   "%s, median %.3g)", name, excluded,
+                                   np.round(det.loo_peaks_[excluded], 3).tolist(),
                                    float(np.median(det.loo_peaks_)))
-                    est, det = self._fit_skill(name, [seqs[i] for i in kept], seed, model_params)
+                    est, det = self._fit_skill(name, [X for i, X in enumerate(seqs) if i not in excluded],
+                                               seed, model_params)
             models[name] = est
             detectors[name] = det
             calibration[name] = {
-                "n_sequences": int(kept.size),
-                "excluded": np.setdiff1d(np.arange(len(seqs)), kept).tolist(),
+                "n_sequences": len(seqs) - len(excluded),
+                "excluded": excluded,
                 "loo_false_alarm_rate": det.loo_false_alarm_rate_,
                 "margin": det.margin_,
                 "threshold": det.threshold_,

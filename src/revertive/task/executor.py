@@ -31,7 +31,7 @@ from revertive.robot import Observation, Robot
 from revertive.skills.motion import InterpolatedMotion
 from revertive.skills.skill import Skill, Status
 from revertive.task.episode import Episode
-from revertive.task.graph import EE_FRAME, TaskGraph, TaskNode, gripper_holds
+from revertive.task.graph import EE_FRAME, GRASP_KEYS, TaskGraph, TaskNode, gripper_holds
 from revertive.task.policies import RevertPolicy, candidate_targets
 
 __all__ = ["Executor", "REVERT_PREFIX", "revert_skill_name"]
@@ -304,7 +304,7 @@ class _Run:
         for name in [self.node, *self.task.ancestors(self.node)]:
             node = self.task[name]
             if node.gripper == "close":
-                kind = next((k for k in ("carries", "restores") if node.extra.get(k)), None)
+                kind = next((k for k in GRASP_KEYS if node.extra.get(k)), None)
                 return (name, kind) if kind else None
             # (the current node's own closing "open" has not happened: the gripper still holds)
             if node.gripper_before == "open" or (node.gripper == "open" and name != self.node):

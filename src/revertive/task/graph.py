@@ -43,6 +43,12 @@ GRIPPER = "gripper"
 MIN_HELD_WIDTH = 0.005
 
 
+#: Task keys of a grasp node (gripper = "close") naming what the grasp takes hold of: `carries`
+#: (a free object, put back where it was picked up) or `restores` (a part of something
+#: articulated, moved back to where it was grasped); see `Executor.retrace`.
+GRASP_KEYS = ("carries", "restores")
+
+
 def gripper_holds(world: Mapping[str, np.ndarray], min_width: float = MIN_HELD_WIDTH) -> bool | None:
     """Whether the gripper is closed on something (`GRIPPER` in `world`); None if not reported."""
     if GRIPPER not in world:
@@ -423,7 +429,7 @@ class TaskGraph:
                 raise ValidationError(
                     f"{spec.source}: node {ns.name!r}: depends_on must be a node name, got {ns.depends_on!r}"
                 )
-            for key in ("carries", "restores"):
+            for key in GRASP_KEYS:
                 if key in extra and (not isinstance(extra[key], str) or ns.gripper != "close"):
                     raise ValidationError(
                         f"{spec.source}: node {ns.name!r}: {key} must name the frame the node's grasp "
