@@ -47,7 +47,6 @@ def demo(
         n_workers=workers or None,
         progress=not as_json,
         command="revertive demo",
-        max_sequences_per_skill=8,
     )
     summary["wall_s"] = time.perf_counter() - t0
     _print_summary(out, as_json, summary)
@@ -88,6 +87,13 @@ def reproduce(
         float, typer.Option(help="Leave out training executions whose held-out peak exceeds "
                                  "this multiple of the median (0: use all).")
     ] = 10.0,
+    cv_folds: Annotated[
+        int, typer.Option(help="Calibrate thresholds on this many folds of the training "
+                               "executions (0: leave-one-out, the paper's).")
+    ] = 10,
+    max_executions: Annotated[
+        int, typer.Option(help="Train each skill on at most this many executions (0: all).")
+    ] = 0,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print machine-readable results.")
     ] = False,
@@ -103,7 +109,8 @@ def reproduce(
         plan = replace(plan, tasks=tuple(task))
     plan = replace(plan, monitor_reverts=monitor_reverts, escalate_after=escalate_after or None,
                    threshold_confidence=threshold_confidence or None,
-                   outlier_ratio=outlier_ratio or None)
+                   outlier_ratio=outlier_ratio or None, cv_folds=cv_folds or None,
+                   max_sequences_per_skill=max_executions or None)
     summary = run_reproduction(
         out,
         plan,
@@ -116,7 +123,9 @@ def reproduce(
         + (" --monitor-reverts" if monitor_reverts else "")
         + (f" --escalate-after {escalate_after}" if escalate_after != 2 else "")
         + (f" --threshold-confidence {threshold_confidence:g}" if threshold_confidence != 0.95 else "")
-        + (f" --outlier-ratio {outlier_ratio:g}" if outlier_ratio != 10.0 else ""),
+        + (f" --outlier-ratio {outlier_ratio:g}" if outlier_ratio != 10.0 else "")
+        + (f" --cv-folds {cv_folds}" if cv_folds != 10 else "")
+        + (f" --max-executions {max_executions}" if max_executions else ""),
     )
     _print_summary(out, as_json, summary)
 

@@ -68,6 +68,13 @@ class CampaignPlan:
     #: drawer, 72 N): one such execution had put the drawer's pre_grip threshold at 5e6, with
     #: the other peaks at 23-32.
     outlier_ratio: float | None = 10.0
+    #: Training executions per skill: at most this many (taken at an even stride; None: all of
+    #: them, 40-120 per skill in the full campaign's 30 training runs per task).
+    max_sequences_per_skill: int | None = None
+    #: `SkillLibrary.cv_folds`: thresholds calibrated on 10 interleaved folds (None: leave-one-
+    #: out, the paper's, whose cost grows with the square of the executions: it had capped the
+    #: campaigns at 12 executions per skill, a third or less of what the training runs record).
+    cv_folds: int | None = 10
 
     def __post_init__(self) -> None:
         for task in self.tasks:
@@ -94,6 +101,10 @@ class CampaignPlan:
                          include_min=False, include_max=False)
         if self.outlier_ratio is not None:
             check_scalar(self.outlier_ratio, "outlier_ratio", min_val=1.0, include_min=False)
+        if self.max_sequences_per_skill is not None:
+            check_scalar(self.max_sequences_per_skill, "max_sequences_per_skill", kind=int, min_val=3)
+        if self.cv_folds is not None:
+            check_scalar(self.cv_folds, "cv_folds", kind=int, min_val=2)
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
 

@@ -10,7 +10,7 @@
    left the arm and the object) and of the revert motions themselves ("revert:<target>"; models
    of those only with `revert_models=True`: the paper switched introspection off during reverts,
    and so do the campaigns by default).
-4. Train and calibrate (leave-one-out) one `SkillLibrary` per model on those executions, in the
+4. Train and calibrate (cross-validation) one `SkillLibrary` per model on those executions, in the
    goal frame by default (positions relative to each execution's goal, see `SkillLibrary`).
 
 Everything is written under one directory (demos and training runs as `revertive.io.Dataset`s,
@@ -245,9 +245,9 @@ def training_sequences(runs: list[Recording], max_per_skill: int | None,
                        ) -> tuple[dict[str, list[np.ndarray]], dict[str, list[np.ndarray | None]]]:
     """Each skill's executions across `runs` (at most `max_per_skill`), and the goal of each.
 
-    Leave-one-out calibration refits a skill's model once per execution, so its cost grows with
-    the square of their number; beyond the cap, executions are taken at an even stride (a fixed,
-    seed-free choice that keeps every kind of training run represented). Revert motions with
+    Beyond the cap, executions are taken at an even stride (a fixed, seed-free choice that keeps
+    every kind of training run represented); a cap keeps leave-one-out calibration affordable
+    (one refit per execution; k-fold calibration needs no cap). Revert motions with
     fewer than `min_revert` executions are left out (see `MIN_REVERT_EXECUTIONS`), all of them
     with `reverts=False`. Goals come from the executor's events (`Recording.segment_goals`).
     """
@@ -283,6 +283,7 @@ def prepare_task(
     frame: str = "goal",
     threshold_confidence: float | None = None,
     outlier_ratio: float | None = None,
+    cv_folds: int | None = None,
 ) -> PreparedTask:
     """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`.
 
@@ -310,14 +311,16 @@ def prepare_task(
         kind, det = ("hmm", "envelope") if model == "envelope" else (model, detector)
         path = root / "libraries" / (f"{kind}-{det}-{frame}" + ("-reverts" if revert_models else "")
                                      + ("" if threshold_confidence is None else f"-tol{threshold_confidence:g}")
-                                     + ("" if outlier_ratio is None else f"-out{outlier_ratio:g}"))
+                                     + ("" if outlier_ratio is None else f"-out{outlier_ratio:g}")
+                                     + ("" if cv_folds is None else f"-cv{cv_folds}")
+                                     + f"-max{max_sequences_per_skill or 'all'}")
         if not (path / "manifest.json").is_file():
             lib = SkillLibrary(model=kind, detector=det, target_false_alarm=target_false_alarm,
                                random_state=seed, model_params=params.get(kind) or None,
                                detector_params=DEFAULT_DETECTOR_PARAMS.get(det) or None,
                                n_jobs=n_jobs, cache_dir=root / "loo-cache", frame=frame,
                                threshold_confidence=threshold_confidence,
-                               outlier_ratio=outlier_ratio)
+                               outlier_ratio=outlier_ratio, cv_folds=cv_folds)
             lib.fit(*training_sequences(runs, max_sequences_per_skill, reverts=revert_models))
             lib.save(path)
         libraries[model] = path

@@ -33,6 +33,7 @@ def provenance(command: str, plan: CampaignPlan, n_demos: int) -> dict:
         "anomalies_per_node": plan.anomalies_per_node, "monitor_reverts": plan.monitor_reverts,
         "escalate_after": plan.escalate_after, "threshold_confidence": plan.threshold_confidence,
         "outlier_ratio": plan.outlier_ratio,
+        "max_sequences_per_skill": plan.max_sequences_per_skill, "cv_folds": plan.cv_folds,
         "revertive": revertive.__version__, "commit": commit or "unknown",
         "python": sys.version.split()[0], "numpy": numpy.__version__, "mujoco": mujoco.__version__,
         "platform": platform.platform(),
@@ -49,7 +50,6 @@ def run_reproduction(
     address: str | None = None,
     progress: bool = True,
     command: str = "revertive reproduce",
-    max_sequences_per_skill: int | None = 12,
 ) -> dict:
     """Prepare every task of `plan` (cached under `out_dir/artefacts`), run its trials, report.
 
@@ -58,13 +58,13 @@ def run_reproduction(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     prov = provenance(command, plan, n_demos)
-    prov["max_sequences_per_skill"] = max_sequences_per_skill
     write_json_atomic(out / "campaign.json", prov)
     prepared = {}
     for task in plan.tasks:
         p = prepare_task(task, out / "artefacts", models=plan.models, n_demos=n_demos,
                          seed=plan.seed, n_jobs=n_workers or -1,
-                         max_sequences_per_skill=max_sequences_per_skill,
+                         max_sequences_per_skill=plan.max_sequences_per_skill,
+                         cv_folds=plan.cv_folds,
                          revert_models=plan.monitor_reverts,
                          threshold_confidence=plan.threshold_confidence,
                          outlier_ratio=plan.outlier_ratio)
@@ -92,6 +92,7 @@ def demo_plan(seed: int = 0) -> CampaignPlan:
         },
         anomalies_per_node=3,
         seed=seed,
+        max_sequences_per_skill=8,
     )
 
 

@@ -2,15 +2,15 @@
 
 Detectors fitted on nominal executions of one skill (`F1Threshold`, `F2Threshold`,
 `GradientThreshold` on L-curves; the model-free `EnvelopeDetector` on raw samples), calibrated by
-leave-one-out; `SkillLibrary` (one model + detector per skill), `OnlineMonitor` (one `Verdict` per
-sample), `SkillIdentifier`; `metrics`, `figures` and `synthetic` data.
+cross-validation (leave-one-out by default); `SkillLibrary` (one model + detector per skill),
+`OnlineMonitor` (one `Verdict` per sample), `SkillIdentifier`; `metrics`, `figures`, `synthetic`.
 """
 
 from revertive.introspection.calibration import (
     Fold,
     calibrate_curve_detector,
     calibrate_envelope,
-    leave_one_out_folds,
+    cross_validation_folds,
 )
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.identify import IdentificationReport, SkillIdentifier
@@ -45,7 +45,7 @@ __all__ = [
     "Verdict",
     "calibrate_curve_detector",
     "calibrate_envelope",
-    "leave_one_out_folds",
+    "cross_validation_folds",
     "make_detector",
     "threshold_for_false_alarm",
 ]

@@ -1,16 +1,18 @@
-"""Leave-one-out calibration of detector thresholds for a target false-alarm rate.
+"""Cross-validated calibration of detector thresholds for a target false-alarm rate.
 
-For each nominal training execution i of a skill, the skill model is refitted on the others; the
-fold yields the in-sample L-curves of the others (which define the fold's F1 band) and the
-held-out L-curve of i. The fold's detector, fitted on the in-sample curves, scores the held-out
-curve; its peak score is what a new nominal execution would look like to the final detector.
-The threshold is chosen from those held-out peaks (`threshold_for_false_alarm`): a held-out
-execution counts as a false alarm iff its peak exceeds the threshold. Reported: the leave-one-out
-false-alarm rate (`loo_false_alarm_rate_`) and the margin (`margin_` = threshold - largest held-out
-peak, in score units; negative means some held-out execution would have raised an alarm).
+The nominal training executions of a skill are split into folds (leave-one-out by default, the
+paper's; k folds for many executions, where k refits cost far less than one per execution). For
+each fold the skill model is refitted on the other executions; the fold yields their in-sample
+L-curves (which define the fold's F1 band) and the held-out L-curves of its own executions. The
+fold's detector, fitted on the in-sample curves, scores each held-out curve; its peak score is
+what a new nominal execution would look like to the final detector. The threshold is chosen from
+those held-out peaks, one per execution (`threshold_for_false_alarm`): a held-out execution
+counts as a false alarm iff its peak exceeds the threshold. Reported: the held-out false-alarm
+rate (`loo_false_alarm_rate_`) and the margin (`margin_` = threshold - largest held-out peak, in
+score units; negative means some held-out execution would have raised an alarm).
 
-Refits run in a process pool (`n_jobs`) and are deterministic: fold i's model gets the seed
-`SeedSequence([random_state, i])`, whatever the pool's scheduling. Finished folds are cached on
+Refits run in a process pool (`n_jobs`) and are deterministic: fold f's model gets the seed
+`SeedSequence([random_state, f])`, whatever the pool's scheduling. Finished folds are cached on
 disk (`cache_dir`) as .npz files keyed by a hash of the data, the model and its parameters.
 """
 
@@ -40,21 +42,36 @@ __all__ = [
     "Fold",
     "calibrate_curve_detector",
     "calibrate_envelope",
+    "cross_validation_folds",
     "fit_skill_model",
+    "fold_indices",
     "fold_seed",
     "heldout_outliers",
-    "leave_one_out_folds",
     "set_calibrated_threshold",
 ]
 
 
 @dataclass(frozen=True)
 class Fold:
-    """One leave-one-out fold: in-sample L-curves of the training executions, held-out L-curve."""
+    """One fold: in-sample L-curves of its training executions, L-curves of its held-out ones."""
 
-    heldout: int
+    heldout: tuple[int, ...]
     train_curves: tuple[np.ndarray, ...]
-    heldout_curve: np.ndarray
+    heldout_curves: tuple[np.ndarray, ...]
+
+
+def fold_indices(n: int, n_folds: int | None = None) -> list[np.ndarray]:
+    """Held-out execution indices of each fold: execution i in fold i mod k (None: one per fold).
+
+    Interleaved, not contiguous: executions usually come grouped by how they were recorded
+    (nominal runs, then runs with reverts), and every fold should hold out some of each.
+    """
+    if n < 2:
+        raise ValidationError(f"cross-validated calibration needs at least 2 nominal executions, got {n}")
+    if n_folds is not None:
+        check_scalar(n_folds, "n_folds", kind=int, min_val=2)
+    k = n if n_folds is None else min(n_folds, n)
+    return [np.arange(f, n, k) for f in range(k)]
 
 
 def fold_seed(random_state: int, fold: int) -> int:
@@ -80,7 +97,7 @@ def fit_skill_model(model: str, params: dict, seed: int, sequences: list[np.ndar
     path = None
     if cache_dir is not None:
         Path(cache_dir).mkdir(parents=True, exist_ok=True)
-        key = _fold_key(model, params, seed, sequences[:-1], sequences[-1])
+        key = _fold_key(model, params, seed, sequences[:-1], sequences[-1:])
         path = Path(cache_dir) / f"model-{key}.npz"
         if path.exists():
             try:
@@ -112,60 +129,60 @@ def fit_skill_model(model: str, params: dict, seed: int, sequences: list[np.ndar
     raise ValidationError(f"{model} fit failed {n_attempts} times; last error: {last}")
 
 
-def _fit_fold(model: str, params: dict, seed: int, train: list[np.ndarray], heldout: np.ndarray
-              ) -> tuple[list[np.ndarray], np.ndarray]:
+def _fit_fold(model: str, params: dict, seed: int, train: list[np.ndarray],
+              heldout: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
     est, curves = fit_skill_model(model, params, seed, train)
-    return curves, np.asarray(est.cumulative_log_likelihood(heldout), dtype=float)
+    return curves, [np.asarray(est.cumulative_log_likelihood(X), dtype=float) for X in heldout]
 
 
-def _fold_key(model: str, params: dict, seed: int, train: list[np.ndarray], heldout: np.ndarray
-              ) -> str:
+def _fold_key(model: str, params: dict, seed: int, train: list[np.ndarray],
+              heldout: list[np.ndarray]) -> str:
     h = hashlib.sha256()
     h.update(json.dumps({"model": model, "params": params, "seed": seed}, sort_keys=True,
                         default=str).encode())
-    for X in [*train, heldout]:
+    for X in [*train, *heldout]:
         h.update(str(X.shape).encode())
         h.update(np.ascontiguousarray(X, dtype=np.float64).tobytes())
     return h.hexdigest()[:32]
 
 
-def _load_cached(path: Path, n_train: int) -> tuple[list[np.ndarray], np.ndarray] | None:
+def _load_cached(path: Path, n_train: int, n_heldout: int
+                 ) -> tuple[list[np.ndarray], list[np.ndarray]] | None:
     try:
         with np.load(path) as f:
             curves = [f[f"train_{j}"] for j in range(n_train)]
-            return curves, f["heldout"]
+            return curves, [f[f"heldout_{j}"] for j in range(n_heldout)]
     except (OSError, KeyError, ValueError):  # unreadable or partial cache entry: recompute
         return None
 
 
-def leave_one_out_folds(
+def cross_validation_folds(
     sequences: Sequence[np.ndarray],
     model: str,
     model_params: dict[str, Any] | None = None,
     *,
+    n_folds: int | None = None,
     random_state: int = 0,
     n_jobs: int | None = 1,
     cache_dir: str | os.PathLike | None = None,
 ) -> list[Fold]:
-    """Refit `make_model(model, **model_params)` once per held-out execution.
+    """Refit `make_model(model, **model_params)` once per fold, without the fold's executions.
 
     Parameters
     ----------
     sequences : list of (n_i, n_features) arrays, at least 2.
     model, model_params : passed to `revertive.models.make_model`.
+    n_folds : int >= 2 or None (leave-one-out); folds as in `fold_indices`.
     random_state : int, base seed of the folds.
     n_jobs : processes for the refits (1 = in this process, None or -1 = all CPUs).
     cache_dir : directory for cached folds (created if needed), or None.
 
     Returns
     -------
-    list of `Fold`, in the order of `sequences`.
+    list of `Fold`, in fold order.
     """
     seqs = list(sequences)
-    if len(seqs) < 2:
-        raise ValidationError(
-            f"leave-one-out calibration needs at least 2 nominal executions, got {len(seqs)}"
-        )
+    folds = fold_indices(len(seqs), n_folds)
     params = dict(model_params or {})
     if n_jobs is None or n_jobs == -1:
         n_jobs = os.cpu_count() or 1
@@ -175,37 +192,41 @@ def leave_one_out_folds(
         cache.mkdir(parents=True, exist_ok=True)
 
     jobs = []
-    results: dict[int, tuple[list[np.ndarray], np.ndarray]] = {}
+    results: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = {}
     paths: dict[int, Path] = {}
-    for i in range(len(seqs)):
-        train = seqs[:i] + seqs[i + 1:]
-        seed = fold_seed(random_state, i)
+    for f, idx in enumerate(folds):
+        out = set(idx.tolist())
+        train = [X for j, X in enumerate(seqs) if j not in out]
+        heldout = [seqs[j] for j in idx]
+        seed = fold_seed(random_state, f)
         if cache is not None:
-            paths[i] = cache / f"fold-{_fold_key(model, params, seed, train, seqs[i])}.npz"
-            hit = _load_cached(paths[i], len(train)) if paths[i].exists() else None
+            paths[f] = cache / f"fold-{_fold_key(model, params, seed, train, heldout)}.npz"
+            hit = _load_cached(paths[f], len(train), len(heldout)) if paths[f].exists() else None
             if hit is not None:
-                results[i] = hit
+                results[f] = hit
                 continue
-        jobs.append((i, (model, params, seed, train, seqs[i])))
+        jobs.append((f, (model, params, seed, train, heldout)))
 
     if n_jobs == 1 or len(jobs) <= 1:
-        for i, args in jobs:
-            results[i] = _fit_fold(*args)
+        for f, args in jobs:
+            results[f] = _fit_fold(*args)
     else:
         # "spawn": a forked child can inherit a locked OpenMP/BLAS or numba thread pool and hang
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)), mp_context=context) as pool:
-            futures = {i: pool.submit(_fit_fold, *args) for i, args in jobs}
-            for i, fut in futures.items():
-                results[i] = fut.result()
+            futures = {f: pool.submit(_fit_fold, *args) for f, args in jobs}
+            for f, fut in futures.items():
+                results[f] = fut.result()
 
     if cache is not None:
-        for i, _ in jobs:
-            curves, held = results[i]
-            tmp = paths[i].with_suffix(".tmp.npz")
-            np.savez(tmp, heldout=held, **{f"train_{j}": c for j, c in enumerate(curves)})
-            os.replace(tmp, paths[i])  # atomic: a crashed run never leaves a half-written entry
-    return [Fold(i, tuple(results[i][0]), results[i][1]) for i in range(len(seqs))]
+        for f, _ in jobs:
+            curves, held = results[f]
+            tmp = paths[f].with_suffix(".tmp.npz")
+            np.savez(tmp, **{f"heldout_{j}": c for j, c in enumerate(held)},
+                     **{f"train_{j}": c for j, c in enumerate(curves)})
+            os.replace(tmp, paths[f])  # atomic: a crashed run never leaves a half-written entry
+    return [Fold(tuple(idx.tolist()), tuple(results[f][0]), tuple(results[f][1]))
+            for f, idx in enumerate(folds)]
 
 
 def set_calibrated_threshold(detector: Any, peaks: np.ndarray, target_false_alarm: float,
@@ -242,21 +263,28 @@ def heldout_outliers(peaks: np.ndarray, ratio: float) -> np.ndarray:
 
 def calibrate_curve_detector(detector: Any, folds: Sequence[Fold], target_false_alarm: float,
                              confidence: float | None = None) -> Any:
-    """Calibrate a fitted F1/F2/gradient detector on leave-one-out folds (in place; returns it)."""
-    peaks = []
+    """Calibrate a fitted F1/F2/gradient detector on cross-validation folds (in place; returns it).
+
+    `loo_peaks_[i]` is execution i's held-out peak (the folds together hold out each execution once).
+    """
+    n = sum(len(fold.heldout) for fold in folds)
+    peaks = np.full(n, np.nan)
     for fold in folds:
         fold_detector = detector.clone().fit(list(fold.train_curves))
-        peaks.append(float(np.max(fold_detector.score_curve(fold.heldout_curve))))
-    return set_calibrated_threshold(detector, np.array(peaks), target_false_alarm, confidence)
+        for i, curve in zip(fold.heldout, fold.heldout_curves, strict=True):
+            peaks[i] = float(np.max(fold_detector.score_curve(curve)))
+    return set_calibrated_threshold(detector, peaks, target_false_alarm, confidence)
 
 
 def calibrate_envelope(detector: EnvelopeDetector, sequences: Sequence[np.ndarray],
-                       target_false_alarm: float, confidence: float | None = None) -> EnvelopeDetector:
-    """Calibrate a fitted envelope detector by leave-one-out on the raw executions (no model)."""
+                       target_false_alarm: float, confidence: float | None = None,
+                       n_folds: int | None = None) -> EnvelopeDetector:
+    """Calibrate a fitted envelope detector by cross-validation on the raw executions (no model)."""
     seqs = list(sequences)
-    if len(seqs) < 2:
-        raise ValidationError(
-            f"leave-one-out calibration needs at least 2 nominal executions, got {len(seqs)}"
-        )
-    peaks = [detector._peak_on(seqs[:i] + seqs[i + 1:], seqs[i]) for i in range(len(seqs))]
-    return set_calibrated_threshold(detector, np.array(peaks), target_false_alarm, confidence)
+    peaks = np.full(len(seqs), np.nan)
+    for idx in fold_indices(len(seqs), n_folds):
+        out = set(idx.tolist())
+        fold_detector = detector.clone().fit([X for j, X in enumerate(seqs) if j not in out])
+        for i in idx:
+            peaks[i] = float(np.max(fold_detector.score_curve(seqs[i])))
+    return set_calibrated_threshold(detector, peaks, target_false_alarm, confidence)

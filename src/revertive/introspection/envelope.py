@@ -161,9 +161,6 @@ class EnvelopeDetector:
         return det
 
     # calibration hook shared with the curve detectors
-    def _peak_on(self, train: Sequence[np.ndarray], heldout: np.ndarray) -> float:
-        return float(np.max(self.clone().fit(train).score_curve(heldout)))
-
 
 class _EnvelopeStream:
     def __init__(self, detector: EnvelopeDetector) -> None:

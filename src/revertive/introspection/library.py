@@ -1,8 +1,8 @@
 """`SkillLibrary`: per skill node, a fitted nominal model and its calibrated detector.
 
 One `fit` call trains a model per skill (`revertive.models.make_model`), fits the chosen detector
-on the skill's nominal training executions and calibrates its threshold by leave-one-out for the
-target false-alarm rate (`revertive.introspection.calibration`). The library hands out online
+on the skill's nominal training executions and calibrates its threshold by cross-validation
+(leave-one-out, or `cv_folds` folds) for the target false-alarm rate (`revertive.introspection.calibration`). The library hands out online
 monitors (`monitor()`), identifies skills (`identify`) and is saved as one directory.
 
 Directory format (version 1), pickle-free::
@@ -46,9 +46,9 @@ from revertive.exceptions import FileFormatError, ValidationError
 from revertive.introspection.calibration import (
     calibrate_curve_detector,
     calibrate_envelope,
+    cross_validation_folds,
     fit_skill_model,
     heldout_outliers,
-    leave_one_out_folds,
 )
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.thresholds import CURVE_DETECTORS
@@ -141,13 +141,18 @@ class SkillLibrary:
         the target with this probability, given how few executions the tail is estimated from
         (`threshold_for_false_alarm`); None: the point estimate.
     random_state : int or None, default 0
-        Base seed; each skill's model and each leave-one-out fold get their own derived seed.
+        Base seed; each skill's model and each calibration fold get their own derived seed.
     model_params, detector_params : dict or None
         Extra parameters of the model and of the detector.
     n_jobs : int, default 1
-        Processes for the leave-one-out refits (-1: all CPUs).
+        Processes for the calibration refits (-1: all CPUs).
     cache_dir : path or None
-        Where leave-one-out folds are cached (reused across fits with the same data and model).
+        Where calibration folds are cached (reused across fits with the same data and model).
+    cv_folds : int or None, default None
+        Calibrate on this many interleaved folds (`fold_indices`) instead of leaving out one
+        execution at a time (None, the paper's leave-one-out). Leave-one-out refits the model
+        once per execution, so its cost grows with the square of their number; with k folds it
+        grows linearly, and a skill can be trained on every execution there is.
     unknown_skill : {"raise", "unmonitored"}, default "raise"
         What a monitor does when started on a skill the library does not know.
     frame : {"world", "goal"}, default "world"
@@ -182,6 +187,7 @@ class SkillLibrary:
         frame: str = "world",
         threshold_confidence: float | None = None,
         outlier_ratio: float | None = None,
+        cv_folds: int | None = None,
     ) -> None:
         self.model = model
         self.detector = detector
@@ -195,6 +201,7 @@ class SkillLibrary:
         self.frame = frame
         self.threshold_confidence = threshold_confidence
         self.outlier_ratio = outlier_ratio
+        self.cv_folds = cv_folds
 
     def get_params(self) -> dict[str, Any]:
         return {
@@ -205,7 +212,7 @@ class SkillLibrary:
             "cache_dir": None if self.cache_dir is None else os.fspath(self.cache_dir),
             "unknown_skill": self.unknown_skill, "frame": self.frame,
             "threshold_confidence": self.threshold_confidence,
-            "outlier_ratio": self.outlier_ratio,
+            "outlier_ratio": self.outlier_ratio, "cv_folds": self.cv_folds,
         }
 
     def __repr__(self) -> str:
@@ -226,6 +233,8 @@ class SkillLibrary:
                          include_min=False, include_max=False)
         if self.outlier_ratio is not None:
             check_scalar(self.outlier_ratio, "outlier_ratio", min_val=1.0, include_min=False)
+        if self.cv_folds is not None:
+            check_scalar(self.cv_folds, "cv_folds", kind=(int, np.integer), min_val=2)
         if self.unknown_skill not in _UNKNOWN_POLICIES:
             raise ValidationError(
                 f"unknown_skill must be one of {_UNKNOWN_POLICIES}, got {self.unknown_skill!r}"
@@ -248,7 +257,7 @@ class SkillLibrary:
 
     def fit(self, data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording],
             goals: Mapping[str, Sequence[Any]] | None = None) -> SkillLibrary:
-        """Fit every skill's model and detector, calibrated by leave-one-out.
+        """Fit every skill's model and detector, calibrated by cross-validation.
 
         Parameters
         ----------
@@ -277,8 +286,8 @@ class SkillLibrary:
                     for i, (X, g) in enumerate(zip(seqs, goal_groups[name], strict=True))]
             if len(seqs) < 2:
                 raise ValidationError(
-                    f"skill {name!r} has {len(seqs)} execution; leave-one-out calibration needs "
-                    "at least 2"
+                    f"skill {name!r} has {len(seqs)} execution; cross-validated calibration "
+                    "needs at least 2"
                 )
             seed = _skill_seed(base_seed, name)
             est, det = self._fit_skill(name, seqs, seed, model_params)
@@ -309,7 +318,7 @@ class SkillLibrary:
 
     def _fit_skill(self, name: str, seqs: list[np.ndarray], seed: int, model_params: dict
                    ) -> tuple[Any, Any]:
-        """One skill's model (on all of `seqs`) and its detector, calibrated by leave-one-out."""
+        """One skill's model (on all of `seqs`) and its detector, calibrated by cross-validation."""
         det = make_detector(self.detector, **(self.detector_params or {}))
         try:
             est, curves = fit_skill_model(self.model, model_params, seed, seqs,
@@ -318,12 +327,13 @@ class SkillLibrary:
             raise ValidationError(f"skill {name!r}: {exc}") from None
         if isinstance(det, EnvelopeDetector):
             det.fit(seqs)
-            calibrate_envelope(det, seqs, self.target_false_alarm, self.threshold_confidence)
+            calibrate_envelope(det, seqs, self.target_false_alarm, self.threshold_confidence,
+                               self.cv_folds)
         else:
             det.fit(curves)
-            folds = leave_one_out_folds(
-                seqs, self.model, model_params, random_state=seed, n_jobs=self.n_jobs,
-                cache_dir=self.cache_dir,
+            folds = cross_validation_folds(
+                seqs, self.model, model_params, n_folds=self.cv_folds, random_state=seed,
+                n_jobs=self.n_jobs, cache_dir=self.cache_dir,
             )
             calibrate_curve_detector(det, folds, self.target_false_alarm, self.threshold_confidence)
         return est, det
