@@ -420,6 +420,46 @@ def test_a_restoring_grasp_goes_back_to_the_grasp_pose_lets_go_there_and_skips_t
         TaskGraph.from_spec(parse_task_spec(toml.replace('restores = "object"', "restores = 1"), "bad.toml"))
 
 
+def _restoring_pick_and_place():
+    from dataclasses import replace
+
+    from revertive.task import TaskGraph
+
+    task = fast_pick_and_place()
+    return TaskGraph(task.name, [replace(n, extra={("restores" if k == "carries" else k): v
+                                                   for k, v in n.extra.items()}) for n in task],
+                     task.start, task.source)
+
+
+def test_a_displaced_part_the_hand_lost_is_grasped_again_and_restored_before_the_revert():
+    # the hand loses a part it `restores` (a push knocked it off a drawer handle; here the object
+    # falls out of the hand in pre_place): the revert first grasps the part where it now lies,
+    # moves it back to where it was grasped and lets go there, so the re-run nodes start from the
+    # state their nominal executions started from (a drawer shut, not 20 cm out)
+    burst = WrenchBurst(node="pre_place", after=0.3, duration=0.05, push=(0.0, 0.0, 0.01), drop_object=True)
+    r = robot([burst])
+    releases = _spy_releases(r)
+    ep = Executor().run(_restoring_pick_and_place(), r, WrenchMonitor(), None, np.random.default_rng(0))
+    assert ep.success and r.success()
+    (rev,) = ep.reverts
+    assert rev["target"] == "pre_pick" and rev["put_back_at"] == "pick"
+    assert rev["legs"] == 5  # approach, grasp, back to the grasp pose (release), pre_pick's start, home
+    assert np.allclose(releases[0][:2], OBJECT[:2], atol=0.01)  # back where it was first grasped
+    legs = [e for e in ep.events if e["type"] in ("revert_start", "revert_leg")]
+    starts = [e for e in ep.events if e["type"] == "node_start" and e["node"] == "pre_pick"]
+    # the approach is re-read from the world: above where the part fell, not where it stood
+    assert np.linalg.norm(np.subtract(legs[0]["revert_pose"][:3], starts[0]["goal"][:3])) > 0.02
+    assert np.allclose(starts[1]["goal"][:3], starts[0]["goal"][:3], atol=0.01)  # the re-run: as before
+    # a part within `restore_tolerance` of where it was grasped, or retrace=False: one straight leg
+    for kw in ({"restore_tolerance": 10.0}, {"retrace": False}):
+        r2 = robot([burst])
+        ep2 = Executor(**kw).run(_restoring_pick_and_place(), r2, WrenchMonitor(), None,
+                                 np.random.default_rng(0))
+        assert ep2.reverts[0]["legs"] == 1 and ep2.reverts[0]["put_back_at"] is None
+    with pytest.raises(ValidationError, match="restore_tolerance"):
+        Executor(restore_tolerance=-1.0).run(_restoring_pick_and_place(), robot(), WrenchMonitor())
+
+
 def test_a_node_whose_precondition_fails_ends_the_episode_instead_of_a_futile_loop():
     r = robot(())
     r.initial_frames["object"][3:] = [np.sin(0.8), 0.0, 0.0, np.cos(0.8)]  # lying tilted by 1.6 rad

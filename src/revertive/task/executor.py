@@ -90,8 +90,15 @@ class Executor:
         dropped from where the arm happens to be). A grasp that declares `restores = "<frame>"`
         (a drawer handle: held, not carried) instead goes straight back to the grasp pose, which
         moves the part back to how it was grasped, and lets go there. Legs before the last are
-        labelled "revert:<target>/retrace" (a "revert_leg" event each). False: one straight leg
-        to the target's start pose (the paper).
+        labelled "revert:<target>/retrace" (a "revert_leg" event each). A `restores` grasp the
+        revert undoes whose part the hand no longer holds but left displaced (a push knocked the
+        hand off a drawer half open) is restored the same way, after re-grasping the part where
+        it is now: a leg to the grasp's approach pose and one to its grasp pose, both re-read
+        from the world, the gripper closing at the end. False: one straight leg to the target's
+        start pose (the paper).
+    restore_tolerance : float
+        Metres the grasp pose of a `restores` node may have moved since it ran before its part
+        counts as displaced (see `retrace`).
     revert_speed, min_revert_duration : float
         Each revert leg lasts max(min_revert_duration, distance / revert_speed) seconds.
     rest_after_revert : float
@@ -122,6 +129,7 @@ class Executor:
         revert_speed: float = 0.15,
         min_revert_duration: float = 1.0,
         rest_after_revert: float = 0.3,
+        restore_tolerance: float = 0.02,
         skill_params: dict | None = None,
         reset: bool = True,
     ) -> None:
@@ -137,6 +145,7 @@ class Executor:
         self.revert_speed = revert_speed
         self.min_revert_duration = min_revert_duration
         self.rest_after_revert = rest_after_revert
+        self.restore_tolerance = restore_tolerance
         self.skill_params = skill_params
         self.reset = reset
 
@@ -150,6 +159,7 @@ class Executor:
         check_scalar(self.revert_speed, "revert_speed", min_val=0.0, include_min=False)
         check_scalar(self.min_revert_duration, "min_revert_duration", min_val=0.0, include_min=False)
         check_scalar(self.rest_after_revert, "rest_after_revert", min_val=0.0)
+        check_scalar(self.restore_tolerance, "restore_tolerance", min_val=0.0)
         if self.escalate_after is not None:
             check_scalar(self.escalate_after, "escalate_after", kind=int, min_val=1)
         if not isinstance(task, TaskGraph):
@@ -311,6 +321,19 @@ class _Run:
                 return None
         return None
 
+    def _displaced_restore(self, target: str, world: dict) -> str | None:
+        """The `restores` grasp this revert undoes, if its part is displaced and not held."""
+        chain = self._undo_chain(target)
+        for name in (chain or [])[1:]:
+            node = self.task[name]
+            if node.gripper != "close" or name not in self.last_goal:
+                continue
+            if not node.extra.get("restores"):
+                return None  # the latest grasp undone is not one that restores a part
+            shift = float(np.linalg.norm(node.resolve_goal(world)[:3] - self.last_goal[name][:3]))
+            return name if shift > self.ex.restore_tolerance else None
+        return None
+
     def _revert_legs(self, target: str, world: dict) -> list[dict]:
         """The revert motion as legs: {pose, pose_of, label, gripper_before, gripper}.
 
@@ -324,10 +347,25 @@ class _Run:
         opens there, then the legs from the grasp on. Legs after a release re-read their pose
         from the world when they start: the object rarely stands exactly where it was grasped (it
         shifts in the fingers under pushes), and the re-executed grasp must start where its
-        nominal executions start, above the object.
+        nominal executions start, above the object. A displaced part that is not held (see
+        `_displaced_restore`) is first grasped again where it is, then restored as if held.
         """
         starts_open = self.task.gripper_at_start(target) == "open"
         held = self._grasp_held(world) if self.ex.retrace else None
+        regrasp: list[dict] = []
+        if held is None and self.ex.retrace and starts_open:
+            grasp = self._displaced_restore(target, world)
+            if grasp is not None:
+                held = (grasp, "restores")
+                approach = self._revert_pose(grasp)[1]
+                label = revert_skill_name(target) + RETRACE_SUFFIX
+                regrasp = [
+                    {"pose": self.task[approach].resolve_goal(world) if approach in self.task
+                     else self.home.copy(), "pose_of": approach, "label": label,
+                     "gripper_before": "open", "gripper": None, "reperceive": approach in self.task},
+                    {"pose": self.task[grasp].resolve_goal(world), "pose_of": grasp, "label": label,
+                     "gripper_before": None, "gripper": "close", "reperceive": True},
+                ]
         chain = self._undo_chain(target) if held is not None else None
         retrace = chain is not None and len(chain) >= 2
         if retrace and held[1] == "restores":
@@ -356,7 +394,7 @@ class _Run:
                 legs[k]["gripper"] = "open"
                 for leg in legs[k + 1:]:
                     leg["reperceive"] = leg["pose_of"] in self.task
-        return legs
+        return regrasp + legs
 
     def _start_leg(self, leg: dict, t: float, pose_now: np.ndarray, first: bool, **info) -> dict:
         if leg.get("reperceive"):
