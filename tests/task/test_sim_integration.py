@@ -73,3 +73,42 @@ def test_object_in_hand_reverts_to_pre_place_in_the_simulator():
 def test_nominal_success_rate_over_50_seeds(task):
     outcomes = [run_nominal(task, seed)[1].success() for seed in range(50)]
     assert np.mean(outcomes) >= 0.98, f"{task}: {sum(outcomes)}/50 succeeded"
+
+
+def _knock_over(env, yaw: float, top: int) -> None:
+    """Lay the pick-and-place cylinder on its side, its top towards `yaw` (top=1) or away."""
+    import mujoco
+    from scipy.spatial.transform import Rotation
+
+    m, d = env.model, env.data
+    a = m.joint("object_free").qposadr[0]
+    q = (Rotation.from_euler("z", yaw) * Rotation.from_euler("y", top * np.pi / 2)).as_quat()
+    d.qpos[a + 2] = 0.03  # resting on its side: the radius above the table
+    d.qpos[a + 3:a + 7] = [q[3], q[0], q[1], q[2]]
+    mujoco.mj_forward(m, d)
+
+
+@pytest.mark.parametrize("yaw, top", [(0.3, 1), (2.2, -1)])
+def test_a_fallen_object_is_stood_up_then_picked_and_placed(yaw, top):
+    # `requires` with a stand_up remedy: pre_pick finds the cylinder on its side, rights it,
+    # returns the hand to where pre_pick starts and runs the task from there
+    env = sim.make("pick_and_place", seed=5)
+    env.reset(np.random.default_rng(5))
+    _knock_over(env, yaw, top)
+    ep = Executor(reset=False).run(learned("pick_and_place"), env, None, None, np.random.default_rng(5))
+    assert ep.outcome == "success", (ep.reason, env.outcome())
+    kinds = [e["type"] for e in ep.events]
+    assert kinds.count("stand_up_start") == 1 and kinds.count("stand_up_done") == 1
+    assert "precondition_failed" not in kinds
+    starts = [e for e in ep.events if e["type"] == "node_start" and e["node"] == "pre_pick"]
+    assert len(starts) == 1  # started once, after the stand-up
+    assert env.success()
+
+
+def test_without_stand_ups_a_fallen_object_ends_the_episode():
+    env = sim.make("pick_and_place", seed=5)
+    env.reset(np.random.default_rng(5))
+    _knock_over(env, 0.3, 1)
+    ep = Executor(reset=False, max_stand_ups=0).run(learned("pick_and_place"), env, None, None,
+                                                    np.random.default_rng(5))
+    assert ep.outcome == "precondition_failed" and not env.success()

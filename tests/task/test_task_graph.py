@@ -162,11 +162,12 @@ def test_gripper_at_start_follows_the_nominal_chain():
 
 
 def test_requires_is_parsed_round_trips_and_an_upright_condition_reads_the_tilt():
+    from revertive.skills.standup import StandUp
     from revertive.task import Upright, load_task
     from revertive.task.spec import parse_task_spec
 
     task = load_task("pick_and_place")
-    assert task["pick"].requires == Upright("object", 0.5)
+    assert task["pick"].requires == Upright("object", 0.5, StandUp(radius=0.03, half_height=0.05))
     again = TaskGraph.from_spec(parse_task_spec(task.to_toml(), "again.toml"))
     assert again["pre_pick"].requires == task["pre_pick"].requires
     standing = {"object": np.array([0.5, 0.0, 0.05, 0.0, 0.0, 0.0, 1.0])}
@@ -175,12 +176,12 @@ def test_requires_is_parsed_round_trips_and_an_upright_condition_reads_the_tilt(
     cond = Upright("object", 0.5)
     assert cond(standing) and not cond(leaning) and not cond({})
     assert Upright("object", 0.8)(leaning)
-    bad = task.to_toml().replace('requires = { upright = "object", within = 0.5 }',
-                                 'requires = { upright = "object", within = -1 }', 1)
+    bad = task.to_toml().replace('requires = { upright = "object", within = 0.5',
+                                 'requires = { upright = "object", within = -1', 1)
     with pytest.raises(ValidationError, match="requires.within must be a positive number"):
         TaskGraph.from_spec(parse_task_spec(bad, "bad.toml"))
-    two = task.to_toml().replace('requires = { upright = "object", within = 0.5 }',
-                                 'requires = { upright = "object", near = "object" }', 1)
+    two = task.to_toml().replace('requires = { upright = "object", within = 0.5',
+                                 'requires = { upright = "object", near = "object"', 1)
     with pytest.raises(ValidationError, match="requires must be a table"):
         TaskGraph.from_spec(parse_task_spec(two, "bad.toml"))
 

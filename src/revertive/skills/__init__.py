@@ -1,4 +1,4 @@
-"""Skills: motion generators (DMPs, interpolation), gripper steps, and the py_trees-like `Skill`."""
+"""Skills: motion generators (DMPs, interpolation, `StandUp`), gripper steps, the py_trees-like `Skill`."""
 
 from revertive.skills.library import MotionLibrary, trim_stationary
 from revertive.skills.motion import (
@@ -9,13 +9,16 @@ from revertive.skills.motion import (
     quaternion_slerp,
 )
 from revertive.skills.skill import Skill, Status
+from revertive.skills.standup import StandUp, Waypoint
 
 __all__ = [
     "DMPMotion",
     "InterpolatedMotion",
     "MotionLibrary",
     "Skill",
+    "StandUp",
     "Status",
+    "Waypoint",
     "minimum_jerk",
     "motion_from_dict",
     "quaternion_slerp",

@@ -55,7 +55,8 @@ class Episode:
         Every transition in order, each with "t" (s, robot clock), "type" and "node"; types:
         node_start, node_done, anomaly, skill_failed, revert_start, revert_leg, revert_done,
         introspection_unavailable, recovery_failed, anomaly_stopped, timeout, goal_unreachable,
-        precondition_failed, end.
+        precondition_failed, stand_up_start, stand_up_leg, stand_up_done, stand_up_unavailable,
+        end.
     anomalies : list of dict
         Every verdict that fired (t, node, skill running, metric, threshold, log_lik, reason), and
         skill failures (reason "skill_failed").

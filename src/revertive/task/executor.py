@@ -96,6 +96,12 @@ class Executor:
         it is now: a leg to the grasp's approach pose and one to its grasp pose, both re-read
         from the world, the gripper closing at the end. False: one straight leg to the target's
         start pose (the paper).
+    max_stand_ups : int
+        A node whose `requires` fails but declares a remedy (`Upright(stand_up=...)`: a fallen
+        cylinder is stood back up, `revertive.skills.StandUp`) runs that motion, unmonitored and
+        labelled "" (no skill), returns the hand to where it was and starts the node again, at
+        most this many times per episode; then (or without a remedy) the episode ends as
+        "precondition_failed". Events "stand_up_start", "stand_up_leg", "stand_up_done".
     restore_tolerance : float
         Metres the grasp pose of a `restores` node may have moved since it ran before its part
         counts as displaced (see `retrace`).
@@ -130,6 +136,7 @@ class Executor:
         min_revert_duration: float = 1.0,
         rest_after_revert: float = 0.3,
         restore_tolerance: float = 0.02,
+        max_stand_ups: int = 2,
         skill_params: dict | None = None,
         reset: bool = True,
     ) -> None:
@@ -146,6 +153,7 @@ class Executor:
         self.min_revert_duration = min_revert_duration
         self.rest_after_revert = rest_after_revert
         self.restore_tolerance = restore_tolerance
+        self.max_stand_ups = max_stand_ups
         self.skill_params = skill_params
         self.reset = reset
 
@@ -160,6 +168,7 @@ class Executor:
         check_scalar(self.min_revert_duration, "min_revert_duration", min_val=0.0, include_min=False)
         check_scalar(self.rest_after_revert, "rest_after_revert", min_val=0.0)
         check_scalar(self.restore_tolerance, "restore_tolerance", min_val=0.0)
+        check_scalar(self.max_stand_ups, "max_stand_ups", kind=int, min_val=0)
         if self.escalate_after is not None:
             check_scalar(self.escalate_after, "escalate_after", kind=int, min_val=1)
         if not isinstance(task, TaskGraph):
@@ -227,6 +236,8 @@ class _Run:
         self.hold: dict | None = None        # set between an anomaly and the start of its revert
         self.legs: list[dict] = []           # revert legs still to run after the current one
         self.rest_until: float | None = None  # set while the hand rests at the end of a revert
+        self.leg_kind = "revert"             # what the running legs are: "revert" or "stand_up"
+        self.stand_ups = 0
 
     # --- helpers -------------------------------------------------------------------------------
     def _set_active(self, name: str | None) -> None:
@@ -273,6 +284,11 @@ class _Run:
             return self._finish(t, "goal_unreachable",
                                 f"the goal of {name!r} at {np.round(goal[:3], 3).tolist()} is outside the workspace")
         if node.requires is not None and not node.requires(world):
+            remedy = getattr(node.requires, "stand_up", None)
+            if remedy is not None and self.stand_ups < self.ex.max_stand_ups:
+                started = self._start_stand_up(name, t, world, remedy)
+                if started:
+                    return None
             # e.g. the object lies on its side: re-running the node cannot work, a person must help
             self.ep.log(t, "precondition_failed", name, requires=node.requires.to_dict())
             return self._finish(t, "precondition_failed", f"{name!r} requires {node.requires.describe()}, "
@@ -396,6 +412,24 @@ class _Run:
                     leg["reperceive"] = leg["pose_of"] in self.task
         return regrasp + legs
 
+    def _start_stand_up(self, name: str, t: float, world: dict, remedy) -> bool:
+        """Start the legs that stand `node.requires.frame` back up; False if it does not lie."""
+        frame = self.task[name].requires.frame
+        pose_now = world[EE_FRAME]
+        try:
+            waypoints = remedy.waypoints(world[frame], world.get("start", self.home))
+        except (KeyError, ValidationError) as exc:
+            self.ep.log(t, "stand_up_unavailable", name, frame=frame, error=str(exc))
+            return False
+        self.stand_ups += 1
+        legs = [{"pose": w.pose, "pose_of": "stand_up", "label": "", "gripper_before": w.gripper_before,
+                 "gripper": w.gripper} for w in waypoints]
+        legs.append({"pose": pose_now.copy(), "pose_of": "stand_up", "label": "",
+                     "gripper_before": None, "gripper": None})  # back to where the node starts
+        self.node, self.legs, self.leg_kind = name, legs[1:], "stand_up"
+        self._start_leg(legs[0], t, pose_now, True, frame=frame, attempt=self.stand_ups, legs=len(legs))
+        return True
+
     def _start_leg(self, leg: dict, t: float, pose_now: np.ndarray, first: bool, **info) -> dict:
         if leg.get("reperceive"):
             leg["pose"] = self.task[leg["pose_of"]].resolve_goal(self._world())
@@ -411,6 +445,11 @@ class _Run:
         # The simulator schedules disturbances by task node and rejects other names: a revert
         # motion is no task node, so none is active during it (nor during the hold before it).
         self._set_active(None)
+        kind = self.leg_kind
+        if kind == "stand_up":
+            self.monitoring = False  # a motion no nominal model covers; its samples are unlabelled
+            return self.ep.log(t, "stand_up_start" if first else "stand_up_leg", self.node,
+                               pose=leg["pose"], duration=duration, **info)
         if self.ex.monitor_reverts:
             self._monitor_start(leg["label"], t, leg["pose"])
         else:
@@ -422,7 +461,7 @@ class _Run:
 
     def _start_revert(self, target: str, t: float, pose_now: np.ndarray, world: dict) -> dict:
         legs = self._revert_legs(target, world)
-        self.node, self.legs = target, legs[1:]
+        self.node, self.legs, self.leg_kind = target, legs[1:], "revert"
         info = {"legs": len(legs)} if len(legs) > 1 else {}
         put_back = [leg["pose_of"] for leg in legs if leg["gripper"] == "open"]
         if put_back:
@@ -528,7 +567,10 @@ class _Run:
             return self._finish(obs.t, "success", "all nodes completed")
 
     def _end_revert(self, t: float) -> Episode | None:
-        self.ep.log(t, "revert_done", self.node, skill=self.label)
+        if self.leg_kind == "stand_up":
+            self.ep.log(t, "stand_up_done", self.node)
+        else:
+            self.ep.log(t, "revert_done", self.node, skill=self.label)
         return self._start_node(self.node, t)
 
     def _handle_interruption(self, obs: Observation, verdict: Verdict | None, failure: str | None):

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from revertive.exceptions import ValidationError
+from revertive.skills.standup import StandUp
 from revertive.task.spec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
 
 __all__ = [
@@ -115,11 +116,13 @@ class Upright:
     """Condition: frame `frame` stands upright, its z axis within `within` radians of the world's.
 
     E.g. a precondition of a top grasp: a bottle lying on its side cannot be picked from above.
-    A frame missing from the world makes the condition false.
+    A frame missing from the world makes the condition false. `stand_up` (optional): how the
+    robot can make it true when it fails, by righting the fallen cylinder (`StandUp`).
     """
 
     frame: str
     within: float = 0.5
+    stand_up: StandUp | None = None
 
     def __call__(self, world: Mapping[str, np.ndarray]) -> bool:
         if self.frame not in world:
@@ -129,7 +132,10 @@ class Upright:
         return bool(np.arccos(np.clip(cos_tilt, -1.0, 1.0)) <= self.within)
 
     def to_dict(self) -> dict:
-        return {"upright": self.frame, "within": float(self.within)}
+        d = {"upright": self.frame, "within": float(self.within)}
+        if self.stand_up is not None:
+            d["stand_up"] = self.stand_up.to_dict()
+        return d
 
     def describe(self) -> str:
         return f"{self.frame} upright (within {self.within:g} rad of vertical)"
@@ -137,7 +143,9 @@ class Upright:
 
 Condition = Near | Held | Upright
 #: Keys of the condition tables of task files, and each kind's own keys.
-_CONDITION_KEYS = {"near": {"to", "within"}, "held": {"within", "min_width"}, "upright": {"within"}}
+_CONDITION_KEYS = {"near": {"to", "within"}, "held": {"within", "min_width"},
+                   "upright": {"within", "stand_up"}}
+_STAND_UP_KEYS = {"radius", "half_height", "lift", "clearance", "retreat"}
 
 
 def _positive(d: Mapping, key: str, default: float, where: str) -> float:
@@ -150,7 +158,7 @@ def _positive(d: Mapping, key: str, default: float, where: str) -> float:
 def condition_from_dict(d: Any, where: str, field_name: str = "stable_if") -> Condition:
     """Parse a condition table (a node's `stable_if` or `requires`):
     {near = FRAME, to = FRAME, within = METRES}, {held = FRAME, within = METRES, min_width = METRES}
-    or {upright = FRAME, within = RADIANS}."""
+    or {upright = FRAME, within = RADIANS, stand_up = {radius = M, half_height = M, ...}}."""
     kinds = [k for k in _CONDITION_KEYS if isinstance(d, Mapping) and k in d]
     if len(kinds) != 1:
         raise ValidationError(
@@ -165,7 +173,20 @@ def condition_from_dict(d: Any, where: str, field_name: str = "stable_if") -> Co
     if kind == "held":
         return Held(str(d["held"]), _positive(d, "within", 0.10, at), _positive(d, "min_width", MIN_HELD_WIDTH, at))
     if kind == "upright":
-        return Upright(str(d["upright"]), _positive(d, "within", 0.5, at))
+        remedy = d.get("stand_up")
+        if remedy is not None:
+            unknown = set(remedy) - _STAND_UP_KEYS if isinstance(remedy, Mapping) else set()
+            if unknown:
+                raise ValidationError(f"{at}.stand_up has unknown key(s) {sorted(unknown)}; known: "
+                                      f"{sorted(_STAND_UP_KEYS)}")
+            if not isinstance(remedy, Mapping) or not {"radius", "half_height"} <= set(remedy):
+                raise ValidationError(f"{at}.stand_up must be a table with radius and half_height "
+                                      f"(m), got {remedy!r}")
+            try:
+                remedy = StandUp(**remedy)
+            except ValidationError as exc:
+                raise ValidationError(f"{at}: {exc}") from None
+        return Upright(str(d["upright"]), _positive(d, "within", 0.5, at), remedy)
     return Near(str(d["near"]), str(d.get("to", EE_FRAME)), _positive(d, "within", 0.05, at))
 
 

@@ -1,0 +1,116 @@
+"""Standing a fallen cylinder back up: waypoints for a parallel gripper, from perceived poses.
+
+A cylinder knocked onto its side (a bottle, a can) cannot be grasped from above. `StandUp` plans
+the motion that rights it: grasp it across its middle from above, lift it, turn the hand a
+quarter turn about the finger axis so the cylinder's top points up, set it down on its base, let
+go, and back away along the hand's approach axis. Each waypoint is a pose (position, quaternion
+x y z w) with a gripper action; the executor runs them as interpolated legs.
+
+Hand convention (a Franka-style parallel gripper): the end-effector frame's z axis is the
+approach axis (pointing down in a top grasp) and its y axis the line the fingers close along.
+The grasp orientation is the top-down orientation the task starts with (its "start" frame),
+turned about the vertical so the fingers close across the cylinder's axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from revertive.exceptions import ValidationError
+
+__all__ = ["StandUp", "Waypoint"]
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """A pose to move to (7,), and the gripper action before / after the move (or None)."""
+
+    pose: np.ndarray
+    gripper_before: str | None = None
+    gripper: str | None = None
+
+
+@dataclass(frozen=True)
+class StandUp:
+    """Rights a cylinder of `radius` and `half_height` (m) lying on a horizontal surface.
+
+    `lift`: height (m) the grasped cylinder is lifted by before it is turned (it must clear the
+    surface while it swings, so at least `half_height`); `clearance`: gap (m) left under its base
+    before the fingers open; `retreat`: distance (m) the hand backs away along its approach axis.
+    """
+
+    radius: float
+    half_height: float
+    lift: float = 0.15
+    clearance: float = 0.008
+    retreat: float = 0.12
+
+    def __post_init__(self) -> None:
+        for name in ("radius", "half_height", "lift", "retreat"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+                raise ValidationError(f"stand_up.{name} must be a positive number, got {value!r}")
+        if isinstance(self.clearance, bool) or not isinstance(self.clearance, (int, float)) or self.clearance < 0:
+            raise ValidationError(f"stand_up.clearance must be a number >= 0, got {self.clearance!r}")
+        if self.lift < self.half_height:
+            raise ValidationError(
+                f"stand_up.lift ({self.lift:g} m) must be at least half_height ({self.half_height:g} m): "
+                "the cylinder swings down by that much when it is turned"
+            )
+
+    def to_dict(self) -> dict:
+        return {"radius": float(self.radius), "half_height": float(self.half_height),
+                "lift": float(self.lift), "clearance": float(self.clearance),
+                "retreat": float(self.retreat)}
+
+    def waypoints(self, cylinder: np.ndarray, top_down: np.ndarray) -> list[Waypoint]:
+        """The motion that stands `cylinder` (its pose (7,), z axis from base to top) back up.
+
+        `top_down`: a top-grasp hand pose (7,) whose orientation the grasp is derived from.
+        Raises `ValidationError` if the cylinder does not lie (its axis within 30 degrees of the
+        vertical: it stands, or leans on something, and this motion would not right it).
+        """
+        cylinder = np.asarray(cylinder, dtype=float).reshape(-1)
+        top_down = np.asarray(top_down, dtype=float).reshape(-1)
+        if cylinder.shape != (7,) or top_down.shape != (7,):
+            raise ValidationError(f"stand_up needs poses of shape (7,), got {cylinder.shape} and {top_down.shape}")
+        axis = Rotation.from_quat(cylinder[3:]).apply([0.0, 0.0, 1.0])
+        flat = np.array([axis[0], axis[1], 0.0])
+        if np.linalg.norm(flat) < np.sin(np.radians(60.0)):
+            raise ValidationError(
+                f"stand_up: the cylinder's axis {np.round(axis, 3).tolist()} is not lying "
+                "(within 30 degrees of horizontal)"
+            )
+        flat /= np.linalg.norm(flat)
+        hand = Rotation.from_quat(top_down[3:])
+        fingers = hand.apply([0.0, 1.0, 0.0])
+        # turn about the vertical so the fingers close across the axis (either way round: the
+        # fingers are symmetric, so the smaller turn)
+        turn = np.arctan2(flat[1], flat[0]) + np.pi / 2 - np.arctan2(fingers[1], fingers[0])
+        turn = (turn + np.pi / 2) % np.pi - np.pi / 2
+        grasp_rot = Rotation.from_rotvec([0.0, 0.0, turn]) * hand
+        finger_axis = grasp_rot.apply([0.0, 1.0, 0.0])
+        # the quarter turn about the finger axis that takes the cylinder's top to the vertical
+        pivot = np.cross([0.0, 0.0, 1.0], flat)
+        pivot /= np.linalg.norm(pivot)
+        upright_rot = Rotation.from_rotvec(-pivot * np.pi / 2) * grasp_rot
+        if abs(abs(float(np.dot(pivot, finger_axis))) - 1.0) > 1e-6:  # by construction; a guard
+            raise ValidationError("stand_up: the finger axis is not perpendicular to the cylinder")
+        centre = cylinder[:3]
+        surface = centre[2] - self.radius
+        grasp_q, upright_q = grasp_rot.as_quat(), upright_rot.as_quat()
+        above = np.r_[centre[:2], centre[2] + self.lift]
+        down = np.r_[centre[:2], surface + self.half_height + self.clearance]
+        back = down - self.retreat * upright_rot.apply([0.0, 0.0, 1.0])
+        return [
+            Waypoint(np.r_[above, grasp_q], gripper_before="open"),
+            Waypoint(np.r_[centre, grasp_q], gripper="close"),
+            Waypoint(np.r_[above, grasp_q]),
+            Waypoint(np.r_[above, upright_q]),
+            Waypoint(np.r_[down, upright_q], gripper="open"),
+            Waypoint(np.r_[back, upright_q]),
+            Waypoint(np.r_[back[:2], down[2] + self.lift, grasp_q]),
+        ]
