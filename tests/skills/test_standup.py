@@ -22,7 +22,7 @@ def lying(yaw: float, top: int, at=(0.5, -0.2, 0.03)) -> np.ndarray:
 def test_grasp_across_the_axis_and_a_quarter_turn_that_puts_the_top_up(yaw, top):
     cyl = lying(yaw, top)
     wps = StandUp(radius=0.03, half_height=0.05).waypoints(cyl, TOP_DOWN)
-    above, grasp, lift, turned, down, back, clear = wps
+    above, grasp, lift, turned, carried, down, back, clear = wps
     axis = Rotation.from_quat(cyl[3:]).apply([0, 0, 1])
     g = Rotation.from_quat(grasp.pose[3:])
     assert abs(np.dot(g.apply([0, 1, 0]), axis)) < 1e-9  # fingers close across the cylinder
@@ -40,9 +40,20 @@ def test_grasp_across_the_axis_and_a_quarter_turn_that_puts_the_top_up(yaw, top)
     assert abs(approach[2]) < 1e-9
     assert np.allclose(back.pose[:3], down.pose[:3] - 0.12 * approach)
     assert clear.pose[2] > back.pose[2]
+    assert np.allclose(carried.pose, np.r_[cyl[:2], lift.pose[2], turned.pose[3:]])  # set down where it lay
     # the smaller of the two turns about the vertical that align the fingers
     yaw_turn = (g * Rotation.from_quat(TOP_DOWN[3:]).inv()).magnitude()
     assert yaw_turn <= np.pi / 2 + 1e-9
+
+
+def test_it_can_be_carried_to_where_it_stood_before_it_fell():
+    cyl = lying(0.4, 1)
+    wps = StandUp(radius=0.03, half_height=0.05).waypoints(cyl, TOP_DOWN, place_at=[0.55, -0.15, 0.05])
+    turned, carried, down = wps[3:6]
+    assert np.allclose(carried.pose[:3], [0.55, -0.15, turned.pose[2]])
+    assert np.allclose(down.pose[:3], [0.55, -0.15, 0.058]) and down.gripper == "open"
+    with pytest.raises(ValidationError, match="place_at"):
+        StandUp(0.03, 0.05).waypoints(cyl, TOP_DOWN, place_at=[np.nan, 0.0])
 
 
 def test_a_cylinder_that_does_not_lie_and_bad_dimensions_are_rejected():

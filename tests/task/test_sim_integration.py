@@ -112,3 +112,40 @@ def test_without_stand_ups_a_fallen_object_ends_the_episode():
     ep = Executor(reset=False, max_stand_ups=0).run(learned("pick_and_place"), env, None, None,
                                                     np.random.default_rng(5))
     assert ep.outcome == "precondition_failed" and not env.success()
+
+
+class _KnockOverAt:
+    """The simulator, with the cylinder knocked over and rolled away when `node` first starts."""
+
+    def __init__(self, env, node: str, shift) -> None:
+        self.env, self.node, self.shift, self.knocked = env, node, np.asarray(shift), False
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def set_active_node(self, name):
+        if name == self.node and not self.knocked:
+            self.knocked = True
+            xy = self.env.perceive()["object"][:2]
+            _knock_over(self.env, 1.0, -1)
+            a = self.env.model.joint("object_free").qposadr[0]
+            self.env.data.qpos[a:a + 2] = xy + self.shift
+        self.env.set_active_node(name)
+
+
+def test_a_fallen_object_is_stood_up_where_it_stood_when_the_episode_began():
+    # knocked over (and 8 cm away) as pick starts; the flag reverts to pre_pick, whose precondition
+    # fails: the stand-up sets the cylinder down where it stood at the start, not where it lay
+    env = sim.make("pick_and_place", seed=6)
+    robot = _KnockOverAt(env, "pick", [0.0, 0.08])
+    ep = Executor().run(learned("pick_and_place"), robot, ScriptedMonitor([("pick", 0.1)]), None,
+                        np.random.default_rng(6))
+    assert robot.knocked and ep.outcome == "success", (ep.reason, env.outcome())
+    assert [e["type"] for e in ep.events].count("stand_up_done") == 1
+    starts = [e["goal"][:2] for e in ep.events if e["type"] == "node_start" and e["node"] == "pre_pick"]
+    assert len(starts) == 2
+    lay = np.add(starts[0], [0.0, 0.08])
+    # back where it stood, within the few cm the cylinder swings by in the fingers while turned
+    assert np.linalg.norm(np.subtract(starts[1], starts[0])) < 0.05
+    assert np.linalg.norm(np.subtract(starts[1], lay)) > 0.06
+    assert env.success()

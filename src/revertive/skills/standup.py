@@ -2,14 +2,19 @@
 
 A cylinder knocked onto its side (a bottle, a can) cannot be grasped from above. `StandUp` plans
 the motion that rights it: grasp it across its middle from above, lift it, turn the hand a
-quarter turn about the finger axis so the cylinder's top points up, set it down on its base, let
-go, and back away along the hand's approach axis. Each waypoint is a pose (position, quaternion
+quarter turn about the finger axis so the cylinder's top points up, carry it to where it should
+stand (optional), set it down on its base, let go, and back away along the hand's approach axis. Each waypoint is a pose (position, quaternion
 x y z w) with a gripper action; the executor runs them as interpolated legs.
 
 Hand convention (a Franka-style parallel gripper): the end-effector frame's z axis is the
 approach axis (pointing down in a top grasp) and its y axis the line the fingers close along.
 The grasp orientation is the top-down orientation the task starts with (its "start" frame),
 turned about the vertical so the fingers close across the cylinder's axis.
+
+A two-finger grip across a cylinder holds little torque about the finger axis: in the simulator
+the cylinder (its weighted base below its middle) swings part of the way down in the fingers as
+it is lifted, and lands a few centimetres from the planned spot, upright. The turn makes the
+motion independent of that swing (a grip that holds, as with rubber pads, turns it all the way).
 """
 
 from __future__ import annotations
@@ -66,10 +71,13 @@ class StandUp:
                 "lift": float(self.lift), "clearance": float(self.clearance),
                 "retreat": float(self.retreat)}
 
-    def waypoints(self, cylinder: np.ndarray, top_down: np.ndarray) -> list[Waypoint]:
+    def waypoints(self, cylinder: np.ndarray, top_down: np.ndarray,
+                  place_at: np.ndarray | None = None) -> list[Waypoint]:
         """The motion that stands `cylinder` (its pose (7,), z axis from base to top) back up.
 
         `top_down`: a top-grasp hand pose (7,) whose orientation the grasp is derived from.
+        `place_at`: where (x, y) to set it down, e.g. where it stood before it fell (None: where
+        it lies). The turned cylinder is carried there at the lift height.
         Raises `ValidationError` if the cylinder does not lie (its axis within 30 degrees of the
         vertical: it stands, or leans on something, and this motion would not right it).
         """
@@ -103,13 +111,17 @@ class StandUp:
         surface = centre[2] - self.radius
         grasp_q, upright_q = grasp_rot.as_quat(), upright_rot.as_quat()
         above = np.r_[centre[:2], centre[2] + self.lift]
-        down = np.r_[centre[:2], surface + self.half_height + self.clearance]
+        xy = centre[:2] if place_at is None else np.asarray(place_at, dtype=float).reshape(-1)[:2]
+        if xy.shape != (2,) or not np.all(np.isfinite(xy)):
+            raise ValidationError(f"stand_up: place_at must hold finite x and y, got {place_at!r}")
+        down = np.r_[xy, surface + self.half_height + self.clearance]
         back = down - self.retreat * upright_rot.apply([0.0, 0.0, 1.0])
         return [
             Waypoint(np.r_[above, grasp_q], gripper_before="open"),
             Waypoint(np.r_[centre, grasp_q], gripper="close"),
             Waypoint(np.r_[above, grasp_q]),
             Waypoint(np.r_[above, upright_q]),
+            Waypoint(np.r_[xy, above[2], upright_q]),
             Waypoint(np.r_[down, upright_q], gripper="open"),
             Waypoint(np.r_[back, upright_q]),
             Waypoint(np.r_[back[:2], down[2] + self.lift, grasp_q]),

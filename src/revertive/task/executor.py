@@ -98,10 +98,11 @@ class Executor:
         start pose (the paper).
     max_stand_ups : int
         A node whose `requires` fails but declares a remedy (`Upright(stand_up=...)`: a fallen
-        cylinder is stood back up, `revertive.skills.StandUp`) runs that motion, unmonitored and
-        labelled "" (no skill), returns the hand to where it was and starts the node again, at
-        most this many times per episode; then (or without a remedy) the episode ends as
-        "precondition_failed". Events "stand_up_start", "stand_up_leg", "stand_up_done".
+        cylinder is stood back up where it stood when the episode began, `revertive.skills.StandUp`)
+        runs that motion, unmonitored and labelled "" (no skill), returns the hand to where it
+        was and starts the node again, at most this many times per episode; then (or without a
+        remedy) the episode ends as "precondition_failed". Events "stand_up_start",
+        "stand_up_leg", "stand_up_done".
     restore_tolerance : float
         Metres the grasp pose of a `restores` node may have moved since it ran before its part
         counts as displaced (see `retrace`).
@@ -238,6 +239,7 @@ class _Run:
         self.rest_until: float | None = None  # set while the hand rests at the end of a revert
         self.leg_kind = "revert"             # what the running legs are: "revert" or "stand_up"
         self.stand_ups = 0
+        self.first_world: dict | None = None  # the world perceived when the episode's first node started
 
     # --- helpers -------------------------------------------------------------------------------
     def _set_active(self, name: str | None) -> None:
@@ -276,6 +278,8 @@ class _Run:
     def _start_node(self, name: str, t: float) -> Episode | None:
         node = self.task[name]
         world = self._world()
+        if self.first_world is None:
+            self.first_world = world
         goal = node.resolve_goal(world)  # goals re-read from the world every time
         reachable = getattr(self.robot, "reachable", None)
         if callable(reachable) and not reachable(goal):
@@ -416,8 +420,12 @@ class _Run:
         """Start the legs that stand `node.requires.frame` back up; False if it does not lie."""
         frame = self.task[name].requires.frame
         pose_now = world[EE_FRAME]
+        # set down where it stood when the episode began: the state the nodes' nominal executions
+        # start from (a pre_pick towards an object knocked next to the place zone is not one)
+        was = (self.first_world or {}).get(frame)
         try:
-            waypoints = remedy.waypoints(world[frame], world.get("start", self.home))
+            waypoints = remedy.waypoints(world[frame], world.get("start", self.home),
+                                         None if was is None else was[:2])
         except (KeyError, ValidationError) as exc:
             self.ep.log(t, "stand_up_unavailable", name, frame=frame, error=str(exc))
             return False
