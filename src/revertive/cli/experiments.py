@@ -90,7 +90,7 @@ def reproduce(
     cv_folds: Annotated[
         int, typer.Option(help="Calibrate thresholds on this many folds of the training "
                                "executions (0: leave-one-out, the paper's).")
-    ] = 10,
+    ] = 5,
     max_executions: Annotated[
         int, typer.Option(help="Train each skill on at most this many executions (0: all).")
     ] = 0,
@@ -124,7 +124,7 @@ def reproduce(
         + (f" --escalate-after {escalate_after}" if escalate_after != 2 else "")
         + (f" --threshold-confidence {threshold_confidence:g}" if threshold_confidence != 0.95 else "")
         + (f" --outlier-ratio {outlier_ratio:g}" if outlier_ratio != 10.0 else "")
-        + (f" --cv-folds {cv_folds}" if cv_folds != 10 else "")
+        + (f" --cv-folds {cv_folds}" if cv_folds != 5 else "")
         + (f" --max-executions {max_executions}" if max_executions else ""),
     )
     _print_summary(out, as_json, summary)

@@ -71,10 +71,11 @@ class CampaignPlan:
     #: Training executions per skill: at most this many (taken at an even stride; None: all of
     #: them, 40-120 per skill in the full campaign's 30 training runs per task).
     max_sequences_per_skill: int | None = None
-    #: `SkillLibrary.cv_folds`: thresholds calibrated on 10 interleaved folds (None: leave-one-
+    #: `SkillLibrary.cv_folds`: thresholds calibrated on 5 interleaved folds (None: leave-one-
     #: out, the paper's, whose cost grows with the square of the executions: it had capped the
     #: campaigns at 12 executions per skill, a third or less of what the training runs record).
-    cv_folds: int | None = 10
+    #: 10 folds took training from 5 to 10 minutes of the 30-minute budget; 5 fit 4/5 of the data.
+    cv_folds: int | None = 5
 
     def __post_init__(self) -> None:
         for task in self.tasks:
