@@ -488,3 +488,28 @@ def test_the_hand_rests_at_the_end_of_a_revert_before_the_node_re_runs():
     assert len(labels) > 0 and set(labels) == {"revert:pre_pick"}  # resting samples keep the revert's label
     with pytest.raises(ValidationError, match="rest_after_revert"):
         Executor(rest_after_revert=-1.0).run(fast_pick_and_place(), robot(()), None, None, np.random.default_rng(0))
+
+
+def test_an_execution_the_monitor_does_not_judge_is_logged_once():
+    from revertive.introspection.verdict import Verdict
+
+    class Gating:
+        """Every pick execution starts 'outside coverage'; the rest are nominal."""
+
+        start_distance = 0.3
+
+        def start(self, skill):
+            self.skill = skill
+
+        def update(self, obs):
+            reason = "outside_coverage" if self.skill == "pick" else "nominal"
+            return Verdict(obs.t, self.skill, False, float("nan"), float("nan"), float("nan"), reason)
+
+        def stop(self):
+            self.skill = None
+
+    ep, r = run(Gating())
+    assert ep.success
+    gated = [e for e in ep.events if e["type"] == "introspection_unavailable"]
+    assert len(gated) == 1 and gated[0]["node"] == "pick" and gated[0]["error"] == "outside_coverage"
+    assert gated[0]["start_distance"] == 0.3

@@ -91,6 +91,11 @@ def reproduce(
         int, typer.Option(help="Calibrate thresholds on this many folds of the training "
                                "executions (0: leave-one-out, the paper's).")
     ] = 5,
+    coverage: Annotated[
+        float, typer.Option(help="Leave executions starting outside their skill's training "
+                                 "coverage (this many nearest-neighbour spacings) unmonitored "
+                                 "(0: judge all).")
+    ] = 3.0,
     max_executions: Annotated[
         int, typer.Option(help="Train each skill on at most this many executions (0: all).")
     ] = 0,
@@ -110,7 +115,7 @@ def reproduce(
     plan = replace(plan, monitor_reverts=monitor_reverts, escalate_after=escalate_after or None,
                    threshold_confidence=threshold_confidence or None,
                    outlier_ratio=outlier_ratio or None, cv_folds=cv_folds or None,
-                   max_sequences_per_skill=max_executions or None)
+                   max_sequences_per_skill=max_executions or None, coverage=coverage or None)
     summary = run_reproduction(
         out,
         plan,
@@ -125,7 +130,8 @@ def reproduce(
         + (f" --threshold-confidence {threshold_confidence:g}" if threshold_confidence != 0.95 else "")
         + (f" --outlier-ratio {outlier_ratio:g}" if outlier_ratio != 10.0 else "")
         + (f" --cv-folds {cv_folds}" if cv_folds != 5 else "")
-        + (f" --max-executions {max_executions}" if max_executions else ""),
+        + (f" --max-executions {max_executions}" if max_executions else "")
+        + (f" --coverage {coverage:g}" if coverage != 3.0 else ""),
     )
     _print_summary(out, as_json, summary)
 

@@ -76,6 +76,12 @@ class CampaignPlan:
     #: campaigns at 12 executions per skill, a third or less of what the training runs record).
     #: 10 folds took training from 5 to 10 minutes of the 30-minute budget; 5 fit 4/5 of the data.
     cv_folds: int | None = 5
+    #: `OnlineMonitor.coverage`: executions that start farther from every training start of
+    #: their skill than 3 x the largest nearest-neighbour distance among those starts (at least
+    #: 5 cm) run unmonitored (None: all judged). An extension: in the seed-0 campaign a pre_pick
+    #: towards an object knocked next to the place zone (34 cm from every training start, whose
+    #: nearest-neighbour distances are at most 2 cm) flagged on each of its 10 re-executions.
+    coverage: float | None = 3.0
 
     def __post_init__(self) -> None:
         for task in self.tasks:
@@ -106,6 +112,8 @@ class CampaignPlan:
             check_scalar(self.max_sequences_per_skill, "max_sequences_per_skill", kind=int, min_val=3)
         if self.cv_folds is not None:
             check_scalar(self.cv_folds, "cv_folds", kind=int, min_val=2)
+        if self.coverage is not None:
+            check_scalar(self.coverage, "coverage", min_val=0.0, include_min=False)
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
 
@@ -135,7 +143,8 @@ class CampaignPlan:
                             seed_key=(*key, i),
                             params={"anomalies_per_node": self.anomalies_per_node,
                                     "monitor_reverts": self.monitor_reverts,
-                                    "escalate_after": self.escalate_after},
+                                    "escalate_after": self.escalate_after,
+                                    "coverage": self.coverage},
                         )
                     )
         return out

@@ -34,6 +34,7 @@ def provenance(command: str, plan: CampaignPlan, n_demos: int) -> dict:
         "escalate_after": plan.escalate_after, "threshold_confidence": plan.threshold_confidence,
         "outlier_ratio": plan.outlier_ratio,
         "max_sequences_per_skill": plan.max_sequences_per_skill, "cv_folds": plan.cv_folds,
+        "coverage": plan.coverage,
         "revertive": revertive.__version__, "commit": commit or "unknown",
         "python": sys.version.split()[0], "numpy": numpy.__version__, "mujoco": mujoco.__version__,
         "platform": platform.platform(),

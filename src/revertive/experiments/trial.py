@@ -82,7 +82,8 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     nodes = [n.name for n in graph]
     env.set_disturbances(disturbance_schedule(spec, nodes, rng))
     library = _library(str(prepared["libraries"][spec.model]))
-    monitor = library.monitor(**context.get("monitor_params", DEFAULT_MONITOR_PARAMS))
+    monitor = library.monitor(**context.get("monitor_params", DEFAULT_MONITOR_PARAMS),
+                              coverage=spec.params.get("coverage"))
     n_per_node = int(spec.params.get("anomalies_per_node", 5))
     executor = Executor(
         max_recoveries_per_node=max(5, 2 * n_per_node),

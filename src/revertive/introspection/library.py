@@ -50,6 +50,7 @@ from revertive.introspection.calibration import (
     fit_skill_model,
     heldout_outliers,
 )
+from revertive.introspection.coverage import distinct_starts
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.thresholds import CURVE_DETECTORS
 from revertive.recording import Recording
@@ -169,7 +170,8 @@ class SkillLibrary:
     models_ : dict skill -> fitted model
     detectors_ : dict skill -> fitted, calibrated detector
     calibration_ : dict skill -> {"n_sequences", "loo_false_alarm_rate", "margin", "threshold",
-        "excluded"} (indices into the skill's executions as given to `fit`)
+        "excluded" (indices into the skill's executions as given to `fit`), "starts" (distinct
+        start positions of the executions it was fitted on, in the library's frame)}
     """
 
     def __init__(
@@ -309,6 +311,8 @@ class SkillLibrary:
                 "loo_false_alarm_rate": det.loo_false_alarm_rate_,
                 "margin": det.margin_,
                 "threshold": det.threshold_,
+                # where its executions started (see `revertive.introspection.coverage`)
+                "starts": distinct_starts([X for i, X in enumerate(seqs) if i not in excluded]).tolist(),
             }
         self.skills_ = tuple(groups)
         self.models_ = models
@@ -374,11 +378,12 @@ class SkillLibrary:
         scores = self.log_likelihoods(X, goal)
         return max(scores, key=scores.__getitem__)
 
-    def monitor(self, *, debounce: int = 1, max_dropouts: int = 5, warmup: int = 0
-                ) -> OnlineMonitor:
+    def monitor(self, *, debounce: int = 1, max_dropouts: int = 5, warmup: int = 0,
+                coverage: float | None = None) -> OnlineMonitor:
         """A new `OnlineMonitor` on this library (see its docstring for the parameters)."""
         check_is_fitted(self, "skills_")
-        return OnlineMonitor(self, debounce=debounce, max_dropouts=max_dropouts, warmup=warmup)
+        return OnlineMonitor(self, debounce=debounce, max_dropouts=max_dropouts, warmup=warmup,
+                             coverage=coverage)
 
     def identifier(self) -> SkillIdentifier:
         """A new `SkillIdentifier` over every model of the library."""

@@ -15,6 +15,11 @@ reason="dropout"` until a valid sample arrives. The count of dropouts since `sta
 Debounce: the detector must exceed its threshold on `debounce` consecutive valid samples before a
 verdict is anomalous. During the first `warmup` valid samples a crossing is reported with
 `reason="warmup"` and `anomalous=False`.
+
+Coverage (optional, `coverage`): an execution whose first valid sample starts outside the
+skill's training coverage (`revertive.introspection.coverage`) is not judged: every verdict
+says `anomalous=False, reason="outside_coverage"`; `start_distance` is its distance (m) to the
+nearest training start.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import numpy as np
 
 from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
+from revertive.introspection.coverage import coverage_radius, start_distance
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.verdict import Verdict
 from revertive.robot import N_CHANNELS, Observation, goal_position
@@ -47,17 +53,26 @@ class OnlineMonitor:
         Consecutive missing samples after which verdicts flag a dropout.
     warmup : int, default 0
         Valid samples after `start` during which crossings are not flagged.
+    coverage : float or None, default None
+        Leave executions that start outside the skill's training coverage unmonitored: farther
+        from every training start than `coverage` x the largest nearest-neighbour distance
+        among those starts (at least `MIN_COVERAGE_RADIUS`). None: judge every execution. Needs
+        a library that recorded its starts (fitted by this version); else no execution is gated.
     """
 
     def __init__(self, library: Any, *, debounce: int = 1, max_dropouts: int = 5,
-                 warmup: int = 0) -> None:
+                 warmup: int = 0, coverage: float | None = None) -> None:
         check_scalar(debounce, "debounce", kind=int, min_val=1)
         check_scalar(max_dropouts, "max_dropouts", kind=int, min_val=1)
         check_scalar(warmup, "warmup", kind=int, min_val=0)
+        if coverage is not None:
+            check_scalar(coverage, "coverage", min_val=0.0, include_min=False)
         self.library = library
         self.debounce = debounce
         self.max_dropouts = max_dropouts
         self.warmup = warmup
+        self.coverage = coverage
+        self._radius: dict[str, float] = {}  # coverage radius per skill, computed once
         self._filters: dict[str, Any] = {}  # one filter per skill, reused across starts
         self.skill: str | None = None
         self.n_dropouts = 0
@@ -82,6 +97,8 @@ class OnlineMonitor:
         self._over = 0
         self._last_metric = _NAN
         self._last_threshold = _NAN
+        self.start_distance = _NAN
+        self._outside = False
         if self._unmonitored:
             return
         self._offset = None  # subtracted from every sample: the goal's position, with frame="goal"
@@ -139,6 +156,11 @@ class OnlineMonitor:
         self._consecutive_missing = 0
         if self._offset is not None:
             x = x - self._offset  # a new array: the caller's sample is left as it was
+        if self._n_valid == 0 and self.coverage is not None:
+            self._check_coverage(x)
+        if self._outside:
+            self._n_valid += 1
+            return Verdict(t, self.skill, False, _NAN, _NAN, _NAN, "outside_coverage")
         step = self._filter.update(x)
         self._log_lik = step.cum_log_lik
         score, metric, threshold = self._stream.update(x if self._raw_input else step.cum_log_lik)
@@ -151,6 +173,15 @@ class OnlineMonitor:
                 return Verdict(t, self.skill, False, metric, threshold, self._log_lik, "warmup")
             return Verdict(t, self.skill, True, metric, threshold, self._log_lik, "threshold")
         return Verdict(t, self.skill, False, metric, threshold, self._log_lik, "nominal")
+
+    def _check_coverage(self, x: np.ndarray) -> None:
+        starts = getattr(self.library, "calibration_", {}).get(self.skill, {}).get("starts")
+        if not starts:
+            return  # a library saved before starts were recorded: nothing to compare with
+        if self.skill not in self._radius:
+            self._radius[self.skill] = coverage_radius(np.asarray(starts), self.coverage)
+        self.start_distance = start_distance(np.asarray(starts), x[:3])
+        self._outside = self.start_distance > self._radius[self.skill]
 
     def run(self, skill: str, X: np.ndarray, goal: np.ndarray | None = None) -> list[Verdict]:
         """Monitor a whole execution (n, 13) of `skill` sample by sample (start, updates, stop)."""

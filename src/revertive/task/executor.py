@@ -233,6 +233,7 @@ class _Run:
         self.reverting = False
         self.skill: Skill | None = None
         self.monitoring = False
+        self.gated = False                    # "outside_coverage" logged for this segment
         self.last_obs: Observation | None = None
         self.hold: dict | None = None        # set between an anomaly and the start of its revert
         self.legs: list[dict] = []           # revert legs still to run after the current one
@@ -249,6 +250,7 @@ class _Run:
 
     def _monitor_start(self, name: str, t: float, goal: np.ndarray) -> None:
         self.monitoring = False
+        self.gated = False
         if self.monitor is None:
             return
         if hasattr(self.monitor, "__contains__") and name not in self.monitor:
@@ -523,6 +525,12 @@ class _Run:
                         return end
                 continue
             verdict: Verdict | None = self.monitor.update(obs) if self.monitoring else None
+            if verdict is not None and verdict.reason == "outside_coverage" and not self.gated:
+                # the monitor does not judge this execution: its start is unlike every training one
+                self.gated = True
+                self.ep.log(obs.t, "introspection_unavailable", self.node, skill=self.label,
+                            error="outside_coverage",
+                            start_distance=float(getattr(self.monitor, "start_distance", float("nan"))))
             if verdict is not None and verdict.anomalous:
                 end = self._handle_interruption(obs, verdict, None)
                 if end is not None:
