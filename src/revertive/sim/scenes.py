@@ -76,7 +76,9 @@ class PickAndPlaceScene:
             size=[self.object_radius, self.object_half_height, 0.0],
             mass=self.object_mass * (1.0 - self.ballast_fraction),
             rgba=[0.85, 0.2, 0.15, 1.0], contype=SCENE_BIT, conaffinity=SCENE_BIT | ROBOT_BIT,
-            friction=[0.5, 0.005, 0.0001], condim=4,
+            # condim 6: torsional and rolling friction. Without rolling friction a cylinder
+            # knocked onto its side rolls on across the table for ever (seen at 1.7 cm/s).
+            friction=[0.5, 0.005, 0.0001], condim=6,
         )
         # A weighted base (a non-colliding disc inside the bottom): the centre of mass sits low,
         # as in a bottle with liquid, so an object dragged by a pushed arm slides or rocks rather

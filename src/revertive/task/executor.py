@@ -434,6 +434,9 @@ class _Run:
         self.stand_ups += 1
         legs = [{"pose": w.pose, "pose_of": "stand_up", "label": "", "gripper_before": w.gripper_before,
                  "gripper": w.gripper} for w in waypoints]
+        for i in (0, 1):  # the approach and the grasp re-read where the object lies when they start
+            legs[i]["replan"] = lambda w, i=i: remedy.waypoints(
+                w[frame], w.get("start", self.home), None if was is None else was[:2])[i].pose
         legs.append({"pose": pose_now.copy(), "pose_of": "stand_up", "label": "",
                      "gripper_before": None, "gripper": None})  # back to where the node starts
         self.node, self.legs, self.leg_kind = name, legs[1:], "stand_up"
@@ -441,6 +444,11 @@ class _Run:
         return True
 
     def _start_leg(self, leg: dict, t: float, pose_now: np.ndarray, first: bool, **info) -> dict:
+        if leg.get("replan") is not None:
+            try:
+                leg["pose"] = leg["replan"](self._world())
+            except (KeyError, ValidationError):
+                pass  # the object is out of sight or no longer lies: keep the planned pose
         if leg.get("reperceive"):
             leg["pose"] = self.task[leg["pose_of"]].resolve_goal(self._world())
             if not self.legs and self.ep.reverts:  # the last leg: where the revert ends
