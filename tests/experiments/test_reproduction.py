@@ -65,3 +65,17 @@ def test_campaign_is_identical_under_local_pool_and_ray(prepared, tmp_path):
     summary = write_report(tmp_path / "local")
     assert summary["n_records"] == len(specs)
     assert (tmp_path / "local" / "report.html").is_file()
+
+
+def test_tool_strike_training_runs_are_recorded_and_get_their_own_libraries(prepared):
+    from revertive.experiments.conditions import CampaignPlan
+    from revertive.io import Dataset
+
+    struck = prepare_task("pick_and_place", prepared.root.parent, models=("hmm",), n_demos=4,
+                          seed=3, revert_models=True, n_struck_runs=1)
+    names = Dataset.open(prepared.root / "training").names
+    assert "struck_000" in names  # a run with a tool strike in every node (it succeeded)
+    assert "struck_001" not in names
+    assert struck.libraries["hmm"] != prepared.libraries["hmm"]
+    assert struck.libraries["hmm"].name.endswith("-struck1")
+    assert CampaignPlan().strike_training_runs is False  # the committed campaigns' setting

@@ -96,6 +96,9 @@ def reproduce(
                                  "coverage (this many nearest-neighbour spacings) unmonitored "
                                  "(0: judge all).")
     ] = 3.0,
+    strike_training: Annotated[
+        bool, typer.Option(help="Also train on runs with a tool strike in every node.")
+    ] = False,
     max_executions: Annotated[
         int, typer.Option(help="Train each skill on at most this many executions (0: all).")
     ] = 0,
@@ -115,7 +118,8 @@ def reproduce(
     plan = replace(plan, monitor_reverts=monitor_reverts, escalate_after=escalate_after or None,
                    threshold_confidence=threshold_confidence or None,
                    outlier_ratio=outlier_ratio or None, cv_folds=cv_folds or None,
-                   max_sequences_per_skill=max_executions or None, coverage=coverage or None)
+                   max_sequences_per_skill=max_executions or None, coverage=coverage or None,
+                   strike_training_runs=strike_training)
     summary = run_reproduction(
         out,
         plan,
@@ -131,7 +135,8 @@ def reproduce(
         + (f" --outlier-ratio {outlier_ratio:g}" if outlier_ratio != 10.0 else "")
         + (f" --cv-folds {cv_folds}" if cv_folds != 5 else "")
         + (f" --max-executions {max_executions}" if max_executions else "")
-        + (f" --coverage {coverage:g}" if coverage != 3.0 else ""),
+        + (f" --coverage {coverage:g}" if coverage != 3.0 else "")
+        + (" --strike-training" if strike_training else ""),
     )
     _print_summary(out, as_json, summary)
 

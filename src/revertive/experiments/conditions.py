@@ -82,6 +82,11 @@ class CampaignPlan:
     #: towards an object knocked next to the place zone (34 cm from every training start, whose
     #: nearest-neighbour distances are at most 2 cm) flagged on each of its 10 re-executions.
     coverage: float | None = 3.0
+    #: Also record training runs with a tool strike in every node (as many as the runs with a
+    #: push), for each task the plan strikes. Off by default (the committed campaigns were made
+    #: without): on seed 1, pick-and-place only, it took tool-strike recovery from 92.6 / 77.8 %
+    #: to 92.6 / 92.6 % and precision from 0.85 / 0.67 to 0.90 / 0.90, human rows unchanged.
+    strike_training_runs: bool = False
 
     def __post_init__(self) -> None:
         for task in self.tasks:

@@ -5,7 +5,8 @@
 3. Record the nominal training executions of those learned skills with the executor: `n_demos`
    undisturbed runs; `n_revert_runs` runs in which a `ScheduledFlagMonitor` raises one scripted
    flag in every node (no physical contact); and `n_revert_runs` runs with a real push in every
-   node and flags at the true onsets (`GroundTruthMonitor`), whose pushed segments are blanked.
+   node and flags at the true onsets (`GroundTruthMonitor`), whose pushed segments are blanked;
+   optionally (`n_struck_runs`) as many with a tool strike in every node instead of a push.
    These give nominal executions of nodes re-executed after a revert (from where a collision
    left the arm and the object) and of the revert motions themselves ("revert:<target>"; models
    of those only with `revert_models=True`: the paper switched introspection off during reverts,
@@ -185,25 +186,25 @@ def blank_disturbed_segments(rec: Recording, disturbances: list[dict], margin: f
 
 
 #: Kinds of training run: (name, seed key, disturbed?)
-_RUN_KINDS = (("nominal", 1), ("revert", 2), ("disturbed", 3))
+_RUN_KINDS = (("nominal", 1), ("revert", 2), ("disturbed", 3), ("struck", 4))
 
 
 def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int, n_revert: int,
-                         seed: int) -> list[Recording]:
+                         seed: int, n_struck: int = 0) -> list[Recording]:
     """Executions of the learned skills and of revert motions, for training introspection.
 
     "nominal": undisturbed runs; "revert": a scripted flag in every node (no physical contact);
     "disturbed": a human push in every node with flags at the true onsets, the segments touched
-    by a push blanked. Runs whose task fails physically are left out (and so are redone, with the
+    by a push blanked; "struck" (`n_struck` runs): the same with tool strikes. Runs whose task fails physically are left out (and so are redone, with the
     same result, on a resumed preparation).
     """
     from revertive.sim import make
-    from revertive.sim.disturbances import HumanCollision
+    from revertive.sim.disturbances import HumanCollision, ToolCollision
 
     ds = _dataset(out, task)
     have = set(ds.names)
     durations = {node.name: node.duration for node in graph}
-    counts = {"nominal": n_nominal, "revert": n_revert, "disturbed": n_revert}
+    counts = {"nominal": n_nominal, "revert": n_revert, "disturbed": n_revert, "struck": n_struck}
     recs = []
     for kind, key0 in _RUN_KINDS:
         for i in range(counts[kind]):
@@ -216,15 +217,16 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
             monitor = None
             if kind == "revert":
                 monitor = ScheduledFlagMonitor(durations, rng)
-            elif kind == "disturbed":
-                env.set_disturbances([HumanCollision(node=n) for n in durations])
+            elif kind in ("disturbed", "struck"):
+                make_disturbance = HumanCollision if kind == "disturbed" else ToolCollision
+                env.set_disturbances([make_disturbance(node=n) for n in durations])
                 monitor = GroundTruthMonitor(env)
             episode = Executor(max_recoveries_per_node=3, max_recoveries=3 * len(durations)).run(
                 graph, env, monitor, rng=rng)
             if not env.success():
                 continue
             rec = episode.recording
-            if kind == "disturbed":
+            if kind in ("disturbed", "struck"):
                 rec = blank_disturbed_segments(rec, env.disturbance_log())
             ds.add(rec, name=name)
             recs.append(rec)
@@ -284,6 +286,7 @@ def prepare_task(
     threshold_confidence: float | None = None,
     outlier_ratio: float | None = None,
     cv_folds: int | None = None,
+    n_struck_runs: int = 0,
 ) -> PreparedTask:
     """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`.
 
@@ -303,7 +306,8 @@ def prepare_task(
     if not motions_path.is_file():
         MotionLibrary.from_recordings(demos, kinds={n.name: n.motion for n in base}).save(motions_path)
     graph = base.with_motions(MotionLibrary.load(motions_path))
-    runs = record_training_runs(task, graph, root / "training", n_demos, n_revert_runs, seed)
+    runs = record_training_runs(task, graph, root / "training", n_demos, n_revert_runs, seed,
+                                n_struck_runs)
     libraries = {}
     params = {**DEFAULT_MODEL_PARAMS, **(model_params or {})}
     for model in models:
@@ -313,7 +317,8 @@ def prepare_task(
                                      + ("" if threshold_confidence is None else f"-tol{threshold_confidence:g}")
                                      + ("" if outlier_ratio is None else f"-out{outlier_ratio:g}")
                                      + ("" if cv_folds is None else f"-cv{cv_folds}")
-                                     + f"-max{max_sequences_per_skill or 'all'}")
+                                     + f"-max{max_sequences_per_skill or 'all'}"
+                                     + (f"-struck{n_struck_runs}" if n_struck_runs else ""))
         if not (path / "manifest.json").is_file():
             lib = SkillLibrary(model=kind, detector=det, target_false_alarm=target_false_alarm,
                                random_state=seed, model_params=params.get(kind) or None,

@@ -34,7 +34,7 @@ def provenance(command: str, plan: CampaignPlan, n_demos: int) -> dict:
         "escalate_after": plan.escalate_after, "threshold_confidence": plan.threshold_confidence,
         "outlier_ratio": plan.outlier_ratio,
         "max_sequences_per_skill": plan.max_sequences_per_skill, "cv_folds": plan.cv_folds,
-        "coverage": plan.coverage,
+        "coverage": plan.coverage, "strike_training_runs": plan.strike_training_runs,
         "revertive": revertive.__version__, "commit": commit or "unknown",
         "python": sys.version.split()[0], "numpy": numpy.__version__, "mujoco": mujoco.__version__,
         "platform": platform.platform(),
@@ -66,6 +66,9 @@ def run_reproduction(
                          seed=plan.seed, n_jobs=n_workers or -1,
                          max_sequences_per_skill=plan.max_sequences_per_skill,
                          cv_folds=plan.cv_folds,
+                         n_struck_runs=n_demos if plan.strike_training_runs and any(
+                             n > 0 and t == task and d == "tool" for (t, d, _), n in plan.trials.items())
+                         else 0,
                          revert_models=plan.monitor_reverts,
                          threshold_confidence=plan.threshold_confidence,
                          outlier_ratio=plan.outlier_ratio)
