@@ -84,8 +84,9 @@ class CampaignPlan:
     coverage: float | None = 3.0
     #: Also record training runs with a tool strike in every node (as many as the runs with a
     #: push), for each task the plan strikes. Off by default (the committed campaigns were made
-    #: without): on seed 1, pick-and-place only, it took tool-strike recovery from 92.6 / 77.8 %
-    #: to 92.6 / 92.6 % and precision from 0.85 / 0.67 to 0.90 / 0.90, human rows unchanged.
+    #: without). Pick-and-place only, HMM / sHDP-HMM: on seed 1 tool-strike recovery 92.6 / 77.8
+    #: -> 92.6 / 92.6 %, precision 0.85 / 0.67 -> 0.90 / 0.90; on seed 0 five pushes per node
+    #: 100 -> 97.6 % (precision 1.00 -> 0.97) and tool strikes 100 / 100 -> 100 / 96.3 %.
     strike_training_runs: bool = False
 
     def __post_init__(self) -> None:
