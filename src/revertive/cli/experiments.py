@@ -54,8 +54,24 @@ def demo(
         typer.echo(f"demo finished in {summary['wall_s']:.0f} s")
 
 
+def _command_line(ctx: typer.Context, base: str, names: tuple[str, ...]) -> str:
+    """`base` plus the options among `names` that were given (not left at their defaults)."""
+    parts = [base]
+    for name in names:
+        source = ctx.get_parameter_source(name)  # (typer may bundle its own click: compare names)
+        if source is None or source.name in ("DEFAULT", "DEFAULT_MAP"):
+            continue
+        value, flag = ctx.params[name], "--" + name.replace("_", "-")
+        if isinstance(value, bool):
+            parts.append(flag if value else "--no-" + flag[2:])
+        else:
+            parts.append(f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}")
+    return " ".join(parts)
+
+
 @app.command()
 def reproduce(
+    ctx: typer.Context,
     out: Annotated[Path, typer.Option(help="Results directory (resumable).")] = Path(
         "results/reproduce"
     ),
@@ -128,15 +144,10 @@ def reproduce(
         n_workers=workers or None,
         address=address,
         progress=not as_json,
-        command="revertive reproduce" + (" --quick" if quick else "")
-        + (" --monitor-reverts" if monitor_reverts else "")
-        + (f" --escalate-after {escalate_after}" if escalate_after != 2 else "")
-        + (f" --threshold-confidence {threshold_confidence:g}" if threshold_confidence != 0.95 else "")
-        + (f" --outlier-ratio {outlier_ratio:g}" if outlier_ratio != 10.0 else "")
-        + (f" --cv-folds {cv_folds}" if cv_folds != 5 else "")
-        + (f" --max-executions {max_executions}" if max_executions else "")
-        + (f" --coverage {coverage:g}" if coverage != 3.0 else "")
-        + (" --strike-training" if strike_training else ""),
+        command=_command_line(ctx, "revertive reproduce",
+                              ("quick", "monitor_reverts", "escalate_after", "threshold_confidence",
+                               "outlier_ratio", "cv_folds", "max_executions", "coverage",
+                               "strike_training")),
     )
     _print_summary(out, as_json, summary)
 
