@@ -22,6 +22,13 @@ CHANNELS: tuple[str, ...] = (
 N_CHANNELS = len(CHANNELS)
 
 
+def per_channel(position: float, orientation: float, force: float,
+                torque: float) -> tuple[float, ...]:
+    """One value per channel (13,) from one per channel group, e.g. a model's `noise_floor`."""
+    return (float(position),) * 3 + (float(orientation),) * 4 + (float(force),) * 3 + (
+        float(torque),) * 3
+
+
 def goal_position(goal: npt.ArrayLike) -> np.ndarray:
     """The position (3,) of a goal pose (7,), checked finite."""
     g = np.asarray(goal, dtype=float).reshape(-1)

@@ -127,11 +127,11 @@ def test_failed_attempt_is_retried_with_a_new_initialisation(monkeypatch):
     seeds = []
     original = GaussianHMM._run_em
 
-    def first_fails(self, Z, lengths, seed):
+    def first_fails(self, Z, lengths, seed, floor):
         seeds.append(seed)
         if seed == seeds[0]:  # the first attempt of every fit
             raise hmm_module._FitFailure("covars_[1] is not symmetric positive definite")
-        return original(self, Z, lengths, seed)
+        return original(self, Z, lengths, seed, floor)
 
     monkeypatch.setattr(GaussianHMM, "_run_em", first_fails)
     m = GaussianHMM(n_states=2, random_state=0).fit(seqs)
@@ -142,7 +142,7 @@ def test_failed_attempt_is_retried_with_a_new_initialisation(monkeypatch):
 
 
 def test_all_attempts_failing_gives_a_clear_error(monkeypatch):
-    def always_fails(self, Z, lengths, seed):
+    def always_fails(self, Z, lengths, seed, floor):
         raise np.linalg.LinAlgError("leading minor not positive definite")
 
     monkeypatch.setattr(GaussianHMM, "_run_em", always_fails)

@@ -20,6 +20,7 @@ motions and libraries in their pickle-free formats) and reused when it already e
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +32,7 @@ from revertive.introspection import SkillLibrary
 from revertive.introspection.verdict import Verdict
 from revertive.io import Dataset
 from revertive.recording import Recording
-from revertive.robot import Observation
+from revertive.robot import Observation, per_channel
 from revertive.skills.library import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
 
@@ -42,9 +43,17 @@ from revertive.task import Executor, TaskGraph, load_task
 #: 0.1 (sHDP-HMM) or 0.01 (HMM), in standardised units, stops held-out executions from exploding
 #: the L-curves; 5-6 states and 20 iterations fit a skill in about 0.2 s, which the leave-one-out
 #: refits multiply by the number of executions.
+#: The noise floor (raw units; `noise_floor` of both models) is a sensor resolution, not a fit: 2 mm,
+#: 0.005 per quaternion component (about 0.6 degrees), 0.25 N and 0.025 N m. Without it the
+#: simulator's repeatable executions gave states a spread of 0.2-1 mm in lateral position and
+#: 0.0002-0.001 in the quaternion (0.05 degrees), and the seed-1 campaign's models flagged every
+#: re-grasp of an object that a tool strike had left 0.2 degrees askew (issue 6's loops).
+SENSOR_NOISE_FLOOR = per_channel(position=2e-3, orientation=5e-3, force=0.25, torque=0.025)
 DEFAULT_MODEL_PARAMS: dict[str, dict] = {
-    "hmm": {"n_states": 5, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-2},
-    "shdp": {"observation": "diagonal", "n_max_states": 6, "n_laps": 20, "min_covar": 0.1},
+    "hmm": {"n_states": 5, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-2,
+            "noise_floor": SENSOR_NOISE_FLOOR},
+    "shdp": {"observation": "diagonal", "n_max_states": 6, "n_laps": 20, "min_covar": 0.1,
+             "noise_floor": SENSOR_NOISE_FLOOR},
 }
 #: Default detector parameters per detector kind (see docs/sim_introspection.md). A derivative
 #: over 5 samples (25 ms at 200 Hz) instead of 1 smooths the per-sample jitter of the L-curve.
@@ -268,6 +277,12 @@ def training_sequences(runs: list[Recording], max_per_skill: int | None,
             {n: [g for _, g in items] for n, items in groups.items()})
 
 
+def _params_tag(params: dict | None) -> str:
+    """8 hex digits naming a model's parameters: libraries fitted with others never collide."""
+    text = json.dumps(params or {}, sort_keys=True, default=list)
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
+
+
 def prepare_task(
     task: str,
     root: str | Path,
@@ -318,7 +333,8 @@ def prepare_task(
                                      + ("" if outlier_ratio is None else f"-out{outlier_ratio:g}")
                                      + ("" if cv_folds is None else f"-cv{cv_folds}")
                                      + f"-max{max_sequences_per_skill or 'all'}"
-                                     + (f"-struck{n_struck_runs}" if n_struck_runs else ""))
+                                     + (f"-struck{n_struck_runs}" if n_struck_runs else "")
+                                     + f"-m{_params_tag(params.get(kind))}")
         if not (path / "manifest.json").is_file():
             lib = SkillLibrary(model=kind, detector=det, target_false_alarm=target_false_alarm,
                                random_state=seed, model_params=params.get(kind) or None,

@@ -6,10 +6,10 @@ K0^{-1}). With r = 0 (phi = [1]) it is the Gaussian with a Normal-Wishart prior 
 `DiagNormalGammaFamily`: independent Normal-Gamma per dimension (diagonal covariance).
 
 Sufficient statistics are additive over samples, batches and states (merging two states adds
-theirs). A floor `min_covar` is built in as a jitter: every sample counts as if it carried
-independent N(0, min_covar I) noise, which adds N_k * min_covar * I to the scatter and the matching
--min_covar/2 * E[tr Lambda] to the expected log-likelihood, so the bound stays exact and covariances
-never collapse on constant channels.
+theirs). A floor `min_covar` (one value, or one per channel: c) is built in as a jitter: every
+sample counts as if it carried independent N(0, diag(c)) noise, which adds N_k * diag(c) to the
+scatter and the matching -1/2 E[tr(diag(c) Lambda)] to the expected log-likelihood, so the bound
+stays exact and covariances never collapse on constant channels.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ class MNIWFamily:
     """
 
     def __init__(self, n_features: int, order: int, *, kappa0: float, ar_precision: float,
-                 nu0: float, prior_cov: float | np.ndarray, min_covar: float):
+                 nu0: float, prior_cov: float | np.ndarray, min_covar: float | np.ndarray):
         D = n_features
         self.D = D
         self.order = order
@@ -52,7 +52,7 @@ class MNIWFamily:
             prior_cov * np.eye(D) if np.ndim(prior_cov) == 0 else prior_cov, (D, D)
         ).copy()
         self.K0 = np.diag([kappa0] + [ar_precision] * (self.P - 1))
-        self.min_covar = float(min_covar)
+        self.min_covar = np.broadcast_to(np.asarray(min_covar, dtype=float), (D,)).copy()
         self.prior_logz = self._log_z(
             np.array([self.nu0]), self.S0[None], self.K0[None]
         )[0]
@@ -83,7 +83,7 @@ class MNIWFamily:
         Kn = self.K0[None] + Sxx
         # M0 = 0: Mn = Syx Kn^{-1}
         Mn = np.linalg.solve(Kn, Syx.transpose(0, 2, 1)).transpose(0, 2, 1)
-        Sn = (self.S0[None] + Syy + N[:, None, None] * self.min_covar * np.eye(self.D)
+        Sn = (self.S0[None] + Syy + N[:, None, None] * np.diag(self.min_covar)
               - Mn @ Kn @ Mn.transpose(0, 2, 1))
         Sn = 0.5 * (Sn + Sn.transpose(0, 2, 1))
         return {"nu": self.nu0 + N, "S": Sn, "K": Kn, "M": Mn, "N": N}
@@ -123,12 +123,13 @@ class MNIWFamily:
         L, logdet = _chol_logdet(Sn)
         Linv = _tri_inv_lower(L)
         U = np.sqrt(nu)[:, None, None] * Linv.transpose(0, 2, 1)  # nu S^{-1} = U U^T
-        trace_inv = np.sum(Linv**2, axis=(1, 2))
+        # tr(diag(c) S^-1) with S^-1 = Linv^T Linv: (S^-1)_jj is the column sum of Linv**2
+        floor_trace = np.sum(Linv**2 * self.min_covar, axis=(1, 2))
         i = np.arange(1, D + 1)
         e_logdet_lam = (digamma(0.5 * (nu[:, None] + 1 - i[None])).sum(1) + D * math.log(2.0)
                         - logdet)
         logc = (-0.5 * D * _LOG_2PI + 0.5 * e_logdet_lam
-                - 0.5 * self.min_covar * nu * trace_inv)
+                - 0.5 * nu * floor_trace)
         return np.ascontiguousarray(post["M"]), np.ascontiguousarray(U), logc
 
     def phi_penalty(self, post, phi: np.ndarray) -> np.ndarray:
@@ -159,14 +160,14 @@ class DiagNormalGammaFamily:
     P = 1
 
     def __init__(self, n_features: int, *, kappa0: float, prior_cov: float | np.ndarray,
-                 a0: float = 1.0, min_covar: float = 1e-3):
+                 a0: float = 1.0, min_covar: float | np.ndarray = 1e-3):
         self.D = n_features
         self.kappa0 = float(kappa0)
         self.a0 = float(a0)
         # prior E[1/sigma^2] = a0 / b0: b0 from the prior variance (scalar or the diagonal of a matrix)
         var = np.diag(prior_cov) if np.ndim(prior_cov) == 2 else np.full(n_features, prior_cov)
         self.b0 = var * self.a0
-        self.min_covar = float(min_covar)
+        self.min_covar = np.broadcast_to(np.asarray(min_covar, dtype=float), (n_features,)).copy()
         self.prior_logz = float(self.D * (gammaln(self.a0) - 0.5 * math.log(self.kappa0))
                                 - self.a0 * np.sum(np.log(self.b0)))
 

@@ -8,11 +8,22 @@ raw units, ``N(mean + scale * mu_z, diag(scale) S_z diag(scale))``, whose log-de
 plus the log-Jacobian ``log |dz/dx| = -sum(log scale)`` per sample (`log_jacobian`). Scores are thus
 reported in raw units whatever the scaling: models fitted to the same data in other units, or by
 other estimators, are comparable.
+
+A covariance floor in standardised units is a fraction of each channel's spread over the training
+data, which says nothing about the sensor: simulated or repeatable executions make some channels
+(the quaternion of a tool held level, a lateral position) vary by a fraction of a millimetre or a
+degree, and a model that believes that precision flags the first grasp that sits 0.2 degrees
+differently. `noise_floor` (raw units, the sensors' resolution) raises the floor of each channel to
+at least ``(noise_floor / scale) ** 2`` (`variance_floor`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+
+from revertive.exceptions import ValidationError
 
 #: a channel whose standard deviation is below this fraction of max(1, |mean|) is constant (float
 #: round-off at most): it keeps unit scale instead of having its noise blown up by ~1e12
@@ -59,3 +70,30 @@ def autoregressive_to_raw(
     intercepts = mean + scale * W[:, :, 0] - lag_sum @ mean
     outer = scale[:, None] * scale[None, :]
     return intercepts, coefs, covars * outer[None]
+
+
+def check_noise_floor(noise_floor: float | Sequence[float] | None, n_features: int) -> np.ndarray:
+    """`noise_floor` as a (D,) array of finite, non-negative raw-unit standard deviations."""
+    if noise_floor is None:
+        return np.zeros(n_features)
+    try:
+        floor = np.asarray(noise_floor, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValidationError(f"noise_floor must be a number or {n_features} numbers, got "
+                              f"{noise_floor!r}") from exc
+    if floor.ndim == 0:
+        floor = np.full(n_features, float(floor))
+    if floor.shape != (n_features,):
+        raise ValidationError(
+            f"noise_floor has shape {floor.shape}, expected one number or ({n_features},) "
+            "(one per channel)"
+        )
+    if not np.all(np.isfinite(floor)) or np.any(floor < 0):
+        raise ValidationError(f"noise_floor must be finite and >= 0, got {floor.tolist()}")
+    return floor
+
+
+def variance_floor(min_covar: float, noise_floor: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Per-channel covariance floor (D,) in standardised units: `min_covar`, raised where the
+    raw-unit `noise_floor` (a standard deviation) is larger (see module doc)."""
+    return np.maximum(float(min_covar), (noise_floor / scale) ** 2)

@@ -20,7 +20,13 @@ import numpy as np
 
 from revertive._validation import check_random_state, check_scalar
 from revertive.exceptions import ValidationError
-from revertive.models._scaling import fit_scaler, gaussian_to_raw, standardise
+from revertive.models._scaling import (
+    check_noise_floor,
+    fit_scaler,
+    gaussian_to_raw,
+    standardise,
+    variance_floor,
+)
 from revertive.models.base import BaseHMM, precision_cholesky, register_model
 
 logger = logging.getLogger(__name__)
@@ -41,7 +47,8 @@ def _floored_hmmlearn_class():
     from hmmlearn import hmm
 
     class _FlooredGaussianHMM(hmm.GaussianHMM):
-        """`hmmlearn.hmm.GaussianHMM` whose M-step adds `min_covar` to the covariance diagonals.
+        """`hmmlearn.hmm.GaussianHMM` whose M-step adds `covar_floor` (D,) to the covariance
+        diagonals (`min_covar`, raised per channel by the noise floor).
 
         hmmlearn adds `min_covar` only to the initial covariances; afterwards a state on a
         (near-)constant channel or a few repeated samples gets a singular covariance. States with
@@ -58,9 +65,11 @@ def _floored_hmmlearn_class():
             if self.covariance_type in ("full", "tied"):
                 cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))  # round-off asymmetry
                 idx = np.arange(self.n_features)
-                cov[..., idx, idx] += self.min_covar
-            else:  # (K, D) variances, also for "spherical"; round-off can take them below 0
-                cov = np.maximum(cov, 0.0) + self.min_covar
+                cov[..., idx, idx] += self.covar_floor
+            elif self.covariance_type == "spherical":  # (K,): one variance per state
+                cov = np.maximum(cov, 0.0) + self.covar_floor.max()
+            else:  # (K, D) variances; round-off can take them below 0
+                cov = np.maximum(cov, 0.0) + self.covar_floor
             if self.covariance_type != "tied":
                 cov[empty] = covars[empty]  # already floored
             self._covars_ = cov
@@ -95,6 +104,11 @@ class GaussianHMM(BaseHMM):
     min_covar : float
         Floor added to the covariance diagonals after every M-step, in standardised units (a
         fraction of each channel's variance over all training data).
+    noise_floor : None, float or sequence of D floats
+        Smallest standard deviation of any emission, in raw units (one for all channels or one
+        per channel): the sensors' resolution. Raises the floor per channel to
+        ``(noise_floor / scale) ** 2`` where that is larger than `min_covar` (a spherical
+        covariance takes the largest).
     max_attempts : int
         EM runs, each from a new k-means initialisation, before giving up on a fit whose model is
         not positive definite or not finite.
@@ -125,6 +139,7 @@ class GaussianHMM(BaseHMM):
         n_iter: int = 100,
         tol: float = 1e-4,
         min_covar: float = 1e-3,
+        noise_floor: float | tuple[float, ...] | None = None,
         max_attempts: int = 3,
         random_state: None | int | np.random.Generator = None,
     ):
@@ -133,6 +148,7 @@ class GaussianHMM(BaseHMM):
         self.n_iter = n_iter
         self.tol = tol
         self.min_covar = min_covar
+        self.noise_floor = noise_floor
         self.max_attempts = max_attempts
         self.random_state = random_state
 
@@ -158,12 +174,14 @@ class GaussianHMM(BaseHMM):
         rng = check_random_state(self.random_state)
         mean, scale = fit_scaler(seqs)
         Z = np.concatenate(standardise(seqs, mean, scale))
+        floor = variance_floor(self.min_covar, check_noise_floor(self.noise_floor, Z.shape[1]),
+                               scale)
         failures = []
         for attempt in range(self.max_attempts):
             # hmmlearn wants a legacy seed; draw it from our generator so one seed drives everything
             seed = int(rng.integers(2**31 - 1))
             try:
-                est = self._run_em(Z, lengths, seed)
+                est = self._run_em(Z, lengths, seed, floor)
                 params = self._raw_params(est, mean, scale)
             except (_FitFailure, ValueError, np.linalg.LinAlgError) as exc:
                 failures.append(f"attempt {attempt + 1} (seed {seed}): {exc}")
@@ -186,7 +204,7 @@ class GaussianHMM(BaseHMM):
         self.n_iter_ = int(est.monitor_.iter)
         self.n_attempts_ = attempt + 1
 
-    def _run_em(self, Z: np.ndarray, lengths: list[int], seed: int):
+    def _run_em(self, Z: np.ndarray, lengths: list[int], seed: int, floor: np.ndarray):
         from sklearn.exceptions import ConvergenceWarning
 
         est = _floored_hmmlearn_class()(
@@ -198,6 +216,7 @@ class GaussianHMM(BaseHMM):
             random_state=seed,
             init_params="mc",
         )
+        est.covar_floor = floor
         # hmmlearn 0.3 draws the initial start and transition rows from Dirichlet(1/K): rows
         # near one-hot, e.g. a transmat that alternates two states, which EM cannot leave (zero
         # entries stay zero). Start instead from uniform start weights and sticky transitions.

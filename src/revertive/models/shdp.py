@@ -59,9 +59,11 @@ from revertive.models import _kernels
 from revertive.models._emissions import DiagNormalGammaFamily, MNIWFamily
 from revertive.models._scaling import (
     autoregressive_to_raw,
+    check_noise_floor,
     fit_scaler,
     gaussian_to_raw,
     standardise,
+    variance_floor,
 )
 from revertive.models.base import BaseHMM, register_model, state_last
 
@@ -199,7 +201,8 @@ class _Cache:
 class _VB:
     """Working state of one fit (standardised data, features, families, hyperparameters)."""
 
-    def __init__(self, est: StickyHDPHMM, Z: list[np.ndarray], rng: np.random.Generator):
+    def __init__(self, est: StickyHDPHMM, Z: list[np.ndarray], rng: np.random.Generator,
+                 min_covar: np.ndarray):
         self.est = est
         self.rng = rng
         self.Z = Z
@@ -211,18 +214,18 @@ class _VB:
         self.prior_cov = prior_cov
         if est.observation == "diagonal":
             self.main = DiagNormalGammaFamily(
-                D, kappa0=est.kappa0, prior_cov=prior_cov, min_covar=est.min_covar
+                D, kappa0=est.kappa0, prior_cov=prior_cov, min_covar=min_covar
             )
         else:
             self.main = MNIWFamily(
                 D, r, kappa0=est.kappa0, ar_precision=est.ar_precision, nu0=nu0,
-                prior_cov=prior_cov, min_covar=est.min_covar,
+                prior_cov=prior_cov, min_covar=min_covar,
             )
         self.init = None
         if r > 0:
             self.init = MNIWFamily(
                 D, 0, kappa0=est.kappa0, ar_precision=1.0, nu0=nu0, prior_cov=1.0,
-                min_covar=est.min_covar,
+                min_covar=min_covar,
             )
         # features: psi_main rows are [phi_t, z_t] for t >= r; psi_init rows [1, z_t] for t < r
         self.psi_main, self.psi_init = [], []
@@ -346,6 +349,10 @@ class StickyHDPHMM(BaseHMM):
         degrees of freedom (None: D + 2); AR-coefficient precision.
     min_covar : float
         Covariance floor (standardised units), built into the bound as a jitter.
+    noise_floor : None, float or sequence of D floats
+        Smallest standard deviation of any emission, in raw units (one for all channels or one
+        per channel): the sensors' resolution. Raises `min_covar` per channel to
+        ``(noise_floor / scale) ** 2`` where that is larger (see `revertive.models._scaling`).
     n_init_states : int or None
         States of the k-means initialisation (None: `n_max_states`).
     n_laps, n_batches, tol : int, int, float
@@ -386,6 +393,7 @@ class StickyHDPHMM(BaseHMM):
         nu0: float | None = None,
         ar_precision: float = 1.0,
         min_covar: float = 1e-4,
+        noise_floor: float | tuple[float, ...] | None = None,
         n_init_states: int | None = None,
         n_laps: int = 100,
         n_batches: int = 1,
@@ -404,6 +412,7 @@ class StickyHDPHMM(BaseHMM):
         self.nu0 = nu0
         self.ar_precision = ar_precision
         self.min_covar = min_covar
+        self.noise_floor = noise_floor
         self.n_init_states = n_init_states
         self.n_laps = n_laps
         self.n_batches = n_batches
@@ -433,6 +442,7 @@ class StickyHDPHMM(BaseHMM):
             check_scalar(self.prior_cov, "prior_cov", min_val=0.0, include_min=False)
         check_scalar(self.kappa, "kappa", min_val=0.0)
         check_scalar(self.min_covar, "min_covar", min_val=0.0)
+        check_noise_floor(self.noise_floor, D)
         if self.nu0 is not None:
             check_scalar(self.nu0, "nu0", min_val=D + 1.0, include_min=False)
         if self.n_init_states is not None:
@@ -461,7 +471,8 @@ class StickyHDPHMM(BaseHMM):
         # fit in standardised units; `_set_fitted` maps the parameters back (see `_scaling`)
         mean, scale = fit_scaler(seqs)
         Z = standardise(seqs, mean, scale)
-        vb = _VB(self, Z, rng)
+        floor = variance_floor(self.min_covar, check_noise_floor(self.noise_floor, D), scale)
+        vb = _VB(self, Z, rng, floor)
         total, g, history, counts, converged = self._run(vb)
         self._set_fitted(vb, total, g, mean, scale, history, counts, converged)
 
