@@ -196,3 +196,68 @@ def test_default_models_on_a_real_baxter_skill_leave_one_out():
             model.fit(train)
             assert np.isfinite(model.score(train)), model
             assert np.isfinite(model.score(seqs[held])), model
+
+
+# ----------------------------------------------------------------------------- noise floor
+_FLOOR_MODELS = [
+    lambda nf: GaussianHMM(n_states=2, covariance_type="diag", random_state=0, noise_floor=nf),
+    lambda nf: GaussianHMM(n_states=2, covariance_type="full", random_state=0, noise_floor=nf),
+    lambda nf: StickyHDPHMM(observation="diagonal", n_max_states=3, n_laps=5, random_state=0,
+                            noise_floor=nf),
+    lambda nf: StickyHDPHMM(observation="gaussian", n_max_states=3, n_laps=5, random_state=0,
+                            noise_floor=nf),
+    lambda nf: StickyHDPHMM(observation="autoregressive", n_max_states=3, n_laps=5,
+                            random_state=0, noise_floor=nf),
+]
+
+
+@pytest.mark.parametrize("make", _FLOOR_MODELS)
+def test_noise_floor_bounds_every_state_spread_and_softens_a_small_offset(make):
+    """A channel repeatable to 1e-5 (a quaternion component in simulation): without a floor an
+    offset of 1e-4 costs thousands of nats; with a 1e-3 floor that channel's spread is >= 1e-3 and
+    the same offset costs a small fraction of that (the VAR model still sees the offset through
+    its lagged regressors, which the floor does not touch). The other channels keep their fit."""
+    seqs = _robot_like()
+    floor = np.zeros(6)
+    floor[1] = 1e-3
+    plain, floored = make(None).fit(seqs), make(tuple(floor)).fit(seqs)
+    sd = np.sqrt(np.diagonal(floored.covars_, axis1=1, axis2=2))
+    # (a Wishart posterior mean shrinks the floor by its prior's share, N / (N + nu0 - D - 1))
+    assert np.all(sd[:, 1] >= 0.99e-3)
+    assert np.sqrt(np.diagonal(plain.covars_, axis1=1, axis2=2))[:, 1].max() < 1e-4
+    shifted = seqs[0].copy()
+    shifted[:, 1] += 1e-4
+    cost_plain = plain.score(seqs[0]) - plain.score(shifted)
+    cost_floored = floored.score(seqs[0]) - floored.score(shifted)
+    assert cost_plain > 1000.0 and cost_floored < cost_plain / 20
+    # the floor lowers the density of the floored channel only: other channels' spreads stay
+    np.testing.assert_allclose(np.sort(np.diagonal(floored.covars_, axis1=1, axis2=2)[:, 2]),
+                               np.sort(np.diagonal(plain.covars_, axis1=1, axis2=2)[:, 2]),
+                               rtol=0.2)
+
+
+def test_noise_floor_scalar_applies_to_every_channel_and_survives_a_save(tmp_path):
+    seqs = _robot_like()
+    m = StickyHDPHMM(observation="diagonal", n_max_states=3, n_laps=5, random_state=0,
+                     noise_floor=1e-3).fit(seqs)
+    assert np.sqrt(np.diagonal(m.covars_, axis1=1, axis2=2)).min() >= 0.999e-3
+    h = GaussianHMM(n_states=2, covariance_type="diag", random_state=0,
+                    noise_floor=(0.0, 1e-3, 0.0, 0.0, 0.0, 0.0)).fit(seqs)
+    for model in (m, h):
+        path = tmp_path / f"{type(model).__name__}.npz"
+        model.save(path)
+        back = load_model(path)
+        assert back.get_params()["noise_floor"] == model.get_params()["noise_floor"]
+        assert back.score(seqs[0]) == model.score(seqs[0])
+
+
+@pytest.mark.parametrize("bad, match", [
+    ((1e-3, 1e-3), r"noise_floor has shape \(2,\), expected one number or \(6,\)"),
+    (-1.0, r"noise_floor must be finite and >= 0"),
+    ((0.0, 0.0, float("nan"), 0.0, 0.0, 0.0), r"noise_floor must be finite"),
+    ("high", r"noise_floor must be a number or 6 numbers"),
+])
+@pytest.mark.parametrize("cls", [GaussianHMM, StickyHDPHMM])
+def test_bad_noise_floor_is_named(cls, bad, match):
+    with pytest.raises(ValidationError, match=match):
+        cls(noise_floor=bad, random_state=0).fit(_robot_like())

@@ -53,3 +53,12 @@ def test_grasp_carry_release_and_knock_out():
     noisy = FakeRobot(noise=1.0)
     a = [noisy.reset(np.random.default_rng(3)) and noisy.observe().wrench for _ in range(2)]
     assert np.allclose(a[0], a[1]) and not np.allclose(a[0], 0)  # seeded noise
+
+
+def test_per_channel_follows_the_channel_layout():
+    from revertive.robot import CHANNELS, per_channel
+
+    values = dict(zip(CHANNELS, per_channel(position=1.0, orientation=2.0, force=3.0, torque=4.0),
+                      strict=True))
+    assert [values[c] for c in ("x", "qw", "fz", "tx")] == [1.0, 2.0, 3.0, 4.0]
+    assert values["qx"] == values["qy"] == 2.0 and values["tz"] == 4.0

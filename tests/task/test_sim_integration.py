@@ -149,3 +149,62 @@ def test_a_fallen_object_is_stood_up_where_it_stood_when_the_episode_began():
     assert np.linalg.norm(np.subtract(starts[1], starts[0])) < 0.05
     assert np.linalg.norm(np.subtract(starts[1], lay)) > 0.06
     assert env.success()
+
+
+def test_a_rolling_object_is_stood_up_once_it_comes_to_rest():
+    # knocked over and set rolling at 3 cm/s: a grasp planned where it lies would close on air
+    # (seen in a seed-1 tool-strike trial); the hand waits until it has stopped, then rights it
+    env = sim.make("pick_and_place", seed=5)
+    env.reset(np.random.default_rng(5))
+    _knock_over(env, 0.3, 1)
+    dof = env.model.jnt_dofadr[env.model.joint("object_free").id]
+    axis = np.array([np.cos(0.3), np.sin(0.3), 0.0])  # the cylinder's axis: it rolls across it
+    env.data.qvel[dof:dof + 3] = 0.03 * np.array([-axis[1], axis[0], 0.0])
+    env.data.qvel[dof + 3:dof + 6] = 0.03 / 0.03 * axis
+    ep = Executor(reset=False).run(learned("pick_and_place"), env, None, None, np.random.default_rng(5))
+    assert ep.outcome == "success", (ep.reason, env.outcome())
+    kinds = [e["type"] for e in ep.events]
+    assert kinds.count("stand_up_start") == 1 and "stand_up_missed" not in kinds
+    assert "settle_timeout" not in kinds  # it came to rest within the 5 s allowed
+    t_start = next(e["t"] for e in ep.events if e["type"] == "stand_up_start")
+    assert t_start > 1.0  # it waited for the roll to stop (a grasp without waiting: t = 0)
+    assert env.success()
+
+
+class _Misperceived:
+    """The simulator, reporting the fallen cylinder `shift` m off until the gripper first closes."""
+
+    def __init__(self, env, shift) -> None:
+        self.env, self.shift, self.closed = env, np.asarray(shift), False
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def perceive(self):
+        world = self.env.perceive()
+        if not self.closed:
+            world["object"][:3] += self.shift
+        return world
+
+    def command(self, target):
+        if target.gripper == "close" and not self.closed:
+            self.closed = True
+            self.closed_at = self.env.perceive()["ee"][:3]
+        self.env.command(target)
+
+
+def test_a_stand_up_grasp_that_closes_on_nothing_lifts_and_tries_again():
+    env = sim.make("pick_and_place", seed=5)
+    env.reset(np.random.default_rng(5))
+    _knock_over(env, 0.3, 1)
+    robot = _Misperceived(env, [0.0, 0.0, 0.08])  # the first grasp closes 8 cm above it
+    ep = Executor(reset=False).run(learned("pick_and_place"), robot, None, None, np.random.default_rng(5))
+    kinds = [e["type"] for e in ep.events]
+    assert robot.closed and kinds.count("stand_up_missed") == 1
+    missed = next(i for i, k in enumerate(kinds) if k == "stand_up_missed")
+    # the hand lifts from the missed grasp, then a second stand-up (the last allowed) rights it
+    assert kinds[missed + 1] == "stand_up_leg" and ep.events[missed + 1]["pose"][2] > robot.closed_at[2]
+    assert [e["grasped"] for e in ep.events if e["type"] == "stand_up_done"] == [False, True]
+    assert kinds.count("stand_up_start") == 2
+    assert ep.outcome == "success", (ep.reason, env.outcome())
+    assert env.success()

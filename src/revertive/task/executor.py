@@ -40,6 +40,8 @@ REVERT_PREFIX = "revert:"
 #: Label suffix of the legs of a retracing revert before its last one ("revert:pick/retrace").
 RETRACE_SUFFIX = "/retrace"
 #: Skill settings a node may set in its task file (else the executor's `skill_params`, else defaults).
+#: Seconds over which a fallen object's perceived motion is compared with `settle_speed`.
+_SETTLE_WINDOW = 0.5
 SKILL_PARAMS = ("gripper_time", "goal_tolerance", "settle_time", "max_goal_error", "stiffness")
 
 
@@ -102,7 +104,16 @@ class Executor:
         runs that motion, unmonitored and labelled "" (no skill), returns the hand to where it
         was and starts the node again, at most this many times per episode; then (or without a
         remedy) the episode ends as "precondition_failed". Events "stand_up_start",
-        "stand_up_leg", "stand_up_done".
+        "stand_up_leg", "stand_up_done". The hand first waits (still) for the object to come to
+        rest (see `settle_speed`): a cylinder knocked onto its side rolls, and a grasp planned
+        where it lay closes on air. A grasp that closes on nothing ("stand_up_missed": the
+        gripper reports nothing between its fingers) lifts the hand straight up and counts as an
+        attempt; the next one plans from where the object lies then.
+    settle_speed, settle_timeout : float
+        An object counts as at rest once its perceived position moves less than `settle_speed`
+        m/s over half a second (perception noise included); the hand waits at most
+        `settle_timeout` s for that ("settle_timeout" event), then plans from the latest
+        perception.
     restore_tolerance : float
         Metres the grasp pose of a `restores` node may have moved since it ran before its part
         counts as displaced (see `retrace`).
@@ -138,6 +149,8 @@ class Executor:
         rest_after_revert: float = 0.3,
         restore_tolerance: float = 0.02,
         max_stand_ups: int = 2,
+        settle_speed: float = 0.01,
+        settle_timeout: float = 5.0,
         skill_params: dict | None = None,
         reset: bool = True,
     ) -> None:
@@ -155,6 +168,8 @@ class Executor:
         self.rest_after_revert = rest_after_revert
         self.restore_tolerance = restore_tolerance
         self.max_stand_ups = max_stand_ups
+        self.settle_speed = settle_speed
+        self.settle_timeout = settle_timeout
         self.skill_params = skill_params
         self.reset = reset
 
@@ -170,6 +185,8 @@ class Executor:
         check_scalar(self.rest_after_revert, "rest_after_revert", min_val=0.0)
         check_scalar(self.restore_tolerance, "restore_tolerance", min_val=0.0)
         check_scalar(self.max_stand_ups, "max_stand_ups", kind=int, min_val=0)
+        check_scalar(self.settle_speed, "settle_speed", min_val=0.0, include_min=False)
+        check_scalar(self.settle_timeout, "settle_timeout", min_val=0.0)
         if self.escalate_after is not None:
             check_scalar(self.escalate_after, "escalate_after", kind=int, min_val=1)
         if not isinstance(task, TaskGraph):
@@ -240,6 +257,10 @@ class _Run:
         self.rest_until: float | None = None  # set while the hand rests at the end of a revert
         self.leg_kind = "revert"             # what the running legs are: "revert" or "stand_up"
         self.stand_ups = 0
+        self.settling: dict | None = None     # set while the hand waits for a fallen object to rest
+        self.stand_up_return: np.ndarray | None = None  # where the node waiting for a stand-up starts
+        self.missed = False                   # the running stand-up's grasp closed on nothing
+        self.leg: dict | None = None          # the revert or stand-up leg running
         self.first_world: dict | None = None  # the world perceived when the episode's first node started
 
     # --- helpers -------------------------------------------------------------------------------
@@ -292,14 +313,20 @@ class _Run:
         if node.requires is not None and not node.requires(world):
             remedy = getattr(node.requires, "stand_up", None)
             if remedy is not None and self.stand_ups < self.ex.max_stand_ups:
-                started = self._start_stand_up(name, t, world, remedy)
-                if started:
+                frame = node.requires.frame
+                if frame in world:
+                    if self.stand_up_return is None:
+                        self.stand_up_return = world[EE_FRAME].copy()
+                    self.robot.stop()
+                    self.settling = {"node": name, "remedy": remedy, "frame": frame, "t_ref": t,
+                                     "ref": world[frame][:3].copy(), "until": t + self.ex.settle_timeout}
                     return None
             # e.g. the object lies on its side: re-running the node cannot work, a person must help
             self.ep.log(t, "precondition_failed", name, requires=node.requires.to_dict())
             return self._finish(t, "precondition_failed", f"{name!r} requires {node.requires.describe()}, "
                                 "which does not hold in the perceived world")
         self.node, self.reverting, self.label = name, False, name
+        self.stand_up_return = None
         self.skill = self.skills[name]
         self.skill.initialise(goal)
         self.last_goal[name] = goal
@@ -418,6 +445,29 @@ class _Run:
                     leg["reperceive"] = leg["pose_of"] in self.task
         return regrasp + legs
 
+    def _settle(self, t: float) -> Episode | None:
+        """While waiting for a fallen object to rest: start its stand-up once it does."""
+        s = self.settling
+        timed_out = t >= s["until"]
+        if t - s["t_ref"] < _SETTLE_WINDOW and not timed_out:
+            return None
+        world = self._world()
+        now = world.get(s["frame"])
+        if now is None:  # out of sight: nothing to wait for (the stand-up logs why it cannot run)
+            timed_out = True
+        elif np.linalg.norm(now[:3] - s["ref"]) >= self.ex.settle_speed * (t - s["t_ref"]) and not timed_out:
+            s["ref"], s["t_ref"] = now[:3].copy(), t  # still moving: wait another window
+            return None
+        if timed_out:
+            self.ep.log(t, "settle_timeout", s["node"], frame=s["frame"], waited=self.ex.settle_timeout)
+        self.settling = None
+        if self._start_stand_up(s["node"], t, world, s["remedy"]):
+            return None
+        node = self.task[s["node"]]
+        self.ep.log(t, "precondition_failed", s["node"], requires=node.requires.to_dict())
+        return self._finish(t, "precondition_failed", f"{s['node']!r} requires {node.requires.describe()}, "
+                            "which does not hold in the perceived world")
+
     def _start_stand_up(self, name: str, t: float, world: dict, remedy) -> bool:
         """Start the legs that stand `node.requires.frame` back up; False if it does not lie."""
         frame = self.task[name].requires.frame
@@ -437,7 +487,11 @@ class _Run:
         for i in (0, 1):  # the approach and the grasp re-read where the object lies when they start
             legs[i]["replan"] = lambda w, i=i: remedy.waypoints(
                 w[frame], w.get("start", self.home), None if was is None else was[:2])[i].pose
-        legs.append({"pose": pose_now.copy(), "pose_of": "stand_up", "label": "",
+        for i, leg in enumerate(legs):
+            if leg["gripper"] == "close":  # the grasp: checked when it ends (see `_missed_grasp`)
+                leg["check_grasp"], leg["lift_to"] = True, float(legs[max(i - 1, 0)]["pose"][2])
+        back = pose_now if self.stand_up_return is None else self.stand_up_return
+        legs.append({"pose": back.copy(), "pose_of": "stand_up", "label": "",
                      "gripper_before": None, "gripper": None})  # back to where the node starts
         self.node, self.legs, self.leg_kind = name, legs[1:], "stand_up"
         self._start_leg(legs[0], t, pose_now, True, frame=frame, attempt=self.stand_ups, legs=len(legs))
@@ -459,6 +513,7 @@ class _Run:
                       gripper=leg["gripper"], **(self.ex.skill_params or {}))
         skill.setup(self.robot)
         skill.initialise(leg["pose"])
+        self.leg = leg
         self.reverting, self.label, self.skill = True, leg["label"], skill
         # The simulator schedules disturbances by task node and rejects other names: a revert
         # motion is no task node, so none is active during it (nor during the hold before it).
@@ -493,7 +548,7 @@ class _Run:
         self._monitor_stop()
         self.robot.stop()
         self._set_active(None)
-        self.hold, self.legs, self.rest_until = None, [], None
+        self.hold, self.legs, self.rest_until, self.settling = None, [], None, None
         for r in self.ep.reverts:
             if r["outcome"] == "pending":
                 r["outcome"] = "unresolved"
@@ -525,6 +580,11 @@ class _Run:
                 if obs.t >= self.hold["until"]:
                     self._start_recovery(obs)
                 continue
+            if self.settling is not None:
+                end = self._settle(obs.t)
+                if end is not None:
+                    return end
+                continue
             if self.rest_until is not None:
                 if obs.t >= self.rest_until:
                     self.rest_until = None
@@ -553,6 +613,8 @@ class _Run:
                     return end
                 continue
             self._monitor_stop()
+            if self.reverting and self.leg_kind == "stand_up" and self._missed_grasp(obs):
+                continue
             if self.reverting and self.legs:
                 self._start_leg(self.legs.pop(0), obs.t, obs.pose, False)
                 continue
@@ -590,9 +652,26 @@ class _Run:
                 return self._finish(obs.t, "task_failed", "all nodes completed but the robot's success check failed")
             return self._finish(obs.t, "success", "all nodes completed")
 
+    def _missed_grasp(self, obs: Observation) -> bool:
+        """After a stand-up grasp that closed on nothing: lift straight up, then try again."""
+        leg = self.leg
+        if not (leg and leg.get("check_grasp")) or gripper_holds(self._world()) is not False:
+            return False
+        self.ep.log(obs.t, "stand_up_missed", self.node, attempt=self.stand_ups)
+        self.missed = True
+        lift = obs.pose.copy()
+        lift[2] = max(lift[2], leg["lift_to"])
+        # the node restarts after the lift: its precondition fails again and the next attempt
+        # (if any is left) waits for the object to rest and plans from where it lies then
+        self.legs = []
+        self._start_leg({"pose": lift, "pose_of": "stand_up", "label": "", "gripper_before": None,
+                         "gripper": "open"}, obs.t, obs.pose, False)
+        return True
+
     def _end_revert(self, t: float) -> Episode | None:
         if self.leg_kind == "stand_up":
-            self.ep.log(t, "stand_up_done", self.node)
+            self.ep.log(t, "stand_up_done", self.node, grasped=not self.missed)
+            self.missed = False
         else:
             self.ep.log(t, "revert_done", self.node, skill=self.label)
         return self._start_node(self.node, t)
