@@ -43,12 +43,16 @@ from revertive.task import Executor, TaskGraph, load_task
 #: 0.1 (sHDP-HMM) or 0.01 (HMM), in standardised units, stops held-out executions from exploding
 #: the L-curves; 5-6 states and 20 iterations fit a skill in about 0.2 s, which the leave-one-out
 #: refits multiply by the number of executions.
-#: The noise floor (raw units; `noise_floor` of both models) is a sensor resolution, not a fit: 2 mm,
-#: 0.005 per quaternion component (about 0.6 degrees), 0.25 N and 0.025 N m. Without it the
-#: simulator's repeatable executions gave states a spread of 0.2-1 mm in lateral position and
-#: 0.0002-0.001 in the quaternion (0.05 degrees), and the seed-1 campaign's models flagged every
-#: re-grasp of an object that a tool strike had left 0.2 degrees askew (issue 6's loops).
-SENSOR_NOISE_FLOOR = per_channel(position=2e-3, orientation=5e-3, force=0.25, torque=0.025)
+#: The noise floor (raw units; `noise_floor` of both models) on the orientation: 0.005 per
+#: quaternion component (about 0.6 degrees). The simulator's repeatable executions gave states a
+#: spread of 0.0002-0.001 in the quaternion (0.05 degrees), and in the seed-1 campaign the models
+#: flagged every pre_pick_again after a tool strike had left the grasp 0.2 degrees askew (the
+#: quaternion channels alone made the flag: with a training execution's quaternion the peak fell
+#: from 12-14 to 4-5, threshold 10.3), a loop no revert ends. Floors on position (2 mm), force
+#: (0.25 N) and torque (0.025 N m) as well cost recall on seed 1 (drawer grip: 21 pushes of 20-146 N
+#: missed by the HMM; micro recall 0.85-0.91 in three rows): a push on a hand that holds a handle
+#: moves it by a millimetre or two.
+SENSOR_NOISE_FLOOR = per_channel(position=0.0, orientation=5e-3, force=0.0, torque=0.0)
 DEFAULT_MODEL_PARAMS: dict[str, dict] = {
     "hmm": {"n_states": 5, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-2,
             "noise_floor": SENSOR_NOISE_FLOOR},
