@@ -67,3 +67,36 @@ def test_starts_survive_a_round_trip_and_old_libraries_gate_nothing(tmp_path, li
     far = _shifted(generator.nominal(skill, 1, np.random.default_rng(5))[0], 5.0)
     verdicts = again.monitor(coverage=3.0).run(skill, far)
     assert "outside_coverage" not in {v.reason for v in verdicts}
+
+
+def test_goal_frame_libraries_gate_goals_beyond_the_training_goals(tmp_path, generator, hmm_params):
+    # frame="goal": every execution starts at the same place relative to its goal, so only the
+    # goal says where the arm works; goals 5 m from every training goal are not judged
+    from revertive.introspection import SkillLibrary
+
+    rng = np.random.default_rng(11)
+    skill = generator.skills[0]
+    seqs = generator.nominal(skill, 6, rng)
+    goals = [np.r_[0.5 + 0.03 * i, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0] for i in range(6)]
+    # the goal-relative data: each execution shifted to its goal (as recorded in the robot frame)
+    data = {skill: [X + np.r_[g[:3], np.zeros(10)] for X, g in zip(seqs, goals, strict=True)]}
+    lib = SkillLibrary(model="hmm", detector="f2", model_params=hmm_params, frame="goal",
+                       random_state=0).fit(data, goals={skill: goals})
+    kept = np.asarray(lib.calibration_[skill]["goals"])
+    assert kept.shape == (6, 3)
+    radius = coverage_radius(kept, 3.0)
+    assert radius == pytest.approx(max(MIN_COVERAGE_RADIUS, 0.09))
+    X = generator.nominal(skill, 1, np.random.default_rng(5))[0]
+    plain, gated = lib.monitor(), lib.monitor(coverage=3.0)
+    near, far = goals[2], np.r_[5.5, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0]
+    a = plain.run(skill, X + np.r_[near[:3], np.zeros(10)], goal=near)
+    b = gated.run(skill, X + np.r_[near[:3], np.zeros(10)], goal=near)
+    assert [(v.anomalous, v.reason) for v in a] == [(v.anomalous, v.reason) for v in b]
+    assert gated.goal_distance == pytest.approx(0.0)
+    # the same execution towards a goal no training execution had: unjudged, though it starts
+    # (relative to its goal) exactly like the nominal ones
+    verdicts = gated.run(skill, X + np.r_[far[:3], np.zeros(10)], goal=far)
+    assert {v.reason for v in verdicts} == {"outside_coverage"}
+    assert gated.goal_distance == pytest.approx(5.0 - 0.15) and gated.start_distance < radius
+    again = SkillLibrary.load(lib.save(tmp_path / "lib"))
+    assert again.calibration_[skill]["goals"] == lib.calibration_[skill]["goals"]

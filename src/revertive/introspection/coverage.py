@@ -9,6 +9,12 @@ with frame="goal"); an `OnlineMonitor` with `coverage` set leaves an execution u
 (verdict reason "outside_coverage") when its first sample is farther from every one of them
 than the skill's coverage radius: `coverage` times the largest distance from a training start
 to its nearest neighbour (how sparse the starts are), and at least `MIN_COVERAGE_RADIUS`.
+
+With frame="goal" every pick starts at the same place relative to its object, wherever the object
+is: the start says nothing of where the arm works. The library then also keeps the distinct
+goal positions (robot frame), and an execution whose goal is outside their coverage (same rule)
+is not judged either: an object knocked 15 cm beyond every training layout is grasped with
+another arm posture, whose orientation tracking and wrench no nominal execution had.
 """
 
 from __future__ import annotations
@@ -17,7 +23,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["MIN_COVERAGE_RADIUS", "coverage_radius", "distinct_starts", "start_distance"]
+__all__ = ["MIN_COVERAGE_RADIUS", "coverage_radius", "distinct_positions", "distinct_starts",
+           "start_distance"]
 
 #: Smallest coverage radius (m): skills whose executions all start at one place (a grasp starts
 #: where its pre-grasp ended) would otherwise count any start a few millimetres off as unknown.
@@ -26,14 +33,19 @@ MIN_COVERAGE_RADIUS = 0.05
 _SAME_START = 1e-3
 
 
-def distinct_starts(sequences: Sequence[np.ndarray]) -> np.ndarray:
-    """The distinct start positions (m, 3) of executions (n_i, >= 3), first one kept of each."""
+def distinct_positions(points: Sequence[np.ndarray]) -> np.ndarray:
+    """The distinct positions (m, 3) among `points` (each (>= 3,): a position or a pose)."""
     out: list[np.ndarray] = []
-    for X in sequences:
-        p = np.asarray(X, dtype=float)[0, :3]
+    for q in points:
+        p = np.asarray(q, dtype=float).reshape(-1)[:3]
         if not out or np.min(np.linalg.norm(np.asarray(out) - p, axis=1)) > _SAME_START:
             out.append(p)
     return np.asarray(out).reshape(-1, 3)
+
+
+def distinct_starts(sequences: Sequence[np.ndarray]) -> np.ndarray:
+    """The distinct start positions (m, 3) of executions (n_i, >= 3), first one kept of each."""
+    return distinct_positions([np.asarray(X, dtype=float)[0] for X in sequences])
 
 
 def coverage_radius(starts: np.ndarray, factor: float) -> float:

@@ -50,7 +50,7 @@ from revertive.introspection.calibration import (
     fit_skill_model,
     heldout_outliers,
 )
-from revertive.introspection.coverage import distinct_starts
+from revertive.introspection.coverage import distinct_positions, distinct_starts
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.thresholds import CURVE_DETECTORS
 from revertive.recording import Recording
@@ -171,7 +171,8 @@ class SkillLibrary:
     detectors_ : dict skill -> fitted, calibrated detector
     calibration_ : dict skill -> {"n_sequences", "loo_false_alarm_rate", "margin", "threshold",
         "excluded" (indices into the skill's executions as given to `fit`), "starts" (distinct
-        start positions of the executions it was fitted on, in the library's frame)}
+        start positions of the executions it was fitted on, in the library's frame) and with
+        frame="goal" "goals" (their distinct goal positions, robot frame)}
     """
 
     def __init__(
@@ -314,6 +315,9 @@ class SkillLibrary:
                 # where its executions started (see `revertive.introspection.coverage`)
                 "starts": distinct_starts([X for i, X in enumerate(seqs) if i not in excluded]).tolist(),
             }
+            if self.frame == "goal":  # where the arm worked (the starts are relative to the goal)
+                calibration[name]["goals"] = distinct_positions(
+                    [g for i, g in enumerate(goal_groups[name]) if i not in excluded]).tolist()
         self.skills_ = tuple(groups)
         self.models_ = models
         self.detectors_ = detectors

@@ -17,9 +17,10 @@ verdict is anomalous. During the first `warmup` valid samples a crossing is repo
 `reason="warmup"` and `anomalous=False`.
 
 Coverage (optional, `coverage`): an execution whose first valid sample starts outside the
-skill's training coverage (`revertive.introspection.coverage`) is not judged: every verdict
-says `anomalous=False, reason="outside_coverage"`; `start_distance` is its distance (m) to the
-nearest training start.
+skill's training coverage (`revertive.introspection.coverage`), or, with frame="goal", whose
+goal lies outside the coverage of the training goals, is not judged: every verdict says
+`anomalous=False, reason="outside_coverage"`; `start_distance` and `goal_distance` are its
+distances (m) to the nearest training start and goal (NaN when not compared).
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ class OnlineMonitor:
         self.max_dropouts = max_dropouts
         self.warmup = warmup
         self.coverage = coverage
-        self._radius: dict[str, float] = {}  # coverage radius per skill, computed once
+        self._radius: dict[tuple[str, str], float] = {}  # coverage radii per (skill, key), once
         self._filters: dict[str, Any] = {}  # one filter per skill, reused across starts
         self.skill: str | None = None
         self.n_dropouts = 0
@@ -98,6 +99,7 @@ class OnlineMonitor:
         self._last_metric = _NAN
         self._last_threshold = _NAN
         self.start_distance = _NAN
+        self.goal_distance = _NAN
         self._outside = False
         if self._unmonitored:
             return
@@ -110,6 +112,8 @@ class OnlineMonitor:
                 )
             self._offset = np.zeros(N_CHANNELS)
             self._offset[:3] = goal_position(goal)
+            if self.coverage is not None:
+                self._check_goal_coverage(self._offset[:3])
         if skill not in self._filters:
             self._filters[skill] = lib.models_[skill].filter()
         self._filter = self._filters[skill]
@@ -174,14 +178,23 @@ class OnlineMonitor:
             return Verdict(t, self.skill, True, metric, threshold, self._log_lik, "threshold")
         return Verdict(t, self.skill, False, metric, threshold, self._log_lik, "nominal")
 
+    def _covered(self, key: str, position: np.ndarray) -> tuple[float, bool]:
+        """(distance to the nearest training `key` ("starts" or "goals"), whether inside)."""
+        points = getattr(self.library, "calibration_", {}).get(self.skill, {}).get(key)
+        if not points:
+            return _NAN, True  # a library saved before these were recorded: nothing to compare with
+        if (self.skill, key) not in self._radius:
+            self._radius[self.skill, key] = coverage_radius(np.asarray(points), self.coverage)
+        d = start_distance(np.asarray(points), position)
+        return d, d <= self._radius[self.skill, key]
+
+    def _check_goal_coverage(self, goal: np.ndarray) -> None:
+        self.goal_distance, inside = self._covered("goals", goal)
+        self._outside = not inside
+
     def _check_coverage(self, x: np.ndarray) -> None:
-        starts = getattr(self.library, "calibration_", {}).get(self.skill, {}).get("starts")
-        if not starts:
-            return  # a library saved before starts were recorded: nothing to compare with
-        if self.skill not in self._radius:
-            self._radius[self.skill] = coverage_radius(np.asarray(starts), self.coverage)
-        self.start_distance = start_distance(np.asarray(starts), x[:3])
-        self._outside = self.start_distance > self._radius[self.skill]
+        self.start_distance, inside = self._covered("starts", x[:3])
+        self._outside = self._outside or not inside
 
     def run(self, skill: str, X: np.ndarray, goal: np.ndarray | None = None) -> list[Verdict]:
         """Monitor a whole execution (n, 13) of `skill` sample by sample (start, updates, stop)."""

@@ -598,7 +598,8 @@ class _Run:
                 self.gated = True
                 self.ep.log(obs.t, "introspection_unavailable", self.node, skill=self.label,
                             error="outside_coverage",
-                            start_distance=float(getattr(self.monitor, "start_distance", float("nan"))))
+                            start_distance=float(getattr(self.monitor, "start_distance", float("nan"))),
+                            goal_distance=float(getattr(self.monitor, "goal_distance", float("nan"))))
             if verdict is not None and verdict.anomalous:
                 end = self._handle_interruption(obs, verdict, None)
                 if end is not None:
