@@ -57,8 +57,9 @@ class OnlineMonitor:
     coverage : float or None, default None
         Leave executions that start outside the skill's training coverage unmonitored: farther
         from every training start than `coverage` x the largest nearest-neighbour distance
-        among those starts (at least `MIN_COVERAGE_RADIUS`). None: judge every execution. Needs
-        a library that recorded its starts (fitted by this version); else no execution is gated.
+        among those starts (at least `MIN_COVERAGE_RADIUS`), or (frame="goal") whose goal is,
+        by the same rule, beyond every training goal. None: judge every execution. Libraries
+        that did not record starts or goals (older versions) gate nothing on them.
     """
 
     def __init__(self, library: Any, *, debounce: int = 1, max_dropouts: int = 5,
