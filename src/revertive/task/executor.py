@@ -39,9 +39,9 @@ __all__ = ["Executor", "REVERT_PREFIX", "revert_skill_name"]
 REVERT_PREFIX = "revert:"
 #: Label suffix of the legs of a retracing revert before its last one ("revert:pick/retrace").
 RETRACE_SUFFIX = "/retrace"
-#: Skill settings a node may set in its task file (else the executor's `skill_params`, else defaults).
 #: Seconds over which a fallen object's perceived motion is compared with `settle_speed`.
 _SETTLE_WINDOW = 0.5
+#: Skill settings a node may set in its task file (else the executor's `skill_params`, else defaults).
 SKILL_PARAMS = ("gripper_time", "goal_tolerance", "settle_time", "max_goal_error", "stiffness")
 
 
@@ -318,13 +318,12 @@ class _Run:
                     if self.stand_up_return is None:
                         self.stand_up_return = world[EE_FRAME].copy()
                     self.robot.stop()
+                    self.label = ""  # waiting is no skill: its samples are unlabelled
+                    self._set_active(None)
                     self.settling = {"node": name, "remedy": remedy, "frame": frame, "t_ref": t,
                                      "ref": world[frame][:3].copy(), "until": t + self.ex.settle_timeout}
                     return None
-            # e.g. the object lies on its side: re-running the node cannot work, a person must help
-            self.ep.log(t, "precondition_failed", name, requires=node.requires.to_dict())
-            return self._finish(t, "precondition_failed", f"{name!r} requires {node.requires.describe()}, "
-                                "which does not hold in the perceived world")
+            return self._precondition_failed(name, t)
         self.node, self.reverting, self.label = name, False, name
         self.stand_up_return = None
         self.skill = self.skills[name]
@@ -463,9 +462,13 @@ class _Run:
         self.settling = None
         if self._start_stand_up(s["node"], t, world, s["remedy"]):
             return None
-        node = self.task[s["node"]]
-        self.ep.log(t, "precondition_failed", s["node"], requires=node.requires.to_dict())
-        return self._finish(t, "precondition_failed", f"{s['node']!r} requires {node.requires.describe()}, "
+        return self._precondition_failed(s["node"], t)
+
+    def _precondition_failed(self, name: str, t: float) -> Episode:
+        # e.g. the object lies on its side: re-running the node cannot work, a person must help
+        requires = self.task[name].requires
+        self.ep.log(t, "precondition_failed", name, requires=requires.to_dict())
+        return self._finish(t, "precondition_failed", f"{name!r} requires {requires.describe()}, "
                             "which does not hold in the perceived world")
 
     def _start_stand_up(self, name: str, t: float, world: dict, remedy) -> bool:
