@@ -171,6 +171,45 @@ def test_conditional_chart_keeps_the_object_when_it_is_still_in_the_hand():
     assert ep2.reverts[0]["target"] == "pre_pick"
 
 
+class _PivotingInTheHand(FakeRobot):
+    """Reports the held object tilted 30 degrees from `tilt_from` s on (it pivots in the grasp
+    during the revert), upright again once it is let go."""
+
+    def __init__(self, tilt_from: float) -> None:
+        super().__init__(pick_and_place_world(), place_frame="place_zone")
+        self.tilt_from = tilt_from
+
+    def perceive(self):
+        world = super().perceive()
+        if self.holding and self.time() >= self.tilt_from:
+            world["object"][3:] = [np.sin(np.radians(15.0)), 0.0, 0.0, np.cos(np.radians(15.0))]
+        return world
+
+
+def test_a_revert_that_arrives_to_find_its_stable_condition_broken_goes_on_back():
+    # the place anomaly (0.1 s into place) chooses pre_place: the object is held and upright; on
+    # the way there it pivots 30 degrees in the grasp, so on arrival the revert goes on to
+    # pre_pick, putting the object down where it was grasped, and the task completes from there
+    nominal, _ = run()
+    place_start = next(e["t"] for e in nominal.events if e["type"] == "node_start" and e["node"] == "place")
+    r = _PivotingInTheHand(tilt_from=place_start + 0.1 + 1.0 + 0.05)  # after the hold, mid-revert
+    ep = Executor().run(fast_pick_and_place(), r, ScriptedMonitor([("place", 0.1)]), None,
+                        np.random.default_rng(0))
+    ext = [e for e in ep.events if e["type"] == "revert_extended"]
+    assert len(ext) == 1 and ext[0]["node"] == "pre_place" and ext[0]["target"] == "pre_pick"
+    assert "15 degrees" not in ext[0]["reason"] and "0.26 rad" in ext[0]["reason"]
+    rev = ep.reverts[0]
+    assert rev["policy_target"] == "pre_place" and rev["extended_from"] == "pre_place"
+    assert rev["target"] == "pre_pick" and rev["outcome"] == "recovered"
+    assert len(ep.anomalies) == 1  # no second flag: the pivoting grasp was never carried again
+    assert ep.success and r.success()
+    # a static-chart or learned policy's choice stands: no extension
+    r2 = _PivotingInTheHand(tilt_from=place_start + 0.1 + 1.0 + 0.05)
+    ep2 = Executor().run(fast_pick_and_place(), r2, ScriptedMonitor([("place", 0.1)]), RetryPolicy(),
+                         np.random.default_rng(0))
+    assert not [e for e in ep2.events if e["type"] == "revert_extended"]
+
+
 def test_knocked_out_object_reverts_to_pre_pick_and_is_picked_again():
     burst = WrenchBurst(node="pre_place", after=0.3, duration=0.05, push=(0.0, 0.0, 0.01), drop_object=True)
     ep, r = run(WrenchMonitor(), bursts=[burst])

@@ -79,6 +79,21 @@ def test_held_condition_parses_and_rejects_bad_tables():
         condition_from_dict({"held": "object", "min_width": -1}, "t.toml")
 
 
+def test_held_upright_fails_for_an_object_tilting_in_the_grasp():
+    cond = condition_from_dict({"held": "object", "within": 0.1, "max_tilt": 0.26}, "t.toml")
+    assert cond == Held("object", 0.1, 0.005, 0.26) and condition_from_dict(cond.to_dict(), "t") == cond
+    hand = np.r_[0.5, 0.0, 0.2, 1.0, 0.0, 0.0, 0.0]
+    world = {"ee": hand, "gripper": np.array([0.06, 1.0])}
+    for degrees, held in [(0.0, True), (10.0, True), (20.0, False), (90.0, False)]:
+        half = np.radians(degrees) / 2
+        world["object"] = np.r_[0.5, 0.0, 0.15, np.sin(half), 0.0, 0.0, np.cos(half)]
+        assert cond(world) is held, degrees
+        assert Held("object")(world) is True  # without max_tilt the tilt does not matter
+    assert "within 0.26 rad of vertical" in cond.describe()
+    with pytest.raises(ValidationError, match="max_tilt must be a positive number"):
+        condition_from_dict({"held": "object", "max_tilt": 0}, "t.toml")
+
+
 def test_near_condition_missing_frame_is_false():
     assert Near("object")({"ee": np.zeros(7)}) is False
     assert Near("a", "b", 0.1)({"a": np.zeros(7), "b": np.r_[0.05, 0, 0, 0, 0, 0, 1]}) is True

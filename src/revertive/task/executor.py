@@ -678,7 +678,28 @@ class _Run:
             self.missed = False
         else:
             self.ep.log(t, "revert_done", self.node, skill=self.label)
+            # the chart's conditions, evaluated again on arrival (other policies' choices stand)
+            chart_policy = isinstance(self.policy, RevertPolicy) and self.policy.use_conditions
+            if chart_policy and self.task[self.node].stable_if is not None and self._extend_revert(t):
+                return None
         return self._start_node(self.node, t)
+
+    def _extend_revert(self, t: float) -> bool:
+        """At the end of a revert to a node chosen because its `stable_if` held: if it holds no
+        longer (the object pivoted out of the grasp on the way), go on back along the chart."""
+        world = self._world()
+        further = self.task.chart.revert_target(self.node, world)
+        if further == self.node:
+            return False
+        self.ep.log(t, "revert_extended", self.node, target=further,
+                    reason=f"{self.task[self.node].stable_if.describe()} no longer holds")
+        pending = [r for r in self.ep.reverts if r["outcome"] == "pending"]
+        if pending:
+            pending[-1]["target"], pending[-1]["extended_from"] = further, self.node
+        event = self._start_revert(further, t, world[EE_FRAME], world)
+        if pending:
+            pending[-1]["revert_pose"], pending[-1]["pose_of"] = event["revert_pose"], event["pose_of"]
+        return True
 
     def _handle_interruption(self, obs: Observation, verdict: Verdict | None, failure: str | None):
         """An anomaly (verdict) or a skill failure: stop, record, bound, pick a target, revert."""

@@ -93,22 +93,33 @@ class Held:
     below the fingers (seen in the simulator after tool strikes); a closed gripper with nothing
     between its fingers shuts. Needs the robot's gripper state in the world (`GRIPPER`); without
     it the condition is false, so the chart reverts further back (the safe side).
+    `max_tilt` (optional, radians): the object must also stand within this angle of vertical,
+    for objects carried upright: one that tilts in the grasp is pivoting out of it (seen in the
+    simulator after tool strikes on a cylinder being set down: 4 degrees at the strike, 21 when
+    the revert arrived, 48 three reverts later), and re-running the transport with it is futile.
     """
 
     frame: str
     within: float = 0.10
     min_width: float = MIN_HELD_WIDTH
+    max_tilt: float | None = None
 
     def __call__(self, world: Mapping[str, np.ndarray]) -> bool:
         if not Near(self.frame, EE_FRAME, self.within)(world):
             return False
+        if self.max_tilt is not None and not Upright(self.frame, self.max_tilt)(world):
+            return False
         return bool(gripper_holds(world, self.min_width))
 
     def to_dict(self) -> dict:
-        return {"held": self.frame, "within": float(self.within), "min_width": float(self.min_width)}
+        d = {"held": self.frame, "within": float(self.within), "min_width": float(self.min_width)}
+        if self.max_tilt is not None:
+            d["max_tilt"] = float(self.max_tilt)
+        return d
 
     def describe(self) -> str:
-        return f"{self.frame} held (within {self.within:g} m of {EE_FRAME}, gripper closed on it)"
+        tilt = "" if self.max_tilt is None else f", within {self.max_tilt:g} rad of vertical"
+        return f"{self.frame} held (within {self.within:g} m of {EE_FRAME}, gripper closed on it{tilt})"
 
 
 @dataclass(frozen=True)
@@ -143,7 +154,7 @@ class Upright:
 
 Condition = Near | Held | Upright
 #: Keys of the condition tables of task files, and each kind's own keys.
-_CONDITION_KEYS = {"near": {"to", "within"}, "held": {"within", "min_width"},
+_CONDITION_KEYS = {"near": {"to", "within"}, "held": {"within", "min_width", "max_tilt"},
                    "upright": {"within", "stand_up"}}
 _STAND_UP_KEYS = {"radius", "half_height", "lift", "clearance", "retreat"}
 
@@ -157,8 +168,8 @@ def _positive(d: Mapping, key: str, default: float, where: str) -> float:
 
 def condition_from_dict(d: Any, where: str, field_name: str = "stable_if") -> Condition:
     """Parse a condition table (a node's `stable_if` or `requires`):
-    {near = FRAME, to = FRAME, within = METRES}, {held = FRAME, within = METRES, min_width = METRES}
-    or {upright = FRAME, within = RADIANS, stand_up = {radius = M, half_height = M, ...}}."""
+    {near = FRAME, to = FRAME, within = METRES}, {held = FRAME, within = METRES, min_width = METRES,
+    max_tilt = RADIANS} or {upright = FRAME, within = RADIANS, stand_up = {radius = M, half_height = M, ...}}."""
     kinds = [k for k in _CONDITION_KEYS if isinstance(d, Mapping) and k in d]
     if len(kinds) != 1:
         raise ValidationError(
@@ -171,7 +182,9 @@ def condition_from_dict(d: Any, where: str, field_name: str = "stable_if") -> Co
         raise ValidationError(f"{where}: {field_name} has unknown key(s) {sorted(unknown)}")
     at = f"{where}: {field_name}"
     if kind == "held":
-        return Held(str(d["held"]), _positive(d, "within", 0.10, at), _positive(d, "min_width", MIN_HELD_WIDTH, at))
+        tilt = _positive(d, "max_tilt", 1.0, at) if "max_tilt" in d else None
+        return Held(str(d["held"]), _positive(d, "within", 0.10, at),
+                    _positive(d, "min_width", MIN_HELD_WIDTH, at), tilt)
     if kind == "upright":
         remedy = d.get("stand_up")
         if remedy is not None:
