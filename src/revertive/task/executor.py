@@ -83,6 +83,10 @@ class Executor:
         (its static dependency, ignoring `stable_if`). A revert that leaves the fault in place,
         e.g. an object knocked askew in the hand, flags again at once; going further back (to
         "pick": release and re-grasp) removes it. None (default): the paper's behaviour.
+        With the chart policy (`RevertPolicy`, conditions on), a revert to a node chosen because
+        its `stable_if` held is checked again on arrival: if the condition broke on the way (a
+        held object pivoting out of the grasp) the revert goes on back along the chart
+        ("revert_extended"; the revert record keeps `policy_target` and `extended_from`).
     retrace : bool
         A revert that carries an object (the robot reports its gripper closed on something, and the
         node that grasped it declares `carries = "<frame>"` in the task file) back over more than
