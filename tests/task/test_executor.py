@@ -552,3 +552,36 @@ def test_an_execution_the_monitor_does_not_judge_is_logged_once():
     gated = [e for e in ep.events if e["type"] == "introspection_unavailable"]
     assert len(gated) == 1 and gated[0]["node"] == "pick" and gated[0]["error"] == "outside_coverage"
     assert gated[0]["start_distance"] == 0.3
+
+
+class _RollsOffTheTable(FakeRobot):
+    """The object lies on its side and, after `falls_at` s, drops off the table (z = -1 m)."""
+
+    def __init__(self, falls_at: float) -> None:
+        world = pick_and_place_world()
+        world["object"][3:] = [np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)]  # on its side
+        super().__init__(world, place_frame="place_zone")
+        self.falls_at = falls_at
+
+    def observe(self):
+        if self.time() >= self.falls_at:
+            self.frames["object"][:3] = [0.5, 0.8, -1.0]
+        else:  # still rolling towards the edge: the hand waits for it to rest
+            self.frames["object"][1] += 0.05 * self.dt
+        return super().observe()
+
+    def reachable(self, pose) -> bool:
+        return bool(np.asarray(pose)[2] > -0.1)
+
+
+def test_an_object_that_falls_off_the_table_while_the_hand_waits_ends_the_episode():
+    r = _RollsOffTheTable(falls_at=0.8)
+    ep = Executor().run(fast_pick_and_place(), r, None, None, np.random.default_rng(0))
+    kinds = [e["type"] for e in ep.events]
+    assert ep.outcome == "goal_unreachable" and "stand_up_start" not in kinds
+    assert "'object', to be stood up," in ep.reason and ep.events[-1]["t"] < 2.0
+    # resting where it lies, it is stood up (the fake robot cannot turn it, so the precondition
+    # fails again after the two attempts allowed)
+    ep2 = Executor().run(fast_pick_and_place(), _RollsOffTheTable(falls_at=1e9), None, None,
+                         np.random.default_rng(0))
+    assert [e["type"] for e in ep2.events].count("stand_up_start") == 2

@@ -308,12 +308,9 @@ class _Run:
         if self.first_world is None:
             self.first_world = world
         goal = node.resolve_goal(world)  # goals re-read from the world every time
-        reachable = getattr(self.robot, "reachable", None)
-        if callable(reachable) and not reachable(goal):
-            # e.g. the object was knocked off the table: no re-execution can reach it
-            self.ep.log(t, "goal_unreachable", name, goal=goal)
-            return self._finish(t, "goal_unreachable",
-                                f"the goal of {name!r} at {np.round(goal[:3], 3).tolist()} is outside the workspace")
+        end = self._unreachable(name, t, goal, f"the goal of {name!r}")
+        if end is not None:
+            return end
         if node.requires is not None and not node.requires(world):
             remedy = getattr(node.requires, "stand_up", None)
             if remedy is not None and self.stand_ups < self.ex.max_stand_ups:
@@ -448,6 +445,16 @@ class _Run:
                     leg["reperceive"] = leg["pose_of"] in self.task
         return regrasp + legs
 
+    def _unreachable(self, name: str, t: float, pose: np.ndarray, what: str) -> Episode | None:
+        """End the episode if the robot reports `pose` outside its workspace."""
+        reachable = getattr(self.robot, "reachable", None)
+        if not callable(reachable) or reachable(pose):
+            return None
+        # e.g. the object was knocked off the table: no re-execution can reach it
+        self.ep.log(t, "goal_unreachable", name, goal=pose)
+        return self._finish(t, "goal_unreachable",
+                            f"{what} at {np.round(pose[:3], 3).tolist()} is outside the workspace")
+
     def _settle(self, t: float) -> Episode | None:
         """While waiting for a fallen object to rest: start its stand-up once it does."""
         s = self.settling
@@ -464,6 +471,10 @@ class _Run:
         if timed_out:
             self.ep.log(t, "settle_timeout", s["node"], frame=s["frame"], waited=self.ex.settle_timeout)
         self.settling = None
+        if now is not None:  # it may have rolled off the table while the hand waited
+            end = self._unreachable(s["node"], t, now, f"{s['frame']!r}, to be stood up,")
+            if end is not None:
+                return end
         if self._start_stand_up(s["node"], t, world, s["remedy"]):
             return None
         return self._precondition_failed(s["node"], t)
