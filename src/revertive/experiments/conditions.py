@@ -123,6 +123,10 @@ class CampaignPlan:
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
 
+    def strikes(self, task: str) -> bool:
+        """Whether the plan has trials of `task` with tool strikes."""
+        return any(n > 0 and t == task and d == "tool" for (t, d, _), n in self.trials.items())
+
     def scaled(self, factor: float, minimum: int = 1) -> CampaignPlan:
         """The same plan with every trial count multiplied by `factor` (at least `minimum`)."""
         trials = {k: max(minimum, round(n * factor)) for k, n in self.trials.items() if n > 0}

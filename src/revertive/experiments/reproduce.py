@@ -66,9 +66,7 @@ def run_reproduction(
                          seed=plan.seed, n_jobs=n_workers or -1,
                          max_sequences_per_skill=plan.max_sequences_per_skill,
                          cv_folds=plan.cv_folds,
-                         n_struck_runs=n_demos if plan.strike_training_runs and any(
-                             n > 0 and t == task and d == "tool" for (t, d, _), n in plan.trials.items())
-                         else 0,
+                         n_struck_runs=n_demos if plan.strike_training_runs and plan.strikes(task) else 0,
                          revert_models=plan.monitor_reverts,
                          threshold_confidence=plan.threshold_confidence,
                          outlier_ratio=plan.outlier_ratio)

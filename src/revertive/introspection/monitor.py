@@ -74,7 +74,8 @@ class OnlineMonitor:
         self.max_dropouts = max_dropouts
         self.warmup = warmup
         self.coverage = coverage
-        self._radius: dict[tuple[str, str], float] = {}  # coverage radii per (skill, key), once
+        # (training positions, coverage radius) per (skill, "starts" / "goals"), computed once
+        self._coverage: dict[tuple[str, str], tuple[np.ndarray, float] | None] = {}
         self._filters: dict[str, Any] = {}  # one filter per skill, reused across starts
         self.skill: str | None = None
         self.n_dropouts = 0
@@ -181,13 +182,16 @@ class OnlineMonitor:
 
     def _covered(self, key: str, position: np.ndarray) -> tuple[float, bool]:
         """(distance to the nearest training `key` ("starts" or "goals"), whether inside)."""
-        points = getattr(self.library, "calibration_", {}).get(self.skill, {}).get(key)
-        if not points:
-            return _NAN, True  # a library saved before these were recorded: nothing to compare with
-        if (self.skill, key) not in self._radius:
-            self._radius[self.skill, key] = coverage_radius(np.asarray(points), self.coverage)
-        d = start_distance(np.asarray(points), position)
-        return d, d <= self._radius[self.skill, key]
+        if (self.skill, key) not in self._coverage:
+            points = getattr(self.library, "calibration_", {}).get(self.skill, {}).get(key)
+            self._coverage[self.skill, key] = (  # None: a library saved before these were recorded
+                None if not points else (np.asarray(points, dtype=float),
+                                         coverage_radius(np.asarray(points), self.coverage)))
+        known = self._coverage[self.skill, key]
+        if known is None:
+            return _NAN, True  # nothing to compare with
+        d = start_distance(known[0], position)
+        return d, d <= known[1]
 
     def _check_goal_coverage(self, goal: np.ndarray) -> None:
         self.goal_distance, inside = self._covered("goals", goal)

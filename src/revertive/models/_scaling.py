@@ -93,7 +93,9 @@ def check_noise_floor(noise_floor: float | Sequence[float] | None, n_features: i
     return floor
 
 
-def variance_floor(min_covar: float, noise_floor: np.ndarray, scale: np.ndarray) -> np.ndarray:
+def variance_floor(min_covar: float, noise_floor: float | Sequence[float] | None,
+                   scale: np.ndarray) -> np.ndarray:
     """Per-channel covariance floor (D,) in standardised units: `min_covar`, raised where the
-    raw-unit `noise_floor` (a standard deviation) is larger (see module doc)."""
-    return np.maximum(float(min_covar), (noise_floor / scale) ** 2)
+    raw-unit `noise_floor` (a standard deviation; checked) is larger (see module doc)."""
+    floor = check_noise_floor(noise_floor, scale.shape[0])
+    return np.maximum(float(min_covar), (floor / scale) ** 2)

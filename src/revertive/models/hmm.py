@@ -21,7 +21,6 @@ import numpy as np
 from revertive._validation import check_random_state, check_scalar
 from revertive.exceptions import ValidationError
 from revertive.models._scaling import (
-    check_noise_floor,
     fit_scaler,
     gaussian_to_raw,
     standardise,
@@ -174,8 +173,7 @@ class GaussianHMM(BaseHMM):
         rng = check_random_state(self.random_state)
         mean, scale = fit_scaler(seqs)
         Z = np.concatenate(standardise(seqs, mean, scale))
-        floor = variance_floor(self.min_covar, check_noise_floor(self.noise_floor, Z.shape[1]),
-                               scale)
+        floor = variance_floor(self.min_covar, self.noise_floor, scale)
         failures = []
         for attempt in range(self.max_attempts):
             # hmmlearn wants a legacy seed; draw it from our generator so one seed drives everything

@@ -59,7 +59,6 @@ from revertive.models import _kernels
 from revertive.models._emissions import DiagNormalGammaFamily, MNIWFamily
 from revertive.models._scaling import (
     autoregressive_to_raw,
-    check_noise_floor,
     fit_scaler,
     gaussian_to_raw,
     standardise,
@@ -442,7 +441,6 @@ class StickyHDPHMM(BaseHMM):
             check_scalar(self.prior_cov, "prior_cov", min_val=0.0, include_min=False)
         check_scalar(self.kappa, "kappa", min_val=0.0)
         check_scalar(self.min_covar, "min_covar", min_val=0.0)
-        check_noise_floor(self.noise_floor, D)
         if self.nu0 is not None:
             check_scalar(self.nu0, "nu0", min_val=D + 1.0, include_min=False)
         if self.n_init_states is not None:
@@ -471,7 +469,7 @@ class StickyHDPHMM(BaseHMM):
         # fit in standardised units; `_set_fitted` maps the parameters back (see `_scaling`)
         mean, scale = fit_scaler(seqs)
         Z = standardise(seqs, mean, scale)
-        floor = variance_floor(self.min_covar, check_noise_floor(self.noise_floor, D), scale)
+        floor = variance_floor(self.min_covar, self.noise_floor, scale)
         vb = _VB(self, Z, rng, floor)
         total, g, history, counts, converged = self._run(vb)
         self._set_fitted(vb, total, g, mean, scale, history, counts, converged)

@@ -263,7 +263,6 @@ class _Run:
         self.stand_ups = 0
         self.settling: dict | None = None     # set while the hand waits for a fallen object to rest
         self.stand_up_return: np.ndarray | None = None  # where the node waiting for a stand-up starts
-        self.missed = False                   # the running stand-up's grasp closed on nothing
         self.leg: dict | None = None          # the revert or stand-up leg running
         self.first_world: dict | None = None  # the world perceived when the episode's first node started
 
@@ -677,20 +676,18 @@ class _Run:
         if not (leg and leg.get("check_grasp")) or gripper_holds(self._world()) is not False:
             return False
         self.ep.log(obs.t, "stand_up_missed", self.node, attempt=self.stand_ups)
-        self.missed = True
         lift = obs.pose.copy()
         lift[2] = max(lift[2], leg["lift_to"])
         # the node restarts after the lift: its precondition fails again and the next attempt
         # (if any is left) waits for the object to rest and plans from where it lies then
         self.legs = []
         self._start_leg({"pose": lift, "pose_of": "stand_up", "label": "", "gripper_before": None,
-                         "gripper": "open"}, obs.t, obs.pose, False)
+                         "gripper": "open", "after_miss": True}, obs.t, obs.pose, False)
         return True
 
     def _end_revert(self, t: float) -> Episode | None:
         if self.leg_kind == "stand_up":
-            self.ep.log(t, "stand_up_done", self.node, grasped=not self.missed)
-            self.missed = False
+            self.ep.log(t, "stand_up_done", self.node, grasped=not self.leg.get("after_miss", False))
         else:
             self.ep.log(t, "revert_done", self.node, skill=self.label)
             # the chart's conditions, evaluated again on arrival (other policies' choices stand)
