@@ -155,6 +155,16 @@ def _empirical_prior_cov(Z: list[np.ndarray], order: int, window: int = 10) -> n
     return cov
 
 
+def _default_nu0(D: int, empirical: bool) -> float:
+    """Wishart degrees of freedom when `nu0` is None: 4 D with the empirical-Bayes prior, else D + 2.
+
+    The empirical prior covariance is estimated from all data, so it deserves more weight than a
+    guess; a weak one (D + 2) makes every extra full-covariance state pay an Occam penalty that
+    merges overlapping states (measured in docs/introspection.md).
+    """
+    return 4.0 * D if empirical else D + 2.0
+
+
 class _Globals:
     """Global variational factors and the kernel parameters derived from them."""
 
@@ -208,8 +218,13 @@ class _VB:
         self.D = Z[0].shape[1]
         self.r = est.ar_order if est.observation == "autoregressive" else 0
         D, r = self.D, self.r
-        nu0 = D + 2.0 if est.nu0 is None else float(est.nu0)
-        prior_cov = _empirical_prior_cov(Z, r) if est.prior_cov == "auto" else est.prior_cov
+        auto = isinstance(est.prior_cov, str) and est.prior_cov == "auto"
+        nu0 = _default_nu0(D, auto) if est.nu0 is None else float(est.nu0)
+        nu0_init = D + 2.0 if est.nu0 is None else float(est.nu0)
+        prior_cov = _empirical_prior_cov(Z, r) if auto else est.prior_cov
+        if auto:  # the floor bounds the prior's share of each posterior covariance too
+            idx = np.arange(D)
+            prior_cov[idx, idx] = np.maximum(prior_cov[idx, idx], min_covar)
         self.prior_cov = prior_cov
         if est.observation == "diagonal":
             self.main = DiagNormalGammaFamily(
@@ -223,7 +238,7 @@ class _VB:
         self.init = None
         if r > 0:
             self.init = MNIWFamily(
-                D, 0, kappa0=est.kappa0, ar_precision=1.0, nu0=nu0, prior_cov=1.0,
+                D, 0, kappa0=est.kappa0, ar_precision=1.0, nu0=nu0_init, prior_cov=1.0,
                 min_covar=min_covar,
             )
         # features: psi_main rows are [phi_t, z_t] for t >= r; psi_init rows [1, z_t] for t < r
@@ -345,7 +360,8 @@ class StickyHDPHMM(BaseHMM):
         Emission prior (standardised units): mean/intercept precision; prior expected covariance,
         `prior_cov * I` or "auto" (empirical Bayes: the pooled within-window covariance, or for
         autoregressive emissions the residual covariance of one VAR fit to all data); Wishart
-        degrees of freedom (None: D + 2); AR-coefficient precision.
+        degrees of freedom (None: 4 D with the empirical-Bayes prior, D + 2 with a fixed one);
+        AR-coefficient precision.
     min_covar : float
         Covariance floor (standardised units), built into the bound as a jitter.
     noise_floor : None, float or sequence of D floats
