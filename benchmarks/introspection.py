@@ -42,10 +42,18 @@ MODEL_PARAMS = {
 
 
 def make_data(gen: SyntheticSkills, n_train: int, n_test: int, rng: np.random.Generator,
-              strength: float = 1.0) -> dict:
+              strength: float | tuple[float, float] = 1.0) -> dict:
+    """Train, nominal and disturbed executions; a (lo, hi) strength is drawn per execution."""
     train = {s: gen.nominal(s, n_train, rng) for s in gen.skills}
     nominal = {s: gen.nominal(s, n_test, rng) for s in gen.skills}
-    disturbed = {s: gen.disturbed(s, n_test, rng, strength=strength) for s in gen.skills}
+    if np.ndim(strength) == 0:
+        disturbed = {s: gen.disturbed(s, n_test, rng, strength=strength) for s in gen.skills}
+    else:
+        disturbed = {}
+        for s in gen.skills:
+            pairs = [gen.disturb(X, rng, strength=float(rng.uniform(*strength)))
+                     for X in gen.nominal(s, n_test, rng)]
+            disturbed[s] = ([X for X, _ in pairs], [d for _, d in pairs])
     return {"train": train, "nominal": nominal, "disturbed": disturbed}
 
 
@@ -273,24 +281,36 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--analysis", action="store_true",
                     help="only issue 8's sweeps (time warp, variation, strength) and figures")
     ap.add_argument("--figures", default="docs/figures", help="where --analysis writes PNGs")
+    ap.add_argument("--n-train", type=int, default=None, help="training executions per skill")
+    ap.add_argument("--n-test", type=int, default=None,
+                    help="nominal and disturbed test executions per skill")
+    ap.add_argument("--strength", default="1.0",
+                    help="disturbance strength, or lo,hi drawn uniformly per execution")
     args = ap.parse_args(argv)
     models = [m for m in args.models.split(",") if m]
     if args.analysis:  # the sweeps only (they print their own tables)
         run_analysis(args, models, Path(args.figures))
         return 0
     n_train, n_test, n_samples = (6, 8, 80) if args.quick else (10, 34, 100)
+    n_train = args.n_train or n_train
+    n_test = args.n_test or n_test
+    strength = tuple(float(v) for v in args.strength.split(","))
+    strength = strength[0] if len(strength) == 1 else strength
     rng = np.random.default_rng(args.seed)
     gen = SyntheticSkills(n_skills=3 if not args.quick else 4, n_samples=n_samples,
                           random_state=args.seed)
-    data = make_data(gen, n_train, n_test, rng)
-    print(f"synthetic: {len(gen.skills)} skills, {n_train} training executions per skill, "
-          f"{n_test * len(gen.skills)} nominal + {n_test * len(gen.skills)} disturbed test "
-          f"executions, ~{n_samples} samples each; tolerance {TOLERANCE} samples; "
-          f"target false-alarm rate 0.01 (leave-one-out)")
+    data = make_data(gen, n_train, n_test, rng, strength)
+    print(f"synthetic (seed {args.seed}): {len(gen.skills)} skills, {n_train} training executions "
+          f"per skill, {n_test * len(gen.skills)} nominal + {n_test * len(gen.skills)} disturbed "
+          f"test executions, ~{n_samples} samples each, strength {args.strength}; tolerance "
+          f"{TOLERANCE} samples; target false-alarm rate 0.01 (leave-one-out)")
     t0 = time.perf_counter()
     libs = fit_libraries(data, models, args.seed, args.jobs, args.cache)
     rows = {key: evaluate_library(lib, data) for key, lib in libs.items()}
-    print_table(rows, "detection (first flag per execution), disturbance strength 1.0")
+    print_table(rows, f"detection (first flag per execution), disturbance strength {args.strength}")
+    for key, r in rows.items():
+        print(f"  {key[0]}/{key[1]}: {round(r['clean'] * r['n_nominal'])} of {r['n_nominal']} "
+              f"nominal executions clean")
     weak = {"nominal": data["nominal"],
             "disturbed": {s: gen.disturbed(s, n_test, rng, strength=WEAK) for s in gen.skills}}
     print_table({key: evaluate_library(lib, weak) for key, lib in libs.items()},

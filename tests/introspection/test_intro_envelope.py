@@ -5,6 +5,8 @@ import pytest
 
 from revertive.exceptions import NotFittedError, ValidationError
 from revertive.introspection import EnvelopeDetector, calibrate_envelope
+from revertive.introspection.envelope import pooled_shrunk_spread
+from revertive.introspection.synthetic import SyntheticSkills
 
 
 def test_fitted_attributes(train_data):
@@ -17,8 +19,38 @@ def test_fitted_attributes(train_data):
     shortest = min(seqs, key=len)
     # a shorter execution is held at its last sample: it still contributes past its end
     held = [np.concatenate([s, np.repeat(s[-1:], n_max - len(s), axis=0)]) for s in seqs]
-    np.testing.assert_allclose(det.mean_, np.mean(held, axis=0))
+    unaligned = EnvelopeDetector(align_shift=0).fit(seqs)
+    np.testing.assert_allclose(unaligned.mean_, np.mean(held, axis=0))
     assert len(shortest) < n_max
+    assert det.warps_.shape == (len(seqs), 2) and np.all(np.abs(det.warps_[:, 1]) <= 15)
+
+
+def test_alignment_recovers_a_late_start_and_narrows_the_envelope():
+    """An execution started 6 samples late is shifted back onto the others (equal durations), so
+    the template's spread where the motion is fast is the executions' own, not the delay's."""
+    gen = SyntheticSkills(n_skills=2, n_samples=60, time_warp=0.0, random_state=0)
+    seqs = gen.nominal("skill_1", 6, np.random.default_rng(3))
+    late = [np.concatenate([np.repeat(seqs[0][:1], 6, axis=0), seqs[0]])] + seqs[1:]
+    aligned = EnvelopeDetector().fit(late)
+    assert abs(aligned.warps_[0, 1] - 6) <= 1 and np.all(np.abs(aligned.warps_[1:, 1]) <= 1)
+    plain = EnvelopeDetector(align_shift=0).fit(late)
+    assert np.median(aligned.spread_[:, :3]) < np.median(plain.spread_[:, :3])
+
+
+def test_pooled_shrunk_spread_formula():
+    std = np.array([[1.0], [3.0], [1.0], [1.0]])
+    out = pooled_shrunk_spread(std, n_sequences=3, window=1, shrinkage=2.0,
+                               relative_floor=0.0, min_spread=1e-9)
+    local = np.array([5.0, 11.0 / 3, 11.0 / 3, 1.0])  # variance pooled over +-1 index
+    glob = 12.0 / 4
+    np.testing.assert_allclose(out[:, 0], np.sqrt((2 * local + 2 * glob) / 4))
+    # no pooling and no shrinkage: the per-index spread itself
+    np.testing.assert_allclose(pooled_shrunk_spread(std, 3, 0, 0.0, 0.0, 1e-9), std)
+
+
+def test_one_execution_is_refused(train_data):
+    with pytest.raises(ValidationError, match="at least 2 nominal executions"):
+        EnvelopeDetector().fit(train_data["skill_0"][:1])
 
 
 def test_time_shift_tolerance(generator):

@@ -1,15 +1,27 @@
-"""The time-aligned envelope detector (issue 8): a model-free yardstick for introspection.
+"""The time-aligned envelope detector (issues 8 and 20): a model-free yardstick for introspection.
 
-Nominal executions of a skill are aligned by sample index from the skill start; the detector keeps
-the per-index mean and spread of every channel. A sample x_t is scored by its largest normalised
-deviation max_c |x_c - mean_{s,c}| / spread_{s,c}, minimised over the indices s within +-`max_shift`
-of t (the best match, which tolerates small time shifts). It flags when that score exceeds
-`threshold_` (initially `k`; leave-one-out calibration replaces it). Cost per sample:
-(2 max_shift + 1) * n_channels operations, whatever the sample index.
+Fit, on nominal executions of a skill (shorter ones held at their last sample up to the longest):
 
-Executions shorter than the longest are held at their last sample before the statistics are
-taken; past the longest training execution (`n_support_` samples) the last mean and spread are
-held: the robot is expected to stay where the skill ended.
+1. alignment: each execution is shifted by the whole-execution offset within +-`align_shift`
+   samples (and, with `time_tolerance` > 0, read at a rate within 1 +- time_tolerance) that best
+   matches the current mean (squared deviation in units of each channel's overall standard
+   deviation; ends held), and the mean is recomputed, twice. Executions that start a little early
+   or late then share one template instead of widening it;
+2. spread: the per-index variance over the aligned executions is pooled over the +-`spread_window`
+   neighbouring indices and shrunk towards the channel's global (time-averaged) variance with
+   `shrinkage` pseudo-executions, var = ((n - 1) local + shrinkage global) / (n - 1 + shrinkage),
+   then floored at `relative_floor` times the global spread and at `min_spread`. With shrinkage
+   and few executions the global spread dominates, so 2 or 3 demonstrations give a usable
+   envelope; at least 2 are required (one execution has no spread).
+
+A sample x_t is scored by its largest normalised deviation max_c |x_c - mean_{s,c}| / spread_{s,c},
+minimised over the indices s within +-(`max_shift` + time_tolerance min(t, n_support_)) of t
+(the best match, which tolerates the timing
+differences the alignment leaves). It flags when that score exceeds `threshold_` (initially `k`;
+cross-validated calibration, `calibrate_envelope`, replaces it like the other detectors').
+Cost per sample: (2 max_shift + 1) * n_channels operations, whatever the sample index. Past the
+longest training execution (`n_support_` samples) the last mean and spread are held: the robot is
+expected to stay where the skill ended.
 """
 
 from __future__ import annotations
@@ -20,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
-from revertive.exceptions import FileFormatError
+from revertive.exceptions import FileFormatError, ValidationError
 from revertive.introspection.thresholds import (
     aligned_stats,
     calibration_record,
@@ -30,41 +42,118 @@ from revertive.introspection.thresholds import (
 __all__ = ["EnvelopeDetector"]
 
 
+def _warp_index(n_support: int, length: int, rate: float, shift: int) -> np.ndarray:
+    """Indices of an execution of `length` samples read at `rate` from `shift` (ends held)."""
+    idx = np.rint(rate * np.arange(n_support) + shift).astype(np.int64)
+    return np.clip(idx, 0, length - 1)
+
+
+def align_executions(seqs: list[np.ndarray], n_support: int, max_shift: int,
+                     time_tolerance: float, n_rounds: int = 2
+                     ) -> tuple[list[np.ndarray], np.ndarray]:
+    """Warp executions onto their mean by a bounded offset and rate (t -> rate t + shift).
+
+    Rates span 1 +- time_tolerance (9 values), offsets +-max_shift samples; each execution takes
+    the pair of least squared deviation from the current mean, in units of each channel's overall
+    standard deviation (so no channel dominates by its units). Returns the warped executions, all
+    of `n_support` samples, and the (rate, shift) pairs, shape (n, 2).
+    """
+    pooled = np.concatenate(seqs)
+    scale = np.maximum(pooled.std(axis=0), 1e-12)
+    rates = np.linspace(1.0 - time_tolerance, 1.0 + time_tolerance, 9) if time_tolerance else [1.0]
+    grid = [(float(a), s) for a in rates for s in range(-max_shift, max_shift + 1)]
+    warps = np.array([[1.0, 0.0]] * len(seqs))
+    aligned = [X[_warp_index(n_support, X.shape[0], 1.0, 0)] for X in seqs]
+    for _ in range(n_rounds if len(grid) > 1 else 0):
+        mean = np.mean(aligned, axis=0) / scale
+        for i, X in enumerate(seqs):
+            Xs = X / scale
+            costs = [np.mean((Xs[_warp_index(n_support, X.shape[0], a, s)] - mean) ** 2)
+                     for a, s in grid]
+            warps[i] = grid[int(np.argmin(costs))]
+            aligned[i] = X[_warp_index(n_support, X.shape[0], *grid[int(np.argmin(costs))])]
+    return aligned, warps
+
+
+def pooled_shrunk_spread(std: np.ndarray, n_sequences: int, window: int, shrinkage: float,
+                         relative_floor: float, min_spread: float) -> np.ndarray:
+    """Per-index spread pooled over +-`window` indices and shrunk towards the global spread.
+
+    `std` (n_support, n_channels) is the per-index standard deviation over `n_sequences` aligned
+    executions; see the module docstring for the formula.
+    """
+    var = std**2
+    n_support = var.shape[0]
+    kernel = np.ones(2 * window + 1)
+    total = np.stack([np.convolve(var[:, c], kernel, mode="same") for c in range(var.shape[1])],
+                     axis=1)
+    counts = np.convolve(np.ones(n_support), kernel, mode="same")[:, None]
+    local = total / counts
+    global_var = var.mean(axis=0)
+    dof = n_sequences - 1.0
+    shrunk = (dof * local + shrinkage * global_var) / (dof + shrinkage)
+    floor = np.maximum(relative_floor * np.sqrt(global_var), min_spread)
+    return np.maximum(np.sqrt(shrunk), floor)
+
+
 class EnvelopeDetector:
-    """Per-time-step, per-channel envelope of nominal executions.
+    """Per-time-step, per-channel envelope of aligned nominal executions.
 
     Parameters
     ----------
     k : float, default 4.0
         Threshold on the normalised deviation before calibration.
     max_shift : int, default 5
-        The best match is searched within +-max_shift samples of the current index.
+        The best match of sample t is searched within +-(max_shift + time_tolerance min(t, n))
+        indices (n: the support), a band that widens as timing differences accumulate.
+    align_shift : int, default 15
+        Largest whole-execution offset (samples) of the training alignment.
+    time_tolerance : float, default 0.0
+        Relative speed differences tolerated: training rates span 1 +- time_tolerance, and the
+        search band grows by this fraction of the elapsed samples (0: offsets only).
+    spread_window : int, default 0
+        The per-index variance is pooled over +-spread_window neighbouring indices (0: none).
+    shrinkage : float, default 0.0
+        Weight of the channel's global variance, in executions (0: none; with 2 or 3
+        executions a value of 1-2 keeps one lucky index from setting a tiny spread).
+    The defaults are the combination measured best with 10 executions
+    (docs/introspection.md); the band, pooling and shrinkage each cost false alarms there.
     relative_floor : float, default 0.25
-        The spread of a channel is floored at this fraction of its median spread over time, so
-        indices where all executions agree exactly do not make the detector fire on sensor noise.
+        The spread of a channel is floored at this fraction of its global spread, so indices
+        where all executions agree exactly do not make the detector fire on sensor noise.
     min_spread : float, default 1e-6
         Absolute floor on the spread (channel units).
 
     Attributes
     ----------
     mean_, spread_ : arrays of shape (n_support_, n_channels)
+    warps_ : array of shape (n_sequences_, 2), the training executions' (rate, offset)
     threshold_ : float
     """
 
     metric_name = "deviation"
     _kind = "envelope"
-    _param_names = ("k", "max_shift", "relative_floor", "min_spread")
+    _param_names = ("k", "max_shift", "align_shift", "time_tolerance", "spread_window", "shrinkage",
+                    "relative_floor", "min_spread")
 
     def __init__(
         self,
         k: float = 4.0,
         *,
         max_shift: int = 5,
+        align_shift: int = 15,
+        time_tolerance: float = 0.0,
+        spread_window: int = 0,
+        shrinkage: float = 0.0,
         relative_floor: float = 0.25,
         min_spread: float = 1e-6,
     ) -> None:
         self.k = k
         self.max_shift = max_shift
+        self.align_shift = align_shift
+        self.time_tolerance = time_tolerance
+        self.spread_window = spread_window
+        self.shrinkage = shrinkage
         self.relative_floor = relative_floor
         self.min_spread = min_spread
 
@@ -82,22 +171,35 @@ class EnvelopeDetector:
         args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
         return f"EnvelopeDetector({args})"
 
+    def _check_params(self) -> None:
+        check_scalar(self.k, "k", min_val=0.0)
+        for name in ("max_shift", "align_shift", "spread_window"):
+            check_scalar(getattr(self, name), name, kind=int, min_val=0)
+        check_scalar(self.shrinkage, "shrinkage", min_val=0.0)
+        check_scalar(self.time_tolerance, "time_tolerance", min_val=0.0, max_val=0.5)
+        check_scalar(self.relative_floor, "relative_floor", min_val=0.0)
+        check_scalar(self.min_spread, "min_spread", min_val=0.0, include_min=False)
+
     def fit(self, sequences: Sequence[np.ndarray], lengths: Sequence[int] | None = None
             ) -> EnvelopeDetector:
         """Fit the envelope on nominal executions ((n_i, n_channels) arrays). Returns self."""
-        check_scalar(self.k, "k", min_val=0.0)
-        check_scalar(self.max_shift, "max_shift", kind=int, min_val=0)
-        check_scalar(self.relative_floor, "relative_floor", min_val=0.0)
-        check_scalar(self.min_spread, "min_spread", min_val=0.0, include_min=False)
+        self._check_params()
         seqs = check_sequences(sequences, lengths)
+        if len(seqs) < 2:
+            raise ValidationError(
+                f"the envelope needs at least 2 nominal executions (one has no spread), got "
+                f"{len(seqs)}"
+            )
         support = max(s.shape[0] for s in seqs)
         # shorter executions are held at their last sample (the robot rests where the skill
-        # ended), so the envelope does not jump where an execution ends
-        held = [np.concatenate([s, np.repeat(s[-1:], support - s.shape[0], axis=0)]) for s in seqs]
-        mean, std, _ = aligned_stats(held)
-        floor = np.maximum(self.relative_floor * np.median(std, axis=0), self.min_spread)
+        # ended), so the envelope does not jump where an execution ends; see `align_executions`
+        aligned, warps = align_executions(seqs, support, min(self.align_shift, support - 1),
+                                          self.time_tolerance)
+        mean, std, _ = aligned_stats(aligned)
         self.mean_ = mean
-        self.spread_ = np.maximum(std, floor)
+        self.spread_ = pooled_shrunk_spread(std, len(seqs), self.spread_window, self.shrinkage,
+                                            self.relative_floor, self.min_spread)
+        self.warps_ = warps
         self.n_support_ = support
         self.n_features_in_ = mean.shape[1]
         self.n_sequences_ = len(seqs)
@@ -108,6 +210,10 @@ class EnvelopeDetector:
     def _check_X(self, X: np.ndarray) -> np.ndarray:
         return check_sequences([X], n_features=self.n_features_in_, name="X")[0]
 
+    def _half_widths(self, t: np.ndarray) -> np.ndarray:
+        """Half-width of the search band at sample indices t."""
+        return self.max_shift + np.floor(self.time_tolerance * np.minimum(t, self.n_support_))
+
     def score_curve(self, X: np.ndarray) -> np.ndarray:
         """Best-match normalised deviation of every sample of one execution, shape (n,)."""
         check_is_fitted(self, "mean_")
@@ -115,10 +221,12 @@ class EnvelopeDetector:
         n = X.shape[0]
         best = np.full(n, np.inf)
         t = np.arange(n)
-        for shift in range(-self.max_shift, self.max_shift + 1):
+        half = self._half_widths(t)
+        widest = int(self._half_widths(np.array([self.n_support_]))[0])
+        for shift in range(-widest, widest + 1):
             idx = np.clip(t + shift, 0, self.n_support_ - 1)
             dev = np.max(np.abs(X - self.mean_[idx]) / self.spread_[idx], axis=1)
-            best = np.minimum(best, dev)
+            best = np.minimum(best, np.where(abs(shift) <= half, dev, np.inf))
         return best
 
     def decision_curve(self, X: np.ndarray) -> np.ndarray:
@@ -134,7 +242,7 @@ class EnvelopeDetector:
         check_is_fitted(self, "mean_")
         meta, arrays = calibration_record(self)
         meta.update(kind=self._kind, params=self.get_params(), n_sequences_=self.n_sequences_)
-        arrays.update(mean_=self.mean_, spread_=self.spread_)
+        arrays.update(mean_=self.mean_, spread_=self.spread_, warps_=self.warps_)
         return meta, arrays
 
     @classmethod
@@ -143,6 +251,9 @@ class EnvelopeDetector:
             det = cls(**meta["params"])
             det.mean_ = np.asarray(arrays["mean_"], dtype=float)
             det.spread_ = np.asarray(arrays["spread_"], dtype=float)
+            # records written before the alignment (issue 20) have no warps: all were (1, 0)
+            det.warps_ = np.asarray(arrays.get("warps_", np.tile([1.0, 0.0], (int(
+                meta["n_sequences_"]), 1))), dtype=float)
             det.n_support_ = int(meta["n_support_"])
             det.n_sequences_ = int(meta["n_sequences_"])
             det.threshold_ = float(meta["threshold_"])
@@ -165,7 +276,6 @@ class EnvelopeDetector:
 class _EnvelopeStream:
     def __init__(self, detector: EnvelopeDetector) -> None:
         self.detector = detector
-        self._offsets = np.arange(-detector.max_shift, detector.max_shift + 1)
         self.reset()
 
     def reset(self) -> None:
@@ -173,8 +283,9 @@ class _EnvelopeStream:
 
     def update(self, x: np.ndarray) -> tuple[float, float, float]:
         det = self.detector
-        idx = np.clip(self.t + self._offsets, 0, det.n_support_ - 1)
-        dev = np.abs(x - det.mean_[idx]) / det.spread_[idx]  # (2 shift + 1, n_channels)
+        half = int(det._half_widths(np.array([self.t]))[0])
+        idx = np.clip(self.t + np.arange(-half, half + 1), 0, det.n_support_ - 1)
+        dev = np.abs(x - det.mean_[idx]) / det.spread_[idx]  # (2 half + 1, n_channels)
         score = float(np.min(np.max(dev, axis=1)))
         self.t += 1
         return score, score, det.threshold_
