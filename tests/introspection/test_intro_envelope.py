@@ -48,9 +48,12 @@ def test_pooled_shrunk_spread_formula():
     np.testing.assert_allclose(pooled_shrunk_spread(std, 3, 0, 0.0, 0.0, 1e-9), std)
 
 
-def test_one_execution_is_refused(train_data):
-    with pytest.raises(ValidationError, match="at least 2 nominal executions"):
-        EnvelopeDetector().fit(train_data["skill_0"][:1])
+def test_one_execution_spread_is_its_own_noise(train_data):
+    X = train_data["skill_0"][0]
+    det = EnvelopeDetector().fit([X])
+    noise = np.diff(X, axis=0).std(axis=0) / np.sqrt(2.0)
+    np.testing.assert_allclose(det.spread_, np.broadcast_to(noise, det.spread_.shape))
+    assert det.score_curve(X).max() == 0.0  # the execution is its own mean
 
 
 def test_time_shift_tolerance(generator):

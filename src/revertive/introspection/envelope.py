@@ -12,7 +12,8 @@ Fit, on nominal executions of a skill (shorter ones held at their last sample up
    `shrinkage` pseudo-executions, var = ((n - 1) local + shrinkage global) / (n - 1 + shrinkage),
    then floored at `relative_floor` times the global spread and at `min_spread`. With shrinkage
    and few executions the global spread dominates, so 2 or 3 demonstrations give a usable
-   envelope; at least 2 are required (one execution has no spread).
+   envelope. One execution has no spread between executions: its own sample-to-sample noise
+   (`single_execution_spread`) stands in, constant over time.
 
 A sample x_t is scored by its largest normalised deviation max_c |x_c - mean_{s,c}| / spread_{s,c},
 minimised over the indices s within +-(`max_shift` + time_tolerance min(t, n_support_)) of t
@@ -32,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
-from revertive.exceptions import FileFormatError, ValidationError
+from revertive.exceptions import FileFormatError
 from revertive.introspection.thresholds import (
     aligned_stats,
     calibration_record,
@@ -94,6 +95,17 @@ def pooled_shrunk_spread(std: np.ndarray, n_sequences: int, window: int, shrinka
     shrunk = (dof * local + shrinkage * global_var) / (dof + shrinkage)
     floor = np.maximum(relative_floor * np.sqrt(global_var), min_spread)
     return np.maximum(np.sqrt(shrunk), floor)
+
+
+def single_execution_spread(X: np.ndarray) -> np.ndarray:
+    """Per-channel sample-to-sample noise of one execution, std(diff) / sqrt(2), shape (D,).
+
+    One execution shows no variation between executions; its own noise is a lower bound of the
+    spread, and calibration on held-out executions then scales the threshold to the rest.
+    """
+    if X.shape[0] < 2:
+        return np.zeros(X.shape[1])
+    return np.diff(X, axis=0).std(axis=0) / np.sqrt(2.0)
 
 
 class EnvelopeDetector:
@@ -185,11 +197,6 @@ class EnvelopeDetector:
         """Fit the envelope on nominal executions ((n_i, n_channels) arrays). Returns self."""
         self._check_params()
         seqs = check_sequences(sequences, lengths)
-        if len(seqs) < 2:
-            raise ValidationError(
-                f"the envelope needs at least 2 nominal executions (one has no spread), got "
-                f"{len(seqs)}"
-            )
         support = max(s.shape[0] for s in seqs)
         # shorter executions are held at their last sample (the robot rests where the skill
         # ended), so the envelope does not jump where an execution ends; see `align_executions`
@@ -197,8 +204,13 @@ class EnvelopeDetector:
                                           self.time_tolerance)
         mean, std, _ = aligned_stats(aligned)
         self.mean_ = mean
-        self.spread_ = pooled_shrunk_spread(std, len(seqs), self.spread_window, self.shrinkage,
-                                            self.relative_floor, self.min_spread)
+        if len(seqs) == 1:
+            self.spread_ = np.broadcast_to(
+                np.maximum(single_execution_spread(seqs[0]), self.min_spread), mean.shape).copy()
+        else:
+            self.spread_ = pooled_shrunk_spread(std, len(seqs), self.spread_window,
+                                                self.shrinkage, self.relative_floor,
+                                                self.min_spread)
         self.warps_ = warps
         self.n_support_ = support
         self.n_features_in_ = mean.shape[1]
