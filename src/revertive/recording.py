@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from revertive.events import SEGMENT_STARTS, Event
 from revertive.exceptions import ValidationError
 from revertive.robot import CHANNELS
 
@@ -80,10 +81,10 @@ class Recording:
         """
         starts = []
         for e in self.events:
-            if not isinstance(e, dict) or e.get("type") not in ("node_start", "revert_start", "revert_leg"):
+            if not isinstance(e, dict) or e.get("type") not in SEGMENT_STARTS:
                 continue
-            label = e.get("node") if e["type"] == "node_start" else e.get("skill")
-            pose = e.get("goal") if e["type"] == "node_start" else e.get("revert_pose")
+            label = e.get("node") if e["type"] == Event.NODE_START else e.get("skill")
+            pose = e.get("goal") if e["type"] == Event.NODE_START else e.get("revert_pose")
             if label is not None and pose is not None:
                 starts.append((float(e["t"]), str(label), pose))
         out: list[np.ndarray | None] = []

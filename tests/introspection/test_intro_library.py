@@ -7,9 +7,9 @@ import pytest
 
 from revertive.exceptions import FileFormatError, NotFittedError, ValidationError
 from revertive.introspection import SkillLibrary, UnknownSkillError, Verdict
-from revertive.introspection.verdict import Monitor
 from revertive.recording import Recording
 from revertive.robot import Observation
+from revertive.verdict import Monitor
 
 
 def test_fit_builds_one_model_and_calibrated_detector_per_skill(library, train_data):

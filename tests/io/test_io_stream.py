@@ -12,8 +12,8 @@ import pytest
 from _io_helpers import smooth_trial
 
 from revertive.exceptions import ValidationError
+from revertive.introspection.evaluation import evaluate_library
 from revertive.io import anomaly_event
-from revertive.io.evaluation import evaluate_library
 from revertive.io.stream import StreamMonitor, parse_sample, udp_lines
 
 

@@ -6,7 +6,7 @@ import pytest
 from revertive.exceptions import ValidationError
 from revertive.robot import Command, Observation, Robot
 from revertive.sim import HumanCollision, SimEnv, ToolCollision, make
-from revertive.task.spec import load_task_spec
+from revertive.taskspec import load_task_spec
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ from revertive.exceptions import ValidationError
 from revertive.recording import Recording
 from revertive.sim import make, random_disturbances
 from revertive.sim.expert import _minimum_jerk, _minimum_jerk_pose
-from revertive.task.spec import load_task_spec
+from revertive.taskspec import load_task_spec
 
 
 def test_minimum_jerk_starts_and_ends_at_rest():

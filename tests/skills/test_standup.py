@@ -70,7 +70,7 @@ def test_a_cylinder_that_does_not_lie_and_bad_dimensions_are_rejected():
 
 def test_the_task_file_declares_the_remedy_and_round_trips():
     from revertive.task import TaskGraph, load_task
-    from revertive.task.spec import parse_task_spec
+    from revertive.taskspec import parse_task_spec
 
     task = load_task("pick_and_place")
     remedy = task["pre_pick"].requires.stand_up

@@ -6,8 +6,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from revertive.introspection.verdict import Verdict
 from revertive.task import TaskGraph, load_task
+from revertive.verdict import Verdict
 
 OBJECT = np.array([0.5, 0.1, 0.02, 0.0, 0.0, 0.0, 1.0])
 PLACE = np.array([0.5, -0.2, 0.0, 0.0, 0.0, 0.0, 1.0])

@@ -408,7 +408,7 @@ def test_only_a_grasp_that_carries_its_frame_is_retraced_and_carries_is_validate
     from dataclasses import replace
 
     from revertive.task import TaskGraph
-    from revertive.task.spec import parse_task_spec
+    from revertive.taskspec import parse_task_spec
 
     task = fast_pick_and_place()
     held_only = TaskGraph(task.name, [replace(n, extra={k: v for k, v in n.extra.items() if k != "carries"})
@@ -433,7 +433,7 @@ def test_a_restoring_grasp_goes_back_to_the_grasp_pose_lets_go_there_and_skips_t
     from dataclasses import replace
 
     from revertive.task import TaskGraph
-    from revertive.task.spec import parse_task_spec
+    from revertive.taskspec import parse_task_spec
 
     task = fast_pick_and_place()
     restoring = TaskGraph(task.name, [replace(n, extra={("restores" if k == "carries" else k): v
@@ -530,7 +530,7 @@ def test_the_hand_rests_at_the_end_of_a_revert_before_the_node_re_runs():
 
 
 def test_an_execution_the_monitor_does_not_judge_is_logged_once():
-    from revertive.introspection.verdict import Verdict
+    from revertive.verdict import Verdict
 
     class Gating:
         """Every pick execution starts 'outside coverage'; the rest are nominal."""

@@ -179,7 +179,7 @@ def test_gripper_at_start_follows_the_nominal_chain():
 def test_requires_is_parsed_round_trips_and_an_upright_condition_reads_the_tilt():
     from revertive.skills.standup import StandUp
     from revertive.task import Upright, load_task
-    from revertive.task.spec import parse_task_spec
+    from revertive.taskspec import parse_task_spec
 
     task = load_task("pick_and_place")
     assert task["pick"].requires == Upright("object", 0.5, StandUp(radius=0.03, half_height=0.05))

@@ -182,8 +182,8 @@ def evaluate(
 ) -> None:
     """False alarms on nominal trials and detection on labelled anomalous ones, per skill."""
     from revertive.introspection import SkillLibrary
+    from revertive.introspection.evaluation import evaluate_library, format_evaluation
     from revertive.io import Dataset
-    from revertive.io.evaluation import evaluate_library, format_evaluation
 
     try:
         lib = SkillLibrary.load(library)
@@ -215,8 +215,8 @@ def crossval(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Leave-one-out over trials: train on all but one, evaluate on it, for every trial."""
+    from revertive.introspection.evaluation import format_evaluation, leave_one_out_evaluation
     from revertive.io import Dataset
-    from revertive.io.evaluation import format_evaluation, leave_one_out_evaluation
 
     try:
         result = leave_one_out_evaluation(

@@ -30,7 +30,7 @@ def run(
 ) -> None:
     """Run one episode and print its log."""
     from revertive.exceptions import RevertiveError
-    from revertive.task.trial import run_trial
+    from revertive.experiments.trial import run_trial
 
     try:
         episode = run_trial(task, library=library, seed=seed, disturb=disturb or (), policy=policy,

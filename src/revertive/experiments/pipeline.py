@@ -29,12 +29,12 @@ import numpy as np
 
 from revertive.exceptions import ValidationError
 from revertive.introspection import SkillLibrary
-from revertive.introspection.verdict import Verdict
 from revertive.io import Dataset
 from revertive.recording import Recording
 from revertive.robot import Observation, per_channel
 from revertive.skills.library import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
+from revertive.verdict import Verdict
 
 #: Default model hyperparameters per model kind used by the campaigns (documented, not tuned per seed).
 #: Measured in docs/sim_introspection.md (benchmarks/sim_introspection.py). Diagonal covariances:

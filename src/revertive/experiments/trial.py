@@ -1,4 +1,5 @@
-"""One simulated trial of a campaign: disturbances by condition, the executor, ground truth.
+"""Simulated trials: one campaign trial (`simulated_trial`) and one trial from the command line
+(`run_trial`, what `revertive run` calls), both built by `simulate_episode`.
 
 Disturbance schedules per condition (section VII of the paper):
 - "nominal": none;
@@ -7,22 +8,50 @@ Disturbance schedules per condition (section VII of the paper):
   round-robin by trial index; each fires the next time that node runs (after each recovery), so
   the robot is hit several times in a row.
 With "no_recovery" the executor stops at the first anomaly (the paper's baseline (ii)).
+
+`run_trial` without a library directory has the experiments pipeline (`prepare_task`) record
+demonstrations with the scripted expert, learn the motions, record nominal training runs (revert
+motions included) and train and calibrate a library, all cached under ``$REVERTIVE_CACHE``
+(default ``~/.cache/revertive``) so the next run starts at once.
 """
 
 from __future__ import annotations
 
+import os
+from collections.abc import Sequence
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
+from revertive.events import Event
+from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import TrialSpec
-from revertive.experiments.pipeline import DEFAULT_MONITOR_PARAMS
+from revertive.experiments.pipeline import (
+    DEFAULT_MONITOR_PARAMS,
+    prepare_task,
+    record_demonstrations,
+)
 from revertive.experiments.scoring import DEFAULT_TOLERANCE_S
 from revertive.introspection import SkillLibrary
 from revertive.introspection.metrics import match_trial
 from revertive.skills.library import MotionLibrary
-from revertive.task import Executor, RevertPolicy, load_task
+from revertive.task import (
+    Episode,
+    Executor,
+    LearnedRevertPolicy,
+    RetryPolicy,
+    RevertPolicy,
+    load_task,
+)
+
+__all__ = ["POLICIES", "PREPARE_SEED", "cache_dir", "disturbance_schedule", "parse_disturbance",
+           "run_trial", "simulate_episode", "simulated_trial"]
+
+POLICIES = ("revert", "retry", "learned")
+_KINDS = ("human", "tool")
+#: Seed of the artefacts `run_trial` trains and caches: fixed, so every trial seed reuses them.
+PREPARE_SEED = 0
 
 
 @lru_cache(maxsize=8)
@@ -54,14 +83,14 @@ def disturbance_schedule(spec: TrialSpec, nodes: list[str], rng: np.random.Gener
 def _timeline(events: list[dict], t_end: float) -> list[dict]:
     segs, open_seg = [], None
     for e in events:
-        if e["type"] in ("node_start", "revert_start"):
+        if e["type"] in (Event.NODE_START, Event.REVERT_START):
             if open_seg is not None:
                 open_seg["t_end"] = e["t"]
                 segs.append(open_seg)
-            kind = "skill" if e["type"] == "node_start" else "revert"
+            kind = "skill" if e["type"] == Event.NODE_START else "revert"
             name = e["node"] if kind == "skill" else f"revert:{e.get('target', e['node'])}"
             open_seg = {"node": name, "t_start": e["t"], "kind": kind}
-        elif e["type"] in ("node_done", "revert_done", "anomaly") and open_seg is not None:
+        elif e["type"] in (Event.NODE_DONE, Event.REVERT_DONE, Event.ANOMALY) and open_seg is not None:
             open_seg["t_end"] = e["t"]
             segs.append(open_seg)
             open_seg = None
@@ -71,16 +100,24 @@ def _timeline(events: list[dict], t_end: float) -> list[dict]:
     return segs
 
 
-def simulated_trial(spec: TrialSpec, context: dict) -> dict:
-    """Run one campaign trial in the simulator; `context["prepared"][task]` from `prepare_task`."""
+def simulate_episode(graph, task: str, seed: int, disturbances: list, monitor, policy,
+                     executor: Executor, rng: np.random.Generator) -> tuple[Episode, object]:
+    """The one trial builder: a fresh simulated `task` scene of `seed` with `disturbances`
+    scheduled, run through `executor` along `graph`; returns the episode and the scene (for its
+    ground truth and physical outcome)."""
     from revertive.sim import make
 
+    env = make(task, seed=seed)
+    env.set_disturbances(disturbances)
+    return executor.run(graph, env, monitor, policy, rng), env
+
+
+def simulated_trial(spec: TrialSpec, context: dict) -> dict:
+    """Run one campaign trial in the simulator; `context["prepared"][task]` from `prepare_task`."""
     prepared = context["prepared"][spec.task]
     graph = _graph(spec.task, str(prepared["motions"]))
     rng = spec.rng()
-    env = make(spec.task, seed=spec.seed())
-    nodes = [n.name for n in graph]
-    env.set_disturbances(disturbance_schedule(spec, nodes, rng))
+    schedule = disturbance_schedule(spec, [n.name for n in graph], rng)
     library = _library(str(prepared["libraries"][spec.model]))
     monitor = library.monitor(**context.get("monitor_params", DEFAULT_MONITOR_PARAMS),
                               coverage=spec.params.get("coverage"))
@@ -93,7 +130,8 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         monitor_reverts=bool(spec.params.get("monitor_reverts", False)),
         escalate_after=spec.params.get("escalate_after"),
     )
-    episode = executor.run(graph, env, monitor, RevertPolicy(), rng)
+    episode, env = simulate_episode(graph, spec.task, spec.seed(), schedule, monitor, RevertPolicy(),
+                                    executor, rng)
     truth = [
         {"t": float(d["onset"]), "node": d["node"], "kind": d["kind"],
          "magnitude": float(d["magnitude"]), "link": d.get("link"), "duration": float(d["duration"])}
@@ -117,3 +155,105 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         "timeline": _timeline(episode.events, t_end),
         "physical": env.outcome(),
     }
+
+
+def cache_dir() -> Path:
+    """Where `run_trial` caches trained artefacts: $REVERTIVE_CACHE or ~/.cache/revertive."""
+    return Path(os.environ.get("REVERTIVE_CACHE") or Path.home() / ".cache" / "revertive")
+
+
+def parse_disturbance(text: str, nodes: Sequence[str]) -> tuple[str, str]:
+    """Parse "NODE:human" / "NODE:tool"; the error names the bad part and the choices."""
+    node, sep, kind = text.partition(":")
+    if not sep or kind not in _KINDS:
+        raise ValidationError(f"disturbance {text!r}: expected NODE:human or NODE:tool")
+    if node not in nodes:
+        raise ValidationError(f"disturbance {text!r}: unknown node {node!r} (nodes: {list(nodes)})")
+    return node, kind
+
+
+def _trial_artefacts(task: str, base, root: Path, library, model: str, detector: str,
+                     n_demos: int) -> tuple[Path, Path]:
+    """(library, motions) paths for `run_trial`: trained and cached under `root` when missing."""
+    if library is None:
+        prepared = prepare_task(task, root, models=(model,), n_demos=n_demos, seed=PREPARE_SEED,
+                                detector=detector)
+        return prepared.libraries[model], prepared.motions
+    # The motions come from the demonstrations cached for this task (recorded if missing).
+    motions = root / task / "motions.json"
+    if not motions.is_file():
+        demos = record_demonstrations(task, root / task / "demos", n_demos, PREPARE_SEED)
+        motions.parent.mkdir(parents=True, exist_ok=True)
+        MotionLibrary.from_recordings(demos, kinds={n.name: n.motion for n in base}).save(motions)
+    return Path(library), motions
+
+
+def run_trial(
+    task: str,
+    *,
+    library: str | Path | None = None,
+    seed: int = 0,
+    disturb: Sequence[str] = (),
+    policy: str = "revert",
+    model: str = "hmm",
+    detector: str = "f2",
+    n_demos: int = 6,
+    recovery: bool = True,
+    max_recoveries_per_node: int = 5,
+    max_recoveries: int = 20,
+    monitor_params: dict | None = None,
+    monitor_reverts: bool = True,
+    cache: str | Path | None = None,
+) -> Episode:
+    """Run one episode of `task` in the simulator and return its `Episode`.
+
+    Parameters
+    ----------
+    library : path, optional
+        A saved `SkillLibrary` directory; default: the cached one (trained on first use).
+    seed : int
+        Trial seed (scene layout, noise, disturbance fields, policy sampling).
+    disturb : list of "NODE:human" / "NODE:tool"
+        One collision in the named node each (its onset and force drawn by the simulator, see
+        `revertive.sim.disturbances`); repeat a node for several.
+    policy : {"revert", "retry", "learned"}
+        Recovery policy; "learned" loads and saves its beliefs in the cache (it learns across runs).
+    model, detector, n_demos : training settings of the cached library (ignored with `library`).
+    monitor_params : dict, optional
+        Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts).
+    monitor_reverts : bool
+        Introspect the revert motions too (see `Executor`).
+    """
+    from revertive.sim import HumanCollision, ToolCollision
+
+    if policy not in POLICIES:
+        raise ValidationError(f"policy must be one of {POLICIES}, got {policy!r}")
+    root = Path(cache) if cache is not None else cache_dir()
+    base = load_task(task)
+    disturbances = [parse_disturbance(d, [n.name for n in base]) for d in disturb]
+    if library is not None and not Path(library).is_dir():
+        raise ValidationError(f"library directory {library} does not exist")
+    library_path, motions_path = _trial_artefacts(task, base, root, library, model, detector, n_demos)
+    graph = base.with_motions(MotionLibrary.load(motions_path))
+    monitor = SkillLibrary.load(library_path).monitor(**(monitor_params or {}))
+    policy_path = root / task / "learned_policy.json"
+    if policy == "learned":
+        chosen = LearnedRevertPolicy.load(policy_path) if policy_path.is_file() else LearnedRevertPolicy()
+    else:
+        chosen = RevertPolicy() if policy == "revert" else RetryPolicy()
+    executor = Executor(max_recoveries_per_node=max_recoveries_per_node, max_recoveries=max_recoveries,
+                        recovery=recovery, monitor_reverts=monitor_reverts)
+    schedule = [(HumanCollision if kind == "human" else ToolCollision)(node=node)
+                for node, kind in disturbances]
+    episode, env = simulate_episode(graph, task, seed, schedule, monitor, chosen, executor,
+                                    np.random.default_rng(seed))
+    episode.metadata.update({
+        "seed": seed, "library": str(library_path), "motions": str(motions_path),
+        "disturbances": [f"{n}:{k}" for n, k in disturbances],
+        "ground_truth": env.disturbance_log(), "physical": env.outcome(),
+    })
+    if policy == "learned":
+        chosen.update(episode)
+        policy_path.parent.mkdir(parents=True, exist_ok=True)
+        chosen.save(policy_path)
+    return episode

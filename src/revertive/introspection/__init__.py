@@ -27,7 +27,7 @@ from revertive.introspection.thresholds import (
     GradientThreshold,
     threshold_for_false_alarm,
 )
-from revertive.introspection.verdict import Monitor, Verdict
+from revertive.verdict import Monitor, Verdict
 
 __all__ = [
     "DETECTORS",

@@ -34,8 +34,8 @@ from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
 from revertive.introspection.coverage import coverage_radius, start_distance
 from revertive.introspection.envelope import EnvelopeDetector
-from revertive.introspection.verdict import Verdict
 from revertive.robot import N_CHANNELS, Observation, goal_position
+from revertive.verdict import Verdict
 
 __all__ = ["OnlineMonitor"]
 

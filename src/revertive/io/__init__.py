@@ -5,13 +5,9 @@ A `Dataset` is a folder of trials (Parquet, one file per `Recording`, plus a JSO
 `Mapping` (topics and fields -> channels and skill label) under an `ImportPolicy`, and return
 an `ImportReport` that accounts for every message. `import_source` fills a dataset from files.
 
-`revertive.io.stream` (`StreamMonitor`, `parse_sample`, `udp_lines`) feeds live samples to a
-monitor and `revertive.io.evaluation` (`evaluate_library`, `leave_one_out_evaluation`) scores a
-`SkillLibrary` on a dataset; both import `revertive.introspection`, so they load on first use.
+`StreamMonitor` (`parse_sample`, `udp_lines`) feeds live samples to any `revertive.verdict.Monitor`.
+Scoring a `SkillLibrary` on a dataset is introspection's job (`revertive.introspection.evaluation`).
 """
-
-from importlib import import_module
-from typing import Any
 
 from revertive.io.csvfile import read_csv, write_csv
 from revertive.io.dataset import (
@@ -25,25 +21,8 @@ from revertive.io.importer import find_sources, import_source, read_recording
 from revertive.io.mapping import Mapping, SkillField, TopicMapping, load_mapping, shipped_mappings
 from revertive.io.report import ImportPolicy, ImportReport
 from revertive.io.rosbag import read_bag
+from revertive.io.stream import StreamMonitor, StreamSample, parse_sample, udp_lines, verdict_json
 from revertive.io.summary import format_summary, summarize
-
-_LAZY = {
-    "StreamMonitor": "stream",
-    "StreamSample": "stream",
-    "parse_sample": "stream",
-    "udp_lines": "stream",
-    "verdict_json": "stream",
-    "evaluate_library": "evaluation",
-    "leave_one_out_evaluation": "evaluation",
-    "format_evaluation": "evaluation",
-}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(import_module(f"revertive.io.{_LAZY[name]}"), name)
-    raise AttributeError(f"module 'revertive.io' has no attribute {name!r}")
-
 
 __all__ = [
     "Dataset",
@@ -66,5 +45,9 @@ __all__ = [
     "shipped_mappings",
     "summarize",
     "write_csv",
-    *_LAZY,
+    "StreamMonitor",
+    "StreamSample",
+    "parse_sample",
+    "udp_lines",
+    "verdict_json",
 ]

@@ -26,6 +26,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from revertive.events import Event
 from revertive.exceptions import FileFormatError, ValidationError
 from revertive.recording import Recording
 from revertive.robot import CHANNELS
@@ -61,7 +62,7 @@ def anomaly_event(
     if end is not None and end < onset:
         raise ValidationError(f"anomaly end {end} is before its onset {onset}")
     return {
-        "type": "anomaly",
+        "type": Event.ANOMALY,
         "t": float(onset),
         "onset": float(onset),
         "end": None if end is None else float(end),

@@ -34,8 +34,8 @@ from typing import Any, TextIO
 import numpy as np
 
 from revertive.exceptions import ValidationError
-from revertive.introspection.verdict import Monitor, Verdict
 from revertive.robot import N_CHANNELS, Observation
+from revertive.verdict import Monitor, Verdict
 
 _IDLE = "idle"
 

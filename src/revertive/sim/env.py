@@ -35,7 +35,7 @@ from revertive.sim._assets import (
 )
 from revertive.sim.control import CartesianImpedance, quat_error
 from revertive.sim.scenes import SCENES, wxyz_to_xyzw, xyzw_to_wxyz
-from revertive.task.spec import TaskSpec, load_task_spec
+from revertive.taskspec import TaskSpec, load_task_spec
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 #: A posture of the Panda's arm joints (rad) near which the home pose is solved for.

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from revertive.events import Event
 from revertive.exceptions import ValidationError
 from revertive.recording import Recording
 from revertive.robot import Command, Observation
@@ -108,7 +109,7 @@ def demonstrate(env, disturbances: Sequence | None = None,
     while name is not None:
         node = spec.nodes[name]
         env.set_active_node(name)
-        rec.events.append({"t": env.time(), "type": "node_start", "node": name})
+        rec.events.append({"t": env.time(), "type": Event.NODE_START, "node": name})
         if node.gripper_before:
             _gripper(env, node.gripper_before, name, rec)
         start = env.tcp_pose()

@@ -24,8 +24,7 @@ from revertive.task.policies import (
     RevertPolicy,
     candidate_targets,
 )
-from revertive.task.spec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
-from revertive.task.trial import run_trial
+from revertive.taskspec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
 
 __all__ = [
     "OUTCOMES",
@@ -53,5 +52,4 @@ __all__ = [
     "parse_task_spec",
     "revert_skill_name",
     "revert_target",
-    "run_trial",
 ]

@@ -12,6 +12,7 @@ import subprocess
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from revertive.events import Event
 from revertive.exceptions import ValidationError
 from revertive.task.episode import Episode
 from revertive.task.graph import TaskGraph
@@ -52,14 +53,14 @@ def statuses_from_episode(episode: Episode, upto: float | None = None) -> tuple[
         if upto is not None and e["t"] > upto:
             break
         node, kind = e.get("node"), e["type"]
-        if kind == "node_start":
+        if kind == Event.NODE_START:
             statuses[node] = "running"
-        elif kind == "node_done":
+        elif kind == Event.NODE_DONE:
             statuses[node] = "done"
             path = []
-        elif kind in ("anomaly", "skill_failed"):
+        elif kind in (Event.ANOMALY, Event.SKILL_FAILED):
             statuses[node] = "anomaly"
-        elif kind == "revert_start":
+        elif kind == Event.REVERT_START:
             statuses[node] = "revert_target"
     for r in episode.reverts:
         if upto is None or r["t"] <= upto:

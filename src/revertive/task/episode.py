@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from revertive._validation import read_versioned_json
+from revertive.events import Event
 from revertive.exceptions import FileFormatError
 from revertive.recording import Recording
 from revertive.robot import CHANNELS, Observation
@@ -119,7 +120,7 @@ class Episode:
         )
 
     def nodes_completed(self) -> list[str]:
-        return [e["node"] for e in self.events if e["type"] == "node_done"]
+        return [e["node"] for e in self.events if e["type"] == Event.NODE_DONE]
 
     def summary(self) -> dict:
         """Counts for tables: anomalies, reverts, recovered reverts, per node."""

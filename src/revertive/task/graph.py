@@ -20,7 +20,7 @@ import numpy as np
 
 from revertive.exceptions import ValidationError
 from revertive.skills.standup import StandUp
-from revertive.task.spec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
+from revertive.taskspec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
 
 __all__ = [
     "DependencyChart",

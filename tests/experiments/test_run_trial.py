@@ -7,7 +7,7 @@ from typer.testing import CliRunner
 
 from revertive.cli import app
 from revertive.exceptions import ValidationError
-from revertive.task.trial import cache_dir, parse_disturbance, run_trial
+from revertive.experiments.trial import cache_dir, parse_disturbance, run_trial
 
 NODES = ["pre_pick", "pick"]
 
