@@ -29,6 +29,32 @@ def per_channel(position: float, orientation: float, force: float,
         float(torque),) * 3
 
 
+def xyzw_to_wxyz(q: npt.ArrayLike) -> np.ndarray:
+    """Quaternions (..., 4) from our order (x, y, z, w) to scalar-first (w, x, y, z)."""
+    return np.asarray(q)[..., [3, 0, 1, 2]]
+
+
+def wxyz_to_xyzw(q: npt.ArrayLike) -> np.ndarray:
+    """Quaternions (..., 4) from scalar-first (w, x, y, z) to our order (x, y, z, w)."""
+    return np.asarray(q)[..., [1, 2, 3, 0]]
+
+
+def quaternion_slerp(q0: npt.ArrayLike, q1: npt.ArrayLike, s: npt.ArrayLike) -> np.ndarray:
+    """Spherical interpolation between quaternions (x, y, z, w) at fractions `s` in [0, 1], the
+    short way round (scipy's `Slerp`).
+
+    Returns unit quaternions, shape (len(s), 4) for array `s`, (4,) for a scalar.
+    """
+    # Imported here: scipy.spatial costs about a second, and most users of this module never slerp.
+    from scipy.spatial.transform import Rotation, Slerp
+
+    s_arr = np.atleast_1d(np.asarray(s, dtype=float))
+    if s_arr.size and not (np.all(s_arr >= 0.0) and np.all(s_arr <= 1.0)):
+        raise ValidationError(f"slerp fractions must lie in [0, 1], got {s_arr.min()} .. {s_arr.max()}")
+    out = Slerp([0.0, 1.0], Rotation.from_quat([q0, q1]))(s_arr).as_quat()
+    return out if np.ndim(s) else out[0]
+
+
 def goal_position(goal: npt.ArrayLike) -> np.ndarray:
     """The position (3,) of a goal pose (7,), checked finite."""
     g = np.asarray(goal, dtype=float).reshape(-1)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from revertive.exceptions import ValidationError
-from revertive.robot import Command, Observation
+from revertive.robot import Command, Observation, quaternion_slerp
 
 __all__ = ["FakeRobot", "WrenchBurst"]
 
@@ -35,13 +35,6 @@ class WrenchBurst:
     push: tuple[float, float, float] = (0.0, 0.0, 0.0)
     drop_object: bool = False
     fired_at: float | None = field(default=None, compare=False)
-
-
-def _slerp_towards(q0: np.ndarray, q1: np.ndarray, fraction: float) -> np.ndarray:
-    if np.dot(q0, q1) < 0.0:
-        q1 = -q1
-    q = q0 + fraction * (q1 - q0)  # normalised lerp: enough for a first-order lag
-    return q / np.linalg.norm(q)
 
 
 class FakeRobot:
@@ -136,7 +129,7 @@ class FakeRobot:
             push += np.asarray(b.push, dtype=float) * self.dt / b.duration
         alpha = min(1.0, self.dt / self.tracking_time)
         self.pose[:3] += alpha * (self.target[:3] - self.pose[:3]) + push
-        self.pose[3:] = _slerp_towards(self.pose[3:], self.target[3:], alpha)
+        self.pose[3:] = quaternion_slerp(self.pose[3:], self.target[3:], alpha)
         if self.holding:
             self.frames[self.held_frame][:3] = self.pose[:3] + self._grasp_offset
         if self.noise > 0:

@@ -23,7 +23,7 @@ import numpy as np
 from revertive._validation import check_random_state, check_scalar
 from revertive.exceptions import ValidationError
 from revertive.recording import Recording
-from revertive.robot import Command, Observation
+from revertive.robot import Command, Observation, wxyz_to_xyzw, xyzw_to_wxyz
 from revertive.sim import disturbances as dist
 from revertive.sim._assets import (
     ARM_JOINTS,
@@ -34,7 +34,7 @@ from revertive.sim._assets import (
     robot_xml,
 )
 from revertive.sim.control import CartesianImpedance, quat_error
-from revertive.sim.scenes import SCENES, wxyz_to_xyzw, xyzw_to_wxyz
+from revertive.sim.scenes import SCENES
 from revertive.taskspec import TaskSpec, load_task_spec
 
 GRAVITY = np.array([0.0, 0.0, -9.81])

@@ -22,6 +22,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from revertive.robot import wxyz_to_xyzw
 from revertive.sim._assets import ROBOT_BIT, SCENE_BIT
 
 GEOM = mujoco.mjtGeom
@@ -30,15 +31,7 @@ GEOM = mujoco.mjtGeom
 def mat_to_xyzw(xmat: np.ndarray) -> np.ndarray:
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, np.asarray(xmat, dtype=float).reshape(9))
-    return np.array([quat[1], quat[2], quat[3], quat[0]])
-
-
-def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    return np.array([q[1], q[2], q[3], q[0]])
-
-
-def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
-    return np.array([q[3], q[0], q[1], q[2]])
+    return wxyz_to_xyzw(quat)
 
 
 def _add_table(spec: mujoco.MjSpec) -> None:

@@ -13,6 +13,7 @@ from scipy.interpolate import CubicSpline
 
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
+from revertive.robot import quaternion_slerp, wxyz_to_xyzw, xyzw_to_wxyz
 
 __all__ = [
     "DMPMotion",
@@ -45,27 +46,6 @@ def _continuous_quaternions(Q: np.ndarray) -> np.ndarray:
         if np.dot(out[i - 1], out[i]) < 0.0:
             out[i] = -out[i]
     return out
-
-
-def quaternion_slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray | float) -> np.ndarray:
-    """Spherical interpolation between unit quaternions (x, y, z, w) at fractions `s` in [0, 1].
-
-    Returns shape (len(s), 4) for array `s`, (4,) for a scalar. Takes the short way round.
-    """
-    q0 = np.asarray(q0, float) / np.linalg.norm(q0)
-    q1 = np.asarray(q1, float) / np.linalg.norm(q1)
-    s_arr = np.atleast_1d(np.asarray(s, dtype=float))
-    dot = float(np.dot(q0, q1))
-    if dot < 0.0:
-        q1, dot = -q1, -dot
-    if dot > 0.9995:  # nearly parallel: lerp is exact enough and avoids dividing by sin(0)
-        out = q0[None] + s_arr[:, None] * (q1 - q0)[None]
-    else:
-        theta = np.arccos(dot)
-        out = (np.sin((1 - s_arr) * theta)[:, None] * q0 + np.sin(s_arr * theta)[:, None] * q1)
-        out /= np.sin(theta)
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
-    return out if np.ndim(s) else out[0]
 
 
 def minimum_jerk(s: np.ndarray) -> np.ndarray:
@@ -196,11 +176,12 @@ class InterpolatedMotion(_MotionBase):
 
 
 def _to_wxyz(Y: np.ndarray) -> np.ndarray:
-    return np.hstack([Y[:, :3], Y[:, 6:7], Y[:, 3:6]])
+    """Poses (n, 7) with scalar-first quaternions, the order movement_primitives uses."""
+    return np.hstack([Y[:, :3], xyzw_to_wxyz(Y[:, 3:7])])
 
 
 def _to_xyzw(Y: np.ndarray) -> np.ndarray:
-    return np.hstack([Y[:, :3], Y[:, 4:7], Y[:, 3:4]])
+    return np.hstack([Y[:, :3], wxyz_to_xyzw(Y[:, 3:7])])
 
 
 class DMPMotion(_MotionBase):
