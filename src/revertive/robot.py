@@ -46,11 +46,17 @@ def to_goal_frame(X: npt.ArrayLike, goal: npt.ArrayLike) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Observation:
-    """One synchronized sample: time (s since reset), pose (7,) and wrench (6,)."""
+    """One synchronized sample: time (s since reset), pose (7,) and wrench (6,).
+
+    `reflex_active`: the robot stopped itself because its estimated external force or torque
+    passed its collision thresholds (a Panda's collision reflex), and it ignores motion commands
+    until told to recover (`SupportsReflexRecovery`). Not part of the 13-D sample.
+    """
 
     t: float
     pose: np.ndarray
     wrench: np.ndarray
+    reflex_active: bool = False
 
     def __post_init__(self) -> None:
         pose = np.asarray(self.pose, dtype=float).reshape(-1)
@@ -62,6 +68,7 @@ class Observation:
         object.__setattr__(self, "pose", pose)
         object.__setattr__(self, "wrench", wrench)
         object.__setattr__(self, "t", float(self.t))
+        object.__setattr__(self, "reflex_active", bool(self.reflex_active))
 
     def as_array(self) -> np.ndarray:
         """The 13-D sample (pose then wrench), the layout every model is trained on."""
@@ -124,3 +131,11 @@ class Robot(Protocol):
     def time(self) -> float: ...
 
     def perceive(self) -> dict[str, np.ndarray]: ...
+
+
+@runtime_checkable
+class SupportsReflexRecovery(Protocol):
+    """A robot with a collision reflex (see `Observation.reflex_active`) that can be told to
+    recover from it: afterwards it accepts motion commands again, holding the pose it stopped at."""
+
+    def recover_from_reflex(self) -> None: ...

@@ -25,7 +25,8 @@ class WrenchBurst:
     Fires `after` seconds after `node` becomes active (via `set_active_node`; `node=None` means
     `after` seconds after reset), lasts `duration` s, adds `wrench` (6,) to the measured wrench,
     displaces the hand by `push` (3,) metres spread over the burst, and releases the held object
-    (it drops to the table height `drop_z`) when `drop_object`. Each burst fires at most once.
+    (it drops to the table height `drop_z`) when `drop_object`, and trips the robot's collision
+    reflex when `reflex` (see `FakeRobot.recover_from_reflex`). Each burst fires at most once.
     """
 
     node: str | None = None
@@ -34,6 +35,7 @@ class WrenchBurst:
     wrench: tuple[float, ...] = (30.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     push: tuple[float, float, float] = (0.0, 0.0, 0.0)
     drop_object: bool = False
+    reflex: bool = False
     fired_at: float | None = field(default=None, compare=False)
 
 
@@ -67,6 +69,10 @@ class FakeRobot:
         `place_frame` in the horizontal plane. Without `place_frame`, `success()` is None.
     noise : float
         Standard deviation of Gaussian noise on the measured wrench (N), drawn from the reset rng.
+
+    A burst with `reflex=True` trips a collision reflex, as a Panda's: the hand holds where it
+    is, observations say `reflex_active`, and pose commands are ignored until
+    `recover_from_reflex()` (gripper commands still act). `n_reflex_recoveries` counts the calls.
     """
 
     def __init__(
@@ -118,6 +124,8 @@ class FakeRobot:
             b.fired_at = None
         self.commands = []
         self.active_nodes = []
+        self.reflex_active = False
+        self.n_reflex_recoveries = 0
         return self._observation(np.zeros(6))
 
     def observe(self) -> Observation:
@@ -132,6 +140,9 @@ class FakeRobot:
                 b.fired_at = self._t
                 if b.drop_object and self.holding:
                     self._release(drop=True)
+                if b.reflex:
+                    self.reflex_active = True
+                    self.target = self.pose.copy()
             wrench += np.asarray(b.wrench, dtype=float)
             push += np.asarray(b.push, dtype=float) * self.dt / b.duration
         alpha = min(1.0, self.dt / self.tracking_time)
@@ -145,7 +156,7 @@ class FakeRobot:
 
     def command(self, target: Command) -> None:
         self.commands.append(target)
-        if target.pose is not None:
+        if target.pose is not None and not self.reflex_active:
             self.target = target.pose.copy()
         if target.gripper == "close" and self.gripper != "close":
             self.gripper = "close"
@@ -160,6 +171,12 @@ class FakeRobot:
 
     def stop(self) -> None:
         self.target = self.pose.copy()
+
+    def recover_from_reflex(self) -> None:
+        """Clear the collision reflex: pose commands act again, from the pose the hand holds."""
+        self.reflex_active = False
+        self.target = self.pose.copy()
+        self.n_reflex_recoveries += 1
 
     def time(self) -> float:
         return self._t
@@ -205,4 +222,4 @@ class FakeRobot:
             self.frames[self.held_frame][2] = self.drop_z
 
     def _observation(self, wrench: np.ndarray) -> Observation:
-        return Observation(self._t, self.pose.copy(), wrench)
+        return Observation(self._t, self.pose.copy(), wrench, reflex_active=self.reflex_active)

@@ -16,6 +16,7 @@ from _task_helpers import (
 
 from revertive.exceptions import ValidationError
 from revertive.task import Episode, Executor, RetryPolicy, RevertPolicy, load_task
+from revertive.task.policies import Policy
 from revertive.testing import FakeRobot, WrenchBurst
 
 NODES = ["pre_pick", "pick", "pre_pick_again", "pre_place", "place"]
@@ -247,7 +248,7 @@ def test_dmp_node_without_learned_motion_is_a_clear_error():
 
 
 def test_bad_policy_target_is_rejected():
-    class Forward:
+    class Forward(Policy):
         name = "forward"
 
         def select_target(self, task, node, world, rng):

@@ -14,6 +14,7 @@ from _task_helpers import ScriptedMonitor
 
 from revertive.skills import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
+from revertive.task.policies import make_policy
 
 sim = pytest.importorskip("revertive.sim")
 
@@ -66,6 +67,22 @@ def test_object_in_hand_reverts_to_pre_place_in_the_simulator():
                         np.random.default_rng(2))
     assert ep.reverts[0]["node"] == "place" and ep.reverts[0]["target"] == "pre_place"
     assert ep.success and env.success(), (ep.reason, env.outcome())
+
+
+def test_under_none_the_arm_carries_on_and_under_stop_it_stops_in_the_simulator():
+    task = learned("pick_and_place")
+    runs = {}
+    for policy in ("none", "stop"):
+        env = sim.make("pick_and_place", seed=2)
+        ep = Executor().run(task, env, ScriptedMonitor([("pre_place", 0.5)]), make_policy(policy),
+                            np.random.default_rng(2))
+        runs[policy] = ep, env
+    (blind, env_blind), (stopped, env_stopped) = runs["none"], runs["stop"]
+    assert blind.outcome == "success" and env_blind.success(), (blind.reason, env_blind.outcome())
+    assert [a["node"] for a in blind.anomalies] == ["pre_place"] and blind.reverts == []
+    assert blind.nodes_completed() == [n.name for n in task]
+    assert stopped.outcome == "anomaly_stopped" and not env_stopped.success()
+    assert stopped.anomalies[0]["t"] == blind.anomalies[0]["t"]  # the same run until the flag
 
 
 @pytest.mark.slow

@@ -27,7 +27,8 @@ def test_cache_dir_follows_the_environment(monkeypatch, tmp_path):
 
 
 def test_run_trial_rejects_bad_arguments_before_any_work(tmp_path):
-    with pytest.raises(ValidationError, match="policy must be one of"):
+    allowed = r"\[.none., .stop., .retry., .restart., .revert., .learned.\]"
+    with pytest.raises(ValidationError, match=r"unknown recovery policy .pray.; allowed: " + allowed):
         run_trial("pick_and_place", policy="pray", cache=tmp_path)
     with pytest.raises(ValidationError, match="unknown node 'nowhere'"):
         run_trial("pick_and_place", disturb=["nowhere:human"], cache=tmp_path)

@@ -19,7 +19,7 @@ def run(
     seed: int = typer.Option(0, help="Trial seed."),
     disturb: Annotated[list[str] | None, typer.Option(
         "--disturb", help="NODE:human or NODE:tool (repeatable).")] = None,
-    policy: str = typer.Option("revert", help="Recovery policy: revert, retry or learned."),
+    policy: str = typer.Option("revert", help="Recovery policy: none, stop, retry, restart, revert or learned."),
     model: str = typer.Option("hmm", help="Model of the cached library: hmm or shdp."),
     warmup: int = typer.Option(0, help="Samples after each skill start that the monitor never flags."),
     debounce: int = typer.Option(1, help="Consecutive over-threshold samples needed to flag."),

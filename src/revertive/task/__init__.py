@@ -18,17 +18,25 @@ from revertive.task.graph import (
     revert_target,
 )
 from revertive.task.policies import (
+    POLICIES,
     LearnedRevertPolicy,
+    NoRecoveryPolicy,
+    Policy,
     RecoveryPolicy,
+    Response,
+    RestartPolicy,
     RetryPolicy,
     RevertPolicy,
+    StopPolicy,
     candidate_targets,
+    make_policy,
 )
 from revertive.task.spec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
 from revertive.task.trial import run_trial
 
 __all__ = [
     "OUTCOMES",
+    "POLICIES",
     "REVERT_PREFIX",
     "DependencyChart",
     "Episode",
@@ -38,10 +46,15 @@ __all__ = [
     "Held",
     "LearnedRevertPolicy",
     "Near",
+    "NoRecoveryPolicy",
     "NodeSpec",
+    "Policy",
     "RecoveryPolicy",
+    "Response",
+    "RestartPolicy",
     "RetryPolicy",
     "RevertPolicy",
+    "StopPolicy",
     "TaskGraph",
     "TaskNode",
     "Upright",
@@ -49,6 +62,7 @@ __all__ = [
     "candidate_targets",
     "load_task",
     "load_task_spec",
+    "make_policy",
     "parse_task",
     "parse_task_spec",
     "revert_skill_name",

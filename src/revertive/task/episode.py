@@ -23,6 +23,7 @@ OUTCOMES = (
     "task_failed",      # every node completed but the robot's success check failed
     "recovery_failed",  # a recovery bound was exceeded; the robot was stopped
     "anomaly_stopped",  # an anomaly with recovery disabled; the robot was stopped
+    "reflex_stop",      # the robot's collision reflex stopped it and nothing recovered it
     "timeout",          # the episode exceeded its time budget
     "goal_unreachable",  # a re-perceived goal lay outside the robot's workspace (`robot.reachable`)
     "precondition_failed",  # a node's `requires` did not hold in the world it was (re)started in
@@ -53,13 +54,15 @@ class Episode:
     ----------
     events : list of dict
         Every transition in order, each with "t" (s, robot clock), "type" and "node"; types:
-        node_start, node_done, anomaly, skill_failed, revert_start, revert_leg, revert_done,
-        introspection_unavailable, recovery_failed, anomaly_stopped, timeout, goal_unreachable,
-        precondition_failed, stand_up_start, stand_up_leg, stand_up_done, stand_up_unavailable,
-        end.
+        node_start, node_done, anomaly, anomaly_ignored (a flag under a policy that ignores
+        them: the node goes on), skill_failed, revert_start, revert_leg, revert_done,
+        revert_extended, introspection_unavailable, recovery_failed, anomaly_stopped,
+        reflex_stop, timeout, goal_unreachable, precondition_failed, settle_timeout,
+        stand_up_start, stand_up_leg, stand_up_done, stand_up_missed, stand_up_unavailable, end.
     anomalies : list of dict
-        Every verdict that fired (t, node, skill running, metric, threshold, log_lik, reason), and
-        skill failures (reason "skill_failed").
+        Every verdict that fired (t, node, skill running, metric, threshold, log_lik, reason),
+        skill failures (reason "skill_failed") and collision reflexes (reason "reflex"). Under a
+        policy that ignores flags, each run of consecutive anomalous verdicts counts once.
     reverts : list of dict
         Each recovery: t (of the anomaly), node (where it happened; for an anomaly during a revert
         towards X, X), skill (the running label), target (the policy's choice), chart_path (the

@@ -11,6 +11,14 @@ stays on during reverts, under the skill name ``"revert:<target>"``. Goals are t
 and execution resumes at the target. Recoveries are bounded per node and per episode. All run
 state lives in the returned `Episode`.
 
+What happens on a flag is the policy's `response` (`revertive.task.policies.Response`): the
+above (RECOVER), end the episode (STOP, "anomaly_stopped"), or record it and carry on (IGNORE:
+each run of consecutive anomalous verdicts is one "anomaly_ignored" event; skill failures still
+stop the episode). A sample with `reflex_active` (the robot's collision reflex stopped it) is an
+anomaly of the current node, reason "reflex": the robot is told to recover
+(`SupportsReflexRecovery`) and the policy responds as to a flag; under IGNORE, or on a robot
+that cannot recover, the episode ends there ("reflex_stop"), as a real arm's task would.
+
 Monitors whose `uses_goal` attribute is true get the segment's goal pose: `start(name, goal=...)`
 (the node's re-perceived goal, or the revert motion's target pose).
 
@@ -27,12 +35,12 @@ import numpy as np
 from revertive._validation import check_random_state, check_scalar
 from revertive.exceptions import ValidationError
 from revertive.introspection.verdict import Monitor, Verdict
-from revertive.robot import Observation, Robot
+from revertive.robot import Observation, Robot, SupportsReflexRecovery
 from revertive.skills.motion import InterpolatedMotion
 from revertive.skills.skill import Skill, Status
 from revertive.task.episode import Episode
 from revertive.task.graph import EE_FRAME, GRASP_KEYS, TaskGraph, TaskNode, gripper_holds
-from revertive.task.policies import RevertPolicy, candidate_targets
+from revertive.task.policies import RecoveryPolicy, Response, RevertPolicy, candidate_targets
 
 __all__ = ["Executor", "REVERT_PREFIX", "revert_skill_name"]
 
@@ -62,7 +70,7 @@ class Executor:
         Anomalies handled per episode.
     recovery : bool
         False: the condition "anomalies without recovery" (the first anomaly stops the episode,
-        outcome "anomaly_stopped").
+        outcome "anomaly_stopped") whatever the policy; the same as the policy "stop".
     max_duration : float
         Time budget (s of robot time) of one episode; beyond it the outcome is "timeout".
     hold_after_anomaly : float
@@ -227,10 +235,15 @@ class Executor:
         policy=None,
         rng: np.random.Generator | int | None = None,
     ) -> Episode:
-        """Run `task` once on `robot`; returns the `Episode` log."""
+        """Run `task` once on `robot` under `policy` (default `RevertPolicy()`); returns the `Episode`."""
         self._check(task)
         rng = check_random_state(rng)
         policy = RevertPolicy() if policy is None else policy
+        if not isinstance(policy, RecoveryPolicy):
+            hooks = ("name", "response", "select_target", "on_arrival", "update")
+            missing = [h for h in hooks if not hasattr(policy, h)]
+            raise ValidationError(f"policy {type(policy).__name__} lacks {missing} of the recovery "
+                                  "policy hooks (subclass revertive.task.policies.Policy)")
         skills = {n.name: self._make_skill(n, robot) for n in task}
         run = _Run(self, task, robot, monitor, policy, rng, skills)
         return run.execute()
@@ -242,7 +255,7 @@ class _Run:
     def __init__(self, ex: Executor, task, robot, monitor, policy, rng, skills) -> None:
         self.ex, self.task, self.robot, self.monitor = ex, task, robot, monitor
         self.policy, self.rng, self.skills = policy, rng, skills
-        self.ep = Episode(task=task.name, policy=getattr(policy, "name", type(policy).__name__),
+        self.ep = Episode(task=task.name, policy=policy.name or type(policy).__name__,
                           recovery_enabled=ex.recovery,
                           metadata={"max_recoveries_per_node": ex.max_recoveries_per_node,
                                     "max_recoveries": ex.max_recoveries})
@@ -255,6 +268,7 @@ class _Run:
         self.skill: Skill | None = None
         self.monitoring = False
         self.gated = False                    # "outside_coverage" logged for this segment
+        self.flagged = False                  # the last verdict was anomalous (ignored flags)
         self.last_obs: Observation | None = None
         self.hold: dict | None = None        # set between an anomaly and the start of its revert
         self.legs: list[dict] = []           # revert legs still to run after the current one
@@ -275,6 +289,7 @@ class _Run:
     def _monitor_start(self, name: str, t: float, goal: np.ndarray) -> None:
         self.monitoring = False
         self.gated = False
+        self.flagged = False
         if self.monitor is None:
             return
         if hasattr(self.monitor, "__contains__") and name not in self.monitor:
@@ -593,6 +608,11 @@ class _Run:
                 self.ep.log(obs.t, "timeout", self.node, budget=self.ex.max_duration)
                 return self._finish(obs.t, "timeout", f"time budget of {self.ex.max_duration} s exceeded "
                                     f"in {self.label!r}")
+            if obs.reflex_active:
+                end = self._reflex(obs)
+                if end is not None:
+                    return end
+                continue
             if self.hold is not None:
                 if obs.t >= self.hold["until"]:
                     self._start_recovery(obs)
@@ -617,11 +637,15 @@ class _Run:
                             error="outside_coverage",
                             start_distance=float(getattr(self.monitor, "start_distance", float("nan"))),
                             goal_distance=float(getattr(self.monitor, "goal_distance", float("nan"))))
-            if verdict is not None and verdict.anomalous:
+            if verdict is not None and verdict.anomalous and self.policy.response is Response.IGNORE:
+                self._ignore(obs, verdict)
+            elif verdict is not None and verdict.anomalous:
                 end = self._handle_interruption(obs, verdict, None)
                 if end is not None:
                     return end
                 continue
+            else:
+                self.flagged = False
             status = self.skill.tick(obs)
             if status == Status.RUNNING:
                 continue
@@ -690,21 +714,33 @@ class _Run:
             self.ep.log(t, "stand_up_done", self.node, grasped=not self.leg.get("after_miss", False))
         else:
             self.ep.log(t, "revert_done", self.node, skill=self.label)
-            # the chart's conditions, evaluated again on arrival (other policies' choices stand)
-            chart_policy = isinstance(self.policy, RevertPolicy) and self.policy.use_conditions
-            if chart_policy and self.task[self.node].stable_if is not None and self._extend_revert(t):
+            if self._extend_revert(t):
                 return None
         return self._start_node(self.node, t)
 
     def _extend_revert(self, t: float) -> bool:
-        """At the end of a revert to a node chosen because its `stable_if` held: if it holds no
-        longer (the object pivoted out of the grasp on the way), go on back along the chart."""
-        world = self._world()
-        further = self.task.chart.revert_target(self.node, world)
+        """On arrival the policy may send the revert on further back (the chart policy: the
+        target was chosen because its `stable_if` held and it holds no longer, e.g. the object
+        pivoted out of the grasp on the way)."""
+        seen: dict[str, dict] = {}
+
+        def perceive() -> dict:
+            if "world" not in seen:  # perception is noisy: perceive once, and only if asked
+                seen["world"] = self._world()
+            return seen["world"]
+
+        further = self.policy.on_arrival(self.task, self.node, perceive)
         if further == self.node:
             return False
-        self.ep.log(t, "revert_extended", self.node, target=further,
-                    reason=f"{self.task[self.node].stable_if.describe()} no longer holds")
+        allowed = candidate_targets(self.task, self.node)
+        if further not in allowed:
+            raise ValidationError(f"policy {self.ep.policy!r} chose {further!r} on arriving at "
+                                  f"{self.node!r}; allowed: {allowed}")
+        world = perceive()
+        stable_if = self.task[self.node].stable_if
+        why = (f"{stable_if.describe()} no longer holds" if stable_if is not None
+               else f"policy {self.ep.policy!r} chose {further!r} on arrival")
+        self.ep.log(t, "revert_extended", self.node, target=further, reason=why)
         pending = [r for r in self.ep.reverts if r["outcome"] == "pending"]
         if pending:
             pending[-1]["target"], pending[-1]["extended_from"] = further, self.node
@@ -713,32 +749,69 @@ class _Run:
             pending[-1]["revert_pose"], pending[-1]["pose_of"] = event["revert_pose"], event["pose_of"]
         return True
 
-    def _handle_interruption(self, obs: Observation, verdict: Verdict | None, failure: str | None):
-        """An anomaly (verdict) or a skill failure: stop, record, bound, pick a target, revert."""
-        t, node, label = obs.t, self.node, self.label
-        if self.skill.status == Status.RUNNING:
-            self.skill.terminate(Status.INVALID)
-        self.robot.stop()
-        self._monitor_stop()
+    def _record_anomaly(self, obs: Observation, verdict: Verdict | None, failure: str | None,
+                        event: str = "anomaly") -> None:
+        """Log an anomaly: a verdict, a skill failure (`failure`: its message) or a reflex."""
+        t, node, label = obs.t, self._current_node(), self.label
         if verdict is not None:
             record = {"t": t, "node": node, "skill": label, "metric": float(verdict.metric),
                       "threshold": float(verdict.threshold), "log_lik": float(verdict.log_lik),
                       "reason": verdict.reason, "during_revert": self.reverting}
-            self.ep.log(t, "anomaly", node, skill=label, metric=verdict.metric,
+            self.ep.log(t, event, node, skill=label, metric=verdict.metric,
                         threshold=verdict.threshold, reason=verdict.reason)
-        else:
+        elif failure is not None:
             record = {"t": t, "node": node, "skill": label, "metric": None,
                       "threshold": None, "log_lik": None, "reason": "skill_failed",
                       "message": failure, "during_revert": self.reverting}
             self.ep.log(t, "skill_failed", node, skill=label, message=failure)
+        else:
+            record = {"t": t, "node": node, "skill": label, "metric": None, "threshold": None,
+                      "log_lik": None, "reason": "reflex", "during_revert": self.reverting}
+            self.ep.log(t, "anomaly", node, skill=label, reason="reflex")
         self.ep.anomalies.append(record)
+
+    def _current_node(self) -> str | None:
+        """The task node the run is in: the one running, reverted to, or waiting for a stand-up."""
+        return self.settling["node"] if self.settling is not None else self.node
+
+    def _ignore(self, obs: Observation, verdict: Verdict) -> None:
+        """A flag under a policy that does not act on flags: recorded once per run of flags."""
+        if not self.flagged:
+            self._record_anomaly(obs, verdict, None, event="anomaly_ignored")
+        self.flagged = True
+
+    def _reflex(self, obs: Observation) -> Episode | None:
+        """The robot's collision reflex stopped it: an anomaly in the current node. Recover the
+        robot from it, then handle it as a flag; without recovery the task ends there."""
+        node, label = self._current_node(), self.label
+        if self.policy.response is Response.IGNORE or not isinstance(self.robot, SupportsReflexRecovery):
+            self._record_anomaly(obs, None, None)
+            why = ("the robot cannot be told to recover (no recover_from_reflex)"
+                   if self.policy.response is not Response.IGNORE else f"policy {self.ep.policy!r} does not recover")
+            self.ep.log(obs.t, "reflex_stop", node, skill=label)
+            return self._finish(obs.t, "reflex_stop", f"the collision reflex stopped the robot in {label!r} "
+                                f"at t={obs.t:.3f} s and {why}")
+        self.robot.recover_from_reflex()
+        return self._handle_interruption(obs, None, None)
+
+    def _handle_interruption(self, obs: Observation, verdict: Verdict | None, failure: str | None):
+        """An anomaly (verdict), a skill failure or a reflex (neither): stop, record, bound, hold."""
+        t, label = obs.t, self.label
+        node = self._current_node()
+        if self.skill is not None and self.skill.status == Status.RUNNING:
+            self.skill.terminate(Status.INVALID)
+        self.robot.stop()
+        self._monitor_stop()
+        self._record_anomaly(obs, verdict, failure)
+        self.node, self.settling, self.rest_until = node, None, None
         self.legs = []
         for r in self.ep.reverts:
             if r["outcome"] == "pending":
                 r["outcome"], r["t_interrupted"] = "interrupted", t
-        if not self.ex.recovery:
+        if not self.ex.recovery or self.policy.response is not Response.RECOVER:
             self.ep.log(t, "anomaly_stopped", node)
-            return self._finish(t, "anomaly_stopped", f"anomaly in {label!r} at t={t:.3f} s with recovery disabled")
+            why = "recovery disabled" if not self.ex.recovery else f"policy {self.ep.policy!r}"
+            return self._finish(t, "anomaly_stopped", f"anomaly in {label!r} at t={t:.3f} s with {why}")
         self.recoveries_at[node] = self.recoveries_at.get(node, 0) + 1
         self.in_a_row[node] = self.in_a_row.get(node, 0) + 1
         n_total = len(self.ep.anomalies)

@@ -1,13 +1,20 @@
-"""Recovery policies: where to revert to when an anomaly stops a node.
+"""Recovery policies: what the executor does when introspection flags a node, and where to revert.
 
-A policy has `name` and `select_target(task, node, world, rng) -> str` (the node to resume at:
-the failed node itself or one that comes before it); `update(episode)` lets it learn.
+A policy has `name`; `response` (a `Response`: carry on, stop the episode, or recover);
+`select_target(task, node, world, rng) -> str` (the node to resume at: the failed node itself or
+one that comes before it); `on_arrival(task, target, perceive) -> str` (asked when a revert
+motion reaches its target: the target itself, or a node further back to go on to; `perceive()`
+returns the world, perceived at the first call only, since perception is noisy); and
+`update(episode)` to learn. `Policy` gives the defaults; `POLICIES` names every policy and
+`make_policy(name, **params)` builds one.
 """
 
 from __future__ import annotations
 
+import inspect
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from enum import Enum
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -18,16 +25,42 @@ from revertive.exceptions import FileFormatError, ValidationError
 from revertive.task.episode import Episode
 from revertive.task.graph import TaskGraph
 
-__all__ = ["LearnedRevertPolicy", "RecoveryPolicy", "RetryPolicy", "RevertPolicy", "candidate_targets"]
+__all__ = [
+    "POLICIES",
+    "LearnedRevertPolicy",
+    "NoRecoveryPolicy",
+    "Policy",
+    "RecoveryPolicy",
+    "Response",
+    "RestartPolicy",
+    "RetryPolicy",
+    "RevertPolicy",
+    "StopPolicy",
+    "candidate_targets",
+    "make_policy",
+]
+
+
+class Response(Enum):
+    """What the executor does when introspection flags the running node."""
+
+    IGNORE = "ignore"    # record the verdict and carry on, as if no one were watching
+    STOP = "stop"        # stop the robot and end the episode ("anomaly_stopped")
+    RECOVER = "recover"  # stop, hold, ask `select_target`, revert there and resume
 
 
 @runtime_checkable
 class RecoveryPolicy(Protocol):
     name: str
+    response: Response
 
     def select_target(
         self, task: TaskGraph, node: str, world: Mapping[str, np.ndarray], rng: np.random.Generator
     ) -> str: ...
+
+    def on_arrival(self, task: TaskGraph, target: str, perceive: Callable[[], Mapping[str, np.ndarray]]) -> str: ...
+
+    def update(self, episode: Episode) -> None: ...
 
 
 def candidate_targets(task: TaskGraph, node: str) -> list[str]:
@@ -35,14 +68,66 @@ def candidate_targets(task: TaskGraph, node: str) -> list[str]:
     return [node, *task.ancestors(node)]
 
 
-class RevertPolicy:
+class Policy:
+    """Defaults of the policy hooks: recover, re-run the failed node, keep the target on arrival."""
+
+    name = ""
+    response = Response.RECOVER
+
+    def select_target(self, task: TaskGraph, node: str, world=None, rng=None) -> str:
+        task[node]
+        return node
+
+    def on_arrival(self, task: TaskGraph, target: str, perceive: Callable[[], Mapping[str, np.ndarray]]) -> str:
+        """The node to resume at once a revert motion reached `target` (default: `target`)."""
+        return target
+
+    def update(self, episode: Episode) -> None:
+        """Nothing to learn."""
+
+
+class NoRecoveryPolicy(Policy):
+    """The counterfactual: introspection runs and its verdicts are recorded, but nothing acts on
+    them; the arm carries on blindly. A collision reflex ends the episode ("reflex_stop")."""
+
+    name = "none"
+    response = Response.IGNORE
+
+
+class StopPolicy(Policy):
+    """Condition (ii) of the paper: the first flag stops the robot and ends the episode."""
+
+    name = "stop"
+    response = Response.STOP
+
+
+class RetryPolicy(Policy):
+    """Baseline: re-run the failed node (back to the pose it started from)."""
+
+    name = "retry"
+
+
+class RestartPolicy(Policy):
+    """Baseline: revert to the task's first node and run the whole task again."""
+
+    name = "restart"
+
+    def select_target(self, task: TaskGraph, node: str, world=None, rng=None) -> str:
+        task[node]
+        return task.start
+
+
+class RevertPolicy(Policy):
     """The paper's policy: the dependency chart's recursive revert target.
 
     Parameters
     ----------
     use_conditions : bool
         Evaluate the chart's `stable_if` conditions on the perceived world (an extension over
-        the paper). False gives the paper's static chart.
+        the paper). With them, a revert to a node chosen because its `stable_if` held is checked
+        again on arrival (`on_arrival`): if the condition broke on the way (a held object pivoting
+        out of the grasp) the revert goes on back along the chart. False gives the paper's
+        static chart.
     """
 
     name = "revert"
@@ -53,28 +138,17 @@ class RevertPolicy:
     def select_target(self, task: TaskGraph, node: str, world: Mapping[str, np.ndarray], rng=None) -> str:
         return task.chart.revert_target(node, world if self.use_conditions else None)
 
-    def update(self, episode: Episode) -> None:
-        """Nothing to learn."""
-
-
-class RetryPolicy:
-    """Baseline: re-run the failed node (back to the pose it started from)."""
-
-    name = "retry"
-
-    def select_target(self, task: TaskGraph, node: str, world=None, rng=None) -> str:
-        task[node]
-        return node
-
-    def update(self, episode: Episode) -> None:
-        """Nothing to learn."""
+    def on_arrival(self, task: TaskGraph, target: str, perceive: Callable[[], Mapping[str, np.ndarray]]) -> str:
+        if not self.use_conditions or task[target].stable_if is None:
+            return target
+        return task.chart.revert_target(target, perceive())
 
 
 _FORMAT = "revertive.LearnedRevertPolicy"
 _VERSION = 1
 
 
-class LearnedRevertPolicy:
+class LearnedRevertPolicy(Policy):
     """Beta-Bernoulli Thompson sampling over revert targets, per failed node.
 
     For each node, each candidate target (the node itself or one before it) has a Beta(a, b)
@@ -169,3 +243,25 @@ class LearnedRevertPolicy:
         except (KeyError, TypeError, ValueError) as exc:
             raise FileFormatError(f"{path}: missing or bad field ({exc})") from None
         return pol
+
+
+#: Every recovery policy by name (`revertive run --policy`, campaigns' `--policies`).
+POLICIES: dict[str, type[Policy]] = {
+    cls.name: cls for cls in (NoRecoveryPolicy, StopPolicy, RetryPolicy, RestartPolicy, RevertPolicy,
+                              LearnedRevertPolicy)
+}
+
+
+def make_policy(name: str, **params) -> Policy:
+    """The policy called `name` (a key of `POLICIES`), built with `params`.
+
+    Unknown names and parameters are a `ValidationError` naming the allowed values.
+    """
+    if name not in POLICIES:
+        raise ValidationError(f"unknown recovery policy {name!r}; allowed: {list(POLICIES)}")
+    cls = POLICIES[name]
+    allowed = list(inspect.signature(cls).parameters)
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise ValidationError(f"policy {name!r} has no parameter(s) {unknown}; allowed: {allowed}")
+    return cls(**params)

@@ -19,11 +19,10 @@ import numpy as np
 from revertive.exceptions import ValidationError
 from revertive.task.episode import Episode
 from revertive.task.executor import Executor
-from revertive.task.policies import LearnedRevertPolicy, RetryPolicy, RevertPolicy
+from revertive.task.policies import POLICIES, LearnedRevertPolicy, make_policy
 
-__all__ = ["POLICIES", "cache_dir", "parse_disturbance", "run_trial"]
+__all__ = ["cache_dir", "parse_disturbance", "run_trial"]
 
-POLICIES = ("revert", "retry", "learned")
 _KINDS = ("human", "tool")
 #: Seed of the cached training artefacts: fixed, so every trial seed reuses the same library.
 PREPARE_SEED = 0
@@ -72,8 +71,9 @@ def run_trial(
     disturb : list of "NODE:human" / "NODE:tool"
         One collision in the named node each (its onset and force drawn by the simulator, see
         `revertive.sim.disturbances`); repeat a node for several.
-    policy : {"revert", "retry", "learned"}
-        Recovery policy; "learned" loads and saves its beliefs in the cache (it learns across runs).
+    policy : {"none", "stop", "retry", "restart", "revert", "learned"}
+        Recovery policy (`revertive.task.policies.POLICIES`); "learned" loads and saves its
+        beliefs in the cache (it learns across runs).
     model, detector, n_demos : training settings of the cached library (ignored with `library`).
     monitor_params : dict, optional
         Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts).
@@ -81,7 +81,7 @@ def run_trial(
         Introspect the revert motions too (see `Executor`).
     """
     if policy not in POLICIES:
-        raise ValidationError(f"policy must be one of {POLICIES}, got {policy!r}")
+        make_policy(policy)  # the error names the allowed policies
     from revertive.experiments.pipeline import prepare_task
     from revertive.introspection import SkillLibrary
     from revertive.sim import HumanCollision, ToolCollision, make
@@ -117,7 +117,7 @@ def run_trial(
     if policy == "learned":
         chosen = LearnedRevertPolicy.load(policy_path) if policy_path.is_file() else LearnedRevertPolicy()
     else:
-        chosen = RevertPolicy() if policy == "revert" else RetryPolicy()
+        chosen = make_policy(policy)
     executor = Executor(max_recoveries_per_node=max_recoveries_per_node, max_recoveries=max_recoveries,
                         recovery=recovery, monitor_reverts=monitor_reverts)
     episode = executor.run(graph, env, monitor, chosen, np.random.default_rng(seed))
