@@ -115,9 +115,9 @@ class Robot(Protocol):
     returns at once. `stop()` holds the current pose. `perceive()` returns the poses (7,) of the
     objects of interest by name (the goals that skills re-read when re-executed).
 
-    Optional extras the executor uses when present: `set_active_node(name)`, `success()` (the
-    robot's own task check), `reachable(pose) -> bool` (a goal outside the workspace ends the
-    episode as "goal_unreachable" instead of a futile execution).
+    Optional capabilities the executor uses when a robot has them, each declared by its own
+    protocol below: `SupportsActiveNode`, `SupportsSuccessCheck`, `SupportsReachability`,
+    `SupportsReflexRecovery`.
     """
 
     def reset(self, rng: np.random.Generator) -> Observation: ...
@@ -131,6 +131,28 @@ class Robot(Protocol):
     def time(self) -> float: ...
 
     def perceive(self) -> dict[str, np.ndarray]: ...
+
+
+@runtime_checkable
+class SupportsActiveNode(Protocol):
+    """A robot told which task node runs (None: none; a simulator times disturbances by it)."""
+
+    def set_active_node(self, name: str | None) -> None: ...
+
+
+@runtime_checkable
+class SupportsSuccessCheck(Protocol):
+    """A robot with its own check of the task's end state (None: it cannot tell)."""
+
+    def success(self) -> bool | None: ...
+
+
+@runtime_checkable
+class SupportsReachability(Protocol):
+    """A robot that knows its workspace: a goal outside it ends the episode as
+    "goal_unreachable" instead of a futile execution."""
+
+    def reachable(self, pose: np.ndarray) -> bool: ...
 
 
 @runtime_checkable

@@ -12,7 +12,7 @@ from revertive.exceptions import FileFormatError
 from revertive.recording import Recording
 from revertive.robot import CHANNELS, Observation
 
-__all__ = ["OUTCOMES", "Episode"]
+__all__ = ["OUTCOMES", "AnomalyRecord", "Episode", "RevertRecord"]
 
 _FORMAT = "revertive.Episode"
 _VERSION = 1
@@ -44,6 +44,68 @@ def _plain(v):
     if isinstance(v, (list, tuple)):
         return [_plain(x) for x in v]
     return v
+
+
+@dataclass
+class AnomalyRecord:
+    """One anomaly as the executor records it (`Episode.anomalies` holds its `to_dict()`).
+
+    `reason`: the verdict's ("threshold", "dropout", ...), "skill_failed" (then `message` is the
+    skill's) or "reflex" (the robot's collision reflex). Verdict fields are None for the others.
+    """
+
+    t: float
+    node: str | None
+    skill: str
+    reason: str
+    during_revert: bool
+    metric: float | None = None
+    threshold: float | None = None
+    log_lik: float | None = None
+    message: str | None = None
+
+    def to_dict(self) -> dict:
+        d = {"t": self.t, "node": self.node, "skill": self.skill, "metric": self.metric,
+             "threshold": self.threshold, "log_lik": self.log_lik, "reason": self.reason}
+        if self.message is not None:
+            d["message"] = self.message
+        d["during_revert"] = self.during_revert
+        return d
+
+
+@dataclass
+class RevertRecord:
+    """One recovery as the executor records it (`Episode.reverts` holds its `to_dict()`; the
+    fields are described there). `extended_from` and `t_interrupted` are written only when set."""
+
+    t: float
+    node: str
+    skill: str
+    target: str
+    chart_path: list[str]
+    revert_pose: np.ndarray
+    pose_of: str
+    legs: int
+    put_back_at: str | None
+    t_revert: float
+    policy_target: str
+    escalated: int
+    outcome: str = "pending"
+    t_recovered: float | None = None
+    extended_from: str | None = None
+    t_interrupted: float | None = None
+
+    def to_dict(self) -> dict:
+        d = {"t": self.t, "node": self.node, "skill": self.skill, "target": self.target,
+             "chart_path": self.chart_path, "revert_pose": self.revert_pose, "pose_of": self.pose_of,
+             "legs": self.legs, "put_back_at": self.put_back_at, "t_revert": self.t_revert,
+             "outcome": self.outcome, "t_recovered": self.t_recovered,
+             "policy_target": self.policy_target, "escalated": self.escalated}
+        if self.extended_from is not None:
+            d["extended_from"] = self.extended_from
+        if self.t_interrupted is not None:
+            d["t_interrupted"] = self.t_interrupted
+        return d
 
 
 @dataclass

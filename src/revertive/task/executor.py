@@ -30,32 +30,47 @@ a `KeyError`/`LookupError`/`ValueError`, that segment runs without introspection
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+
 import numpy as np
 
 from revertive._validation import check_random_state, check_scalar
 from revertive.exceptions import ValidationError
 from revertive.introspection.verdict import Monitor, Verdict
-from revertive.robot import Observation, Robot, SupportsReflexRecovery
+from revertive.robot import (
+    Observation,
+    Robot,
+    SupportsActiveNode,
+    SupportsReachability,
+    SupportsReflexRecovery,
+    SupportsSuccessCheck,
+)
 from revertive.skills.motion import InterpolatedMotion
 from revertive.skills.skill import Skill, Status
-from revertive.task.episode import Episode
-from revertive.task.graph import EE_FRAME, GRASP_KEYS, TaskGraph, TaskNode, gripper_holds
+from revertive.task.episode import AnomalyRecord, Episode, RevertRecord
+from revertive.task.graph import EE_FRAME, TaskGraph, TaskNode, gripper_holds
 from revertive.task.policies import RecoveryPolicy, Response, RevertPolicy, candidate_targets
+from revertive.task.recovery import (
+    REVERT_PREFIX,
+    STAND_UP,
+    History,
+    Leg,
+    LegKind,
+    RetracingRevert,
+    RevertMotion,
+    StandUpPlan,
+    StraightRevert,
+    revert_skill_name,
+)
 
-__all__ = ["Executor", "REVERT_PREFIX", "revert_skill_name"]
+__all__ = ["Executor", "Phase", "REVERT_PREFIX", "revert_skill_name"]
 
-REVERT_PREFIX = "revert:"
-#: Label suffix of the legs of a retracing revert before its last one ("revert:pick/retrace").
-RETRACE_SUFFIX = "/retrace"
 #: Seconds over which a fallen object's perceived motion is compared with `settle_speed`.
 _SETTLE_WINDOW = 0.5
 #: Skill settings a node may set in its task file (else the executor's `skill_params`, else defaults).
 SKILL_PARAMS = ("gripper_time", "goal_tolerance", "settle_time", "max_goal_error", "stiffness")
-
-
-def revert_skill_name(target: str) -> str:
-    """The label (and introspection model name) of the revert motion towards `target`."""
-    return f"{REVERT_PREFIX}{target}"
 
 
 class Executor:
@@ -203,12 +218,7 @@ class Executor:
             check_scalar(self.escalate_after, "escalate_after", kind=int, min_val=1)
         if not isinstance(task, TaskGraph):
             raise ValidationError(f"task must be a TaskGraph, got {type(task).__name__}")
-        branching = [n.name for n in task if len(n.next) > 1]
-        if branching:
-            raise ValidationError(
-                f"task {task.name!r}: node(s) {branching} have several successors; the executor runs "
-                "linear chains only"
-            )
+        task.check_chain("the executor")
 
     def _make_skill(self, node: TaskNode, robot: Robot) -> Skill:
         motion = node.motion
@@ -232,7 +242,7 @@ class Executor:
         task: TaskGraph,
         robot: Robot,
         monitor: Monitor | None = None,
-        policy=None,
+        policy: RecoveryPolicy | None = None,
         rng: np.random.Generator | int | None = None,
     ) -> Episode:
         """Run `task` once on `robot` under `policy` (default `RevertPolicy()`); returns the `Episode`."""
@@ -245,55 +255,71 @@ class Executor:
             raise ValidationError(f"policy {type(policy).__name__} lacks {missing} of the recovery "
                                   "policy hooks (subclass revertive.task.policies.Policy)")
         skills = {n.name: self._make_skill(n, robot) for n in task}
-        run = _Run(self, task, robot, monitor, policy, rng, skills)
-        return run.execute()
+        motion = RetracingRevert(self.restore_tolerance) if self.retrace else StraightRevert()
+        return _Run(self, task, robot, monitor, policy, rng, skills, motion).execute()
 
 
-class _Run:
-    """One execution; everything here ends up in the Episode (the object is discarded)."""
+class Phase(Enum):
+    """What a run is doing; each sample is handled by its phase's step."""
 
-    def __init__(self, ex: Executor, task, robot, monitor, policy, rng, skills) -> None:
-        self.ex, self.task, self.robot, self.monitor = ex, task, robot, monitor
-        self.policy, self.rng, self.skills = policy, rng, skills
-        self.ep = Episode(task=task.name, policy=policy.name or type(policy).__name__,
-                          recovery_enabled=ex.recovery,
-                          metadata={"max_recoveries_per_node": ex.max_recoveries_per_node,
-                                    "max_recoveries": ex.max_recoveries})
-        self.recoveries_at: dict[str, int] = {}
-        self.in_a_row: dict[str, int] = {}   # anomalies per node since it last completed
-        self.last_goal: dict[str, np.ndarray] = {}
-        self.label = ""
-        self.node: str | None = None          # the task node being executed or reverted to
-        self.reverting = False
-        self.skill: Skill | None = None
-        self.monitoring = False
-        self.gated = False                    # "outside_coverage" logged for this segment
-        self.flagged = False                  # the last verdict was anomalous (ignored flags)
-        self.last_obs: Observation | None = None
-        self.hold: dict | None = None        # set between an anomaly and the start of its revert
-        self.legs: list[dict] = []           # revert legs still to run after the current one
-        self.rest_until: float | None = None  # set while the hand rests at the end of a revert
-        self.leg_kind = "revert"             # what the running legs are: "revert" or "stand_up"
-        self.stand_ups = 0
-        self.settling: dict | None = None     # set while the hand waits for a fallen object to rest
-        self.stand_up_return: np.ndarray | None = None  # where the node waiting for a stand-up starts
-        self.leg: dict | None = None          # the revert or stand-up leg running
-        self.first_world: dict | None = None  # the world perceived when the episode's first node started
+    NODE = "node"      # a task node's skill runs, monitored
+    LEG = "leg"        # a recovery leg runs: a revert motion (monitored) or a stand-up (not)
+    HOLD = "hold"      # stopped after an anomaly; the recovery starts when the hold ends
+    REST = "rest"      # the hand rests at the end of a recovery before its node runs again
+    SETTLE = "settle"  # the hand waits, still, for a fallen object to rest before its stand-up
+    DONE = "done"      # the episode ended
 
-    # --- helpers -------------------------------------------------------------------------------
-    def _set_active(self, name: str | None) -> None:
-        setter = getattr(self.robot, "set_active_node", None)
-        if callable(setter):
-            setter(name)
 
-    def _monitor_start(self, name: str, t: float, goal: np.ndarray) -> None:
-        self.monitoring = False
-        self.gated = False
-        self.flagged = False
+@dataclass
+class _Hold:
+    """Between an anomaly at `t` in `node` (while `skill` ran) and the start of its recovery."""
+
+    until: float
+    node: str
+    skill: str
+    t: float
+
+
+@dataclass
+class _Settle:
+    """Waiting for `frame` to rest (it moved from `ref` since `t_ref`) before standing it up."""
+
+    node: str
+    remedy: object
+    frame: str
+    t_ref: float
+    ref: np.ndarray
+    until: float
+
+
+@dataclass
+class _Motion:
+    """The recovery legs of one revert or stand-up: the one running and those still to run."""
+
+    kind: LegKind
+    leg: Leg
+    todo: list[Leg]
+    stand_up: StandUpPlan | None = None
+
+
+class _MonitorSession:
+    """The monitor as the executor drives it: one session per segment (node or revert leg).
+
+    A monitor without a model for the segment's name leaves it unmonitored (logged); the first
+    "outside_coverage" verdict of a segment is logged once; `flagged` is whether the latest
+    verdict was anomalous (flags ignored by the policy count once per run of them).
+    """
+
+    def __init__(self, monitor: Monitor | None, ep: Episode) -> None:
+        self.monitor, self.ep = monitor, ep
+        self.active = self.gated = self.flagged = False
+
+    def start(self, name: str, node: str | None, t: float, goal: np.ndarray) -> None:
+        self.active = self.gated = self.flagged = False
         if self.monitor is None:
             return
         if hasattr(self.monitor, "__contains__") and name not in self.monitor:
-            self.ep.log(t, "introspection_unavailable", self.node, skill=name, error="no model for this skill")
+            self.unavailable(name, node, t, "no model for this skill")
             return
         try:
             if getattr(self.monitor, "uses_goal", False):
@@ -301,21 +327,118 @@ class _Run:
             else:
                 self.monitor.start(name)
         except (KeyError, LookupError, ValueError) as exc:
-            self.ep.log(t, "introspection_unavailable", self.node, skill=name, error=str(exc))
+            self.unavailable(name, node, t, str(exc))
             return
-        self.monitoring = True
+        self.active = True
 
-    def _monitor_stop(self) -> None:
-        if self.monitor is not None and self.monitoring:
+    def unavailable(self, name: str, node: str | None, t: float, why: str) -> None:
+        self.active = False
+        self.ep.log(t, "introspection_unavailable", node, skill=name, error=why)
+
+    def stop(self) -> None:
+        if self.monitor is not None and self.active:
             self.monitor.stop()
-        self.monitoring = False
+        self.active = False
 
-    def _world(self) -> dict[str, np.ndarray]:
-        world = dict(self.robot.perceive())
-        if EE_FRAME not in world and self.last_obs is not None:
-            world[EE_FRAME] = self.last_obs.pose.copy()
-        return world
+    def update(self, obs: Observation, node: str | None, label: str) -> Verdict | None:
+        if not self.active:
+            return None
+        verdict = self.monitor.update(obs)
+        if verdict.reason == "outside_coverage" and not self.gated:
+            # the monitor does not judge this execution: its start is unlike every training one
+            self.gated = True
+            self.ep.log(obs.t, "introspection_unavailable", node, skill=label, error="outside_coverage",
+                        start_distance=float(getattr(self.monitor, "start_distance", float("nan"))),
+                        goal_distance=float(getattr(self.monitor, "goal_distance", float("nan"))))
+        return verdict
 
+
+class _Run:
+    """One execution: a phase machine stepped once per sample (`_STEPS`); its records end up in
+    the `Episode` (the object is discarded)."""
+
+    def __init__(self, ex: Executor, task: TaskGraph, robot: Robot, monitor: Monitor | None,
+                 policy: RecoveryPolicy, rng: np.random.Generator, skills: dict[str, Skill],
+                 revert_motion: RevertMotion) -> None:
+        self.ex, self.task, self.robot, self.policy, self.rng = ex, task, robot, policy, rng
+        self.skills, self.revert_motion = skills, revert_motion
+        self.ep = Episode(task=task.name, policy=policy.name or type(policy).__name__,
+                          recovery_enabled=ex.recovery,
+                          metadata={"max_recoveries_per_node": ex.max_recoveries_per_node,
+                                    "max_recoveries": ex.max_recoveries})
+        self.monitor = _MonitorSession(monitor, self.ep)
+        self.tells_node = isinstance(robot, SupportsActiveNode)
+        self.phase = Phase.NODE
+        self.node: str | None = None          # the task node being executed, reverted to or stood up for
+        self.label = ""                       # the label of the samples
+        self.skill: Skill | None = None       # the node's or leg's skill
+        self.hold: _Hold | None = None        # in HOLD
+        self.settle: _Settle | None = None    # in SETTLE
+        self.rest_until = 0.0                 # in REST
+        self.motion: _Motion | None = None    # in LEG and REST
+        self.history: History | None = None   # set at reset (the home pose)
+        self.anomalies: list[AnomalyRecord] = []
+        self.reverts: list[RevertRecord] = []
+        self.recoveries_at: dict[str, int] = {}
+        self.in_a_row: dict[str, int] = {}    # anomalies per node since it last completed
+        self.stand_ups = 0
+        self.stand_up_return: np.ndarray | None = None  # where the node waiting for a stand-up starts
+        self.first_world: dict | None = None  # the world perceived when the episode's first node started
+        self.last_obs: Observation | None = None
+
+    # --- the loop ------------------------------------------------------------------------------
+    def execute(self) -> Episode:
+        obs = self.robot.reset(self.rng) if self.ex.reset else self.robot.observe()
+        self.last_obs = obs
+        self.history = History(obs.pose.copy())
+        self.ep.add_sample(obs, "")
+        self.ep.metadata["home"] = self.history.home.tolist()
+        t0 = obs.t
+        end = self._start_node(self.task.start, obs.t)
+        while end is None:
+            obs = self.robot.observe()
+            self.last_obs = obs
+            self.ep.add_sample(obs, self.label)
+            end = self._step(obs, t0)
+        return end
+
+    def _step(self, obs: Observation, t0: float) -> Episode | None:
+        if obs.t - t0 > self.ex.max_duration:
+            self.ep.log(obs.t, "timeout", self.node, budget=self.ex.max_duration)
+            return self._finish(obs.t, "timeout", f"time budget of {self.ex.max_duration} s exceeded "
+                                f"in {self.label!r}")
+        if obs.reflex_active:
+            return self._reflex(obs)
+        return _STEPS[self.phase](self, obs)
+
+    def _step_hold(self, obs: Observation) -> None:
+        if obs.t >= self.hold.until:
+            self._start_recovery(obs)
+
+    def _step_rest(self, obs: Observation) -> Episode | None:
+        return self._end_recovery(obs.t) if obs.t >= self.rest_until else None
+
+    def _step_settle(self, obs: Observation) -> Episode | None:
+        return self._settle(obs.t)
+
+    def _step_motion(self, obs: Observation) -> Episode | None:
+        """NODE and LEG: judge the sample, tick the skill, go on when it is done."""
+        verdict = self.monitor.update(obs, self.node, self.label)
+        if verdict is not None and verdict.anomalous:
+            if self.policy.response is not Response.IGNORE:
+                return self._interrupt(obs, verdict, None)
+            self._ignore(obs, verdict)
+        else:
+            self.monitor.flagged = False
+        status = self.skill.tick(obs)
+        if status == Status.RUNNING:
+            return None
+        if status != Status.SUCCESS:
+            return self._interrupt(obs, None, self.skill.feedback_message or status.value)
+        self.monitor.stop()
+        return self._leg_done(obs) if self.phase is Phase.LEG else self._node_done(obs)
+
+    # --- nodes ---------------------------------------------------------------------------------
     def _start_node(self, name: str, t: float) -> Episode | None:
         node = self.task[name]
         world = self._world()
@@ -326,392 +449,216 @@ class _Run:
         if end is not None:
             return end
         if node.requires is not None and not node.requires(world):
-            remedy = getattr(node.requires, "stand_up", None)
-            if remedy is not None and self.stand_ups < self.ex.max_stand_ups:
-                frame = node.requires.frame
-                if frame in world:
-                    if self.stand_up_return is None:
-                        self.stand_up_return = world[EE_FRAME].copy()
-                    self.robot.stop()
-                    self.label = ""  # waiting is no skill: its samples are unlabelled
-                    self._set_active(None)
-                    self.settling = {"node": name, "remedy": remedy, "frame": frame, "t_ref": t,
-                                     "ref": world[frame][:3].copy(), "until": t + self.ex.settle_timeout}
-                    return None
-            return self._precondition_failed(name, t)
-        self.node, self.reverting, self.label = name, False, name
+            return self._wait_for_stand_up(name, t, world)
+        self.phase, self.node, self.label = Phase.NODE, name, name
         self.stand_up_return = None
         self.skill = self.skills[name]
         self.skill.initialise(goal)
-        self.last_goal[name] = goal
+        self.history.last_goal[name] = goal
         self._set_active(name)
         self.ep.log(t, "node_start", name, goal=goal)
-        self._monitor_start(name, t, goal)
+        self.monitor.start(name, name, t, goal)
         return None
 
-    def _revert_pose(self, target: str) -> tuple[np.ndarray, str]:
-        preds = self.task.predecessors(target)
-        done = [p for p in preds if p in self.last_goal]
-        if not done:
-            return self.home.copy(), "home"
-        # The predecessor that ran most recently (a linear chain has exactly one).
-        latest = max(done, key=lambda p: max(i for i, e in enumerate(self.ep.events)
-                                             if e["type"] == "node_start" and e["node"] == p))
-        return self.last_goal[latest].copy(), latest
+    def _node_done(self, obs: Observation) -> Episode | None:
+        done = self.node
+        self.ep.log(obs.t, "node_done", done)
+        self.in_a_row.pop(done, None)
+        for r in self.reverts:
+            if r.outcome == "pending" and r.node == done:
+                r.outcome, r.t_recovered = "recovered", obs.t
+        nxt = self.task[done].next
+        if nxt:
+            return self._start_node(nxt[0], obs.t)
+        return self._finish_task(obs)
 
-    def _undo_chain(self, target: str) -> list[str] | None:
-        """[current node, its predecessor, ..., target]: the nodes a revert to `target` undoes."""
-        back = [self.node, *self.task.ancestors(self.node)]  # a linear chain (see `_check`)
-        return back[:back.index(target) + 1] if target in back else None
+    def _finish_task(self, obs: Observation) -> Episode:
+        # Hold still where the hand is (a hand still pressing towards an unreached contact goal
+        # can jam the opening fingers) and let the scene come to rest.
+        self.robot.stop()
+        self._set_active(None)
+        self.label, t_done = "", obs.t
+        while obs.t - t_done < self.ex.final_settle:
+            obs = self.robot.observe()
+            self.ep.add_sample(obs, "")
+        verdict_ok = self.robot.success() if isinstance(self.robot, SupportsSuccessCheck) else None
+        if verdict_ok is False:
+            return self._finish(obs.t, "task_failed", "all nodes completed but the robot's success check failed")
+        return self._finish(obs.t, "success", "all nodes completed")
 
-    def _grasp_held(self, world: dict) -> tuple[str, str] | None:
-        """(grasp node, "carries" or "restores") if the hand holds what that node grasped.
+    # --- anomalies -----------------------------------------------------------------------------
+    def _current_node(self) -> str | None:
+        """The task node the run is in: the one running, reverted to, or waiting for a stand-up."""
+        return self.settle.node if self.phase is Phase.SETTLE else self.node
 
-        The gripper must hold something and the latest grasp on the way here (the current node or
-        before) must declare `carries` (a free object, put back where it was picked up) or
-        `restores` (a part of something articulated, such as a drawer handle: moved back to where
-        it was grasped before letting go).
-        """
-        if not gripper_holds(world):
-            return None
-        for name in [self.node, *self.task.ancestors(self.node)]:
-            node = self.task[name]
-            if node.gripper == "close":
-                kind = next((k for k in GRASP_KEYS if node.extra.get(k)), None)
-                return (name, kind) if kind else None
-            # (the current node's own closing "open" has not happened: the gripper still holds)
-            if node.gripper_before == "open" or (node.gripper == "open" and name != self.node):
-                return None
+    def _record_anomaly(self, obs: Observation, verdict: Verdict | None, failure: str | None,
+                        event: str = "anomaly") -> None:
+        """Log an anomaly: a verdict, a skill failure (`failure`: its message) or a reflex (neither)."""
+        t, node, label, during_revert = obs.t, self._current_node(), self.label, self.phase is Phase.LEG
+        if verdict is not None:
+            record = AnomalyRecord(t, node, label, verdict.reason, during_revert, float(verdict.metric),
+                                   float(verdict.threshold), float(verdict.log_lik))
+            self.ep.log(t, event, node, skill=label, metric=verdict.metric, threshold=verdict.threshold,
+                        reason=verdict.reason)
+        elif failure is not None:
+            record = AnomalyRecord(t, node, label, "skill_failed", during_revert, message=failure)
+            self.ep.log(t, "skill_failed", node, skill=label, message=failure)
+        else:
+            record = AnomalyRecord(t, node, label, "reflex", during_revert)
+            self.ep.log(t, "anomaly", node, skill=label, reason="reflex")
+        self.anomalies.append(record)
+
+    def _ignore(self, obs: Observation, verdict: Verdict) -> None:
+        """A flag under a policy that does not act on flags: recorded once per run of flags."""
+        if not self.monitor.flagged:
+            self._record_anomaly(obs, verdict, None, event="anomaly_ignored")
+        self.monitor.flagged = True
+
+    def _reflex(self, obs: Observation) -> Episode | None:
+        """The robot's collision reflex stopped it: an anomaly in the current node. Recover the
+        robot from it, then handle it as a flag; without recovery the task ends there."""
+        node, label = self._current_node(), self.label
+        ignores = self.policy.response is Response.IGNORE
+        if ignores or not isinstance(self.robot, SupportsReflexRecovery):
+            self._record_anomaly(obs, None, None)
+            why = (f"policy {self.ep.policy!r} does not recover" if ignores
+                   else "the robot cannot be told to recover (no recover_from_reflex)")
+            self.ep.log(obs.t, "reflex_stop", node, skill=label)
+            return self._finish(obs.t, "reflex_stop", f"the collision reflex stopped the robot in {label!r} "
+                                f"at t={obs.t:.3f} s and {why}")
+        self.robot.recover_from_reflex()
+        return self._interrupt(obs, None, None)
+
+    def _interrupt(self, obs: Observation, verdict: Verdict | None, failure: str | None) -> Episode | None:
+        """An anomaly (verdict), a skill failure or a reflex (neither): stop, record, bound, hold."""
+        t, label, node = obs.t, self.label, self._current_node()
+        if self.skill is not None and self.skill.status == Status.RUNNING:
+            self.skill.terminate(Status.INVALID)
+        self.robot.stop()
+        self.monitor.stop()
+        self._record_anomaly(obs, verdict, failure)
+        self.node, self.motion = node, None
+        for r in self.reverts:
+            if r.outcome == "pending":
+                r.outcome, r.t_interrupted = "interrupted", t
+        if not self.ex.recovery or self.policy.response is not Response.RECOVER:
+            self.ep.log(t, "anomaly_stopped", node)
+            why = "recovery disabled" if not self.ex.recovery else f"policy {self.ep.policy!r}"
+            return self._finish(t, "anomaly_stopped", f"anomaly in {label!r} at t={t:.3f} s with {why}")
+        self.recoveries_at[node] = self.recoveries_at.get(node, 0) + 1
+        self.in_a_row[node] = self.in_a_row.get(node, 0) + 1
+        reason = self._bound_exceeded(node)
+        if reason:
+            self.ep.log(t, "recovery_failed", node, reason=reason)
+            return self._finish(t, "recovery_failed", reason)
+        self.phase, self.hold = Phase.HOLD, _Hold(t + self.ex.hold_after_anomaly, node, label, t)
+        self.label, self.skill = "", None
+        self._set_active(None)
         return None
 
-    def _displaced_restore(self, target: str, world: dict) -> str | None:
-        """The `restores` grasp this revert undoes, if its part is displaced and not held."""
-        chain = self._undo_chain(target)
-        for name in (chain or [])[1:]:
-            node = self.task[name]
-            if node.gripper != "close" or name not in self.last_goal:
-                continue
-            if not node.extra.get("restores"):
-                return None  # the latest grasp undone is not one that restores a part
-            shift = float(np.linalg.norm(node.resolve_goal(world)[:3] - self.last_goal[name][:3]))
-            return name if shift > self.ex.restore_tolerance else None
-        return None
+    def _bound_exceeded(self, node: str) -> str:
+        """Why no further recovery is allowed ("" while one is)."""
+        if self.recoveries_at[node] > self.ex.max_recoveries_per_node:
+            return (f"node {node!r} needed more than max_recoveries_per_node="
+                    f"{self.ex.max_recoveries_per_node} recoveries")
+        if len(self.anomalies) > self.ex.max_recoveries:
+            return f"the episode needed more than max_recoveries={self.ex.max_recoveries} recoveries"
+        return ""
 
-    def _revert_legs(self, target: str, world: dict) -> list[dict]:
-        """The revert motion as legs: {pose, pose_of, label, gripper_before, gripper}.
-
-        One straight leg to the target's start pose, unless the hand holds what a `carries` or
-        `restores` grasp took (see `_grasp_held`) and the revert undoes more than the current
-        node (`Executor.retrace`). Carried: one leg to the start pose of every undone node in
-        turn (the path the object came along, backwards), and, if the target starts with an open
-        gripper, the object is put down where it was grasped (the goal of the node that closed
-        the gripper) before the gripper opens. Restored (the target starts open): one leg back to
-        the grasp pose, which drags the part (the drawer) back to how it was grasped, the gripper
-        opens there, then the legs from the grasp on. Legs after a release re-read their pose
-        from the world when they start: the object rarely stands exactly where it was grasped (it
-        shifts in the fingers under pushes), and the re-executed grasp must start where its
-        nominal executions start, above the object. A displaced part that is not held (see
-        `_displaced_restore`) is first grasped again where it is, then restored as if held.
-        """
-        starts_open = self.task.gripper_at_start(target) == "open"
-        held = self._grasp_held(world) if self.ex.retrace else None
-        regrasp: list[dict] = []
-        if held is None and self.ex.retrace and starts_open:
-            grasp = self._displaced_restore(target, world)
-            if grasp is not None:
-                held = (grasp, "restores")
-                approach = self._revert_pose(grasp)[1]
-                label = revert_skill_name(target) + RETRACE_SUFFIX
-                regrasp = [
-                    {"pose": self.task[approach].resolve_goal(world) if approach in self.task
-                     else self.home.copy(), "pose_of": approach, "label": label,
-                     "gripper_before": "open", "gripper": None, "reperceive": approach in self.task},
-                    {"pose": self.task[grasp].resolve_goal(world), "pose_of": grasp, "label": label,
-                     "gripper_before": None, "gripper": "close", "reperceive": True},
-                ]
-        chain = self._undo_chain(target) if held is not None else None
-        retrace = chain is not None and len(chain) >= 2
-        if retrace and held[1] == "restores":
-            if starts_open and held[0] in chain[1:]:
-                chain = chain[chain.index(held[0]) - 1:]  # from the leg back to the grasp pose
-            else:
-                retrace = False  # go on holding: drag the part straight to the target's start
-        if not retrace:
-            chain = [target]
-        legs = []
-        for u in chain:
-            pose, source = self._revert_pose(u)
-            legs.append({"pose": pose, "pose_of": source, "label": revert_skill_name(target) + RETRACE_SUFFIX,
-                         "gripper_before": None, "gripper": None})
-        legs[-1]["label"] = revert_skill_name(target)
-        if not retrace:
-            legs[0]["gripper_before"] = self.task.gripper_at_start(target)
-        elif starts_open:
-            # The most recent grasp among the undone nodes: release at its goal, where the object
-            # was picked up (the current node's own grasp: release right here, before moving).
-            grasped = next((u for u in chain if self.task[u].gripper == "close"), None)
-            if grasped == chain[0] or grasped is None:
-                legs[0]["gripper_before"] = "open"
-            else:
-                k = chain.index(grasped) - 1
-                legs[k]["gripper"] = "open"
-                for leg in legs[k + 1:]:
-                    leg["reperceive"] = leg["pose_of"] in self.task
-        return regrasp + legs
-
-    def _unreachable(self, name: str, t: float, pose: np.ndarray, what: str) -> Episode | None:
-        """End the episode if the robot reports `pose` outside its workspace."""
-        reachable = getattr(self.robot, "reachable", None)
-        if not callable(reachable) or reachable(pose):
-            return None
-        # e.g. the object was knocked off the table: no re-execution can reach it
-        self.ep.log(t, "goal_unreachable", name, goal=pose)
-        return self._finish(t, "goal_unreachable",
-                            f"{what} at {np.round(pose[:3], 3).tolist()} is outside the workspace")
-
-    def _settle(self, t: float) -> Episode | None:
-        """While waiting for a fallen object to rest: start its stand-up once it does."""
-        s = self.settling
-        timed_out = t >= s["until"]
-        if t - s["t_ref"] < _SETTLE_WINDOW and not timed_out:
-            return None
+    # --- reverts -------------------------------------------------------------------------------
+    def _start_recovery(self, obs: Observation) -> None:
+        """End of the hold: perceive, ask the policy, start the revert motion."""
+        hold, self.hold = self.hold, None
+        node = hold.node
         world = self._world()
-        now = world.get(s["frame"])
-        if now is None:  # out of sight: nothing to wait for (the stand-up logs why it cannot run)
-            timed_out = True
-        elif np.linalg.norm(now[:3] - s["ref"]) >= self.ex.settle_speed * (t - s["t_ref"]) and not timed_out:
-            s["ref"], s["t_ref"] = now[:3].copy(), t  # still moving: wait another window
-            return None
-        if timed_out:
-            self.ep.log(t, "settle_timeout", s["node"], frame=s["frame"], waited=self.ex.settle_timeout)
-        self.settling = None
-        if now is not None:  # it may have rolled off the table while the hand waited
-            end = self._unreachable(s["node"], t, now, f"{s['frame']!r}, to be stood up,")
-            if end is not None:
-                return end
-        if self._start_stand_up(s["node"], t, world, s["remedy"]):
-            return None
-        return self._precondition_failed(s["node"], t)
+        chosen = self.policy.select_target(self.task, node, world, self.rng)
+        allowed = candidate_targets(self.task, node)
+        if chosen not in allowed:
+            raise ValidationError(
+                f"policy {self.ep.policy!r} chose {chosen!r} for node {node!r}; allowed: {allowed}"
+            )
+        path = self.task.chart.revert_path(node, world)
+        target, steps = self._escalate(node, chosen)
+        revert_pose, pose_of, info = self._start_revert(target, obs.t, obs.pose, world)
+        self.reverts.append(RevertRecord(
+            t=hold.t, node=node, skill=hold.skill, target=target, chart_path=path, revert_pose=revert_pose,
+            pose_of=pose_of, legs=info.get("legs", 1), put_back_at=info.get("put_back_at"), t_revert=obs.t,
+            policy_target=chosen, escalated=steps))
 
-    def _precondition_failed(self, name: str, t: float) -> Episode:
-        # e.g. the object lies on its side: re-running the node cannot work, a person must help
-        requires = self.task[name].requires
-        self.ep.log(t, "precondition_failed", name, requires=requires.to_dict())
-        return self._finish(t, "precondition_failed", f"{name!r} requires {requires.describe()}, "
-                            "which does not hold in the perceived world")
+    def _escalate(self, node: str, target: str) -> tuple[str, int]:
+        """`Executor.escalate_after`: (the target, steps) one static dependency further back per
+        anomaly in a row beyond the limit."""
+        steps = 0
+        if self.ex.escalate_after is not None:
+            for _ in range(self.in_a_row.get(node, 0) - self.ex.escalate_after):
+                further = self.task.chart.dependency(target)  # static: stable_if ignored
+                if further is None:
+                    break
+                target, steps = further, steps + 1
+        return target, steps
 
-    def _start_stand_up(self, name: str, t: float, world: dict, remedy) -> bool:
-        """Start the legs that stand `node.requires.frame` back up; False if it does not lie."""
-        frame = self.task[name].requires.frame
-        pose_now = world[EE_FRAME]
-        # set down where it stood when the episode began: the state the nodes' nominal executions
-        # start from (a pre_pick towards an object knocked next to the place zone is not one)
-        was = (self.first_world or {}).get(frame)
-        try:
-            waypoints = remedy.waypoints(world[frame], world.get("start", self.home),
-                                         None if was is None else was[:2])
-        except (KeyError, ValidationError) as exc:
-            self.ep.log(t, "stand_up_unavailable", name, frame=frame, error=str(exc))
-            return False
-        self.stand_ups += 1
-        legs = [{"pose": w.pose, "pose_of": "stand_up", "label": "", "gripper_before": w.gripper_before,
-                 "gripper": w.gripper} for w in waypoints]
-        for i in (0, 1):  # the approach and the grasp re-read where the object lies when they start
-            legs[i]["replan"] = lambda w, i=i: remedy.waypoints(
-                w[frame], w.get("start", self.home), None if was is None else was[:2])[i].pose
-        for i, leg in enumerate(legs):
-            if leg["gripper"] == "close":  # the grasp: checked when it ends (see `_missed_grasp`)
-                leg["check_grasp"], leg["lift_to"] = True, float(legs[max(i - 1, 0)]["pose"][2])
-        back = pose_now if self.stand_up_return is None else self.stand_up_return
-        legs.append({"pose": back.copy(), "pose_of": "stand_up", "label": "",
-                     "gripper_before": None, "gripper": None})  # back to where the node starts
-        self.node, self.legs, self.leg_kind = name, legs[1:], "stand_up"
-        self._start_leg(legs[0], t, pose_now, True, frame=frame, attempt=self.stand_ups, legs=len(legs))
-        return True
+    def _start_revert(self, target: str, t: float, pose_now: np.ndarray, world: dict) -> tuple[np.ndarray, str, dict]:
+        """Plan the revert from the current node to `target` and start its first leg; returns
+        where it ends (pose, pose_of) and the event's extra fields (legs, put_back_at)."""
+        legs = self.revert_motion.legs(self.task, self.history, self.node, target, world)
+        self.node = target
+        info = {"legs": len(legs)} if len(legs) > 1 else {}
+        put_back = [leg.pose_of for leg in legs if leg.gripper == "open"]
+        if put_back:
+            info["put_back_at"] = put_back[0]
+        self.motion = _Motion(LegKind.REVERT, legs[0], legs[1:])
+        self._start_leg(legs[0], t, pose_now, True, **info)
+        return legs[-1].pose, legs[-1].pose_of, info
 
-    def _start_leg(self, leg: dict, t: float, pose_now: np.ndarray, first: bool, **info) -> dict:
-        if leg.get("replan") is not None:
+    def _start_leg(self, leg: Leg, t: float, pose_now: np.ndarray, first: bool, **info) -> None:
+        motion = self.motion
+        if leg.replan is not None:
             try:
-                leg["pose"] = leg["replan"](self._world())
+                leg.pose = motion.stand_up.replan(leg, self._world())
             except (KeyError, ValidationError):
                 pass  # the object is out of sight or no longer lies: keep the planned pose
-        if leg.get("reperceive"):
-            leg["pose"] = self.task[leg["pose_of"]].resolve_goal(self._world())
-            if not self.legs and self.ep.reverts:  # the last leg: where the revert ends
-                self.ep.reverts[-1]["revert_pose"] = leg["pose"]
-        distance = float(np.linalg.norm(leg["pose"][:3] - pose_now[:3]))
+        if leg.reperceive:
+            leg.pose = self.task[leg.pose_of].resolve_goal(self._world())
+            if not motion.todo and self.reverts:  # the last leg: where the revert ends
+                self.reverts[-1].revert_pose = leg.pose
+        distance = float(np.linalg.norm(leg.pose[:3] - pose_now[:3]))
         duration = max(self.ex.min_revert_duration, distance / self.ex.revert_speed)
-        skill = Skill(leg["label"], InterpolatedMotion(duration=duration), gripper_before=leg["gripper_before"],
-                      gripper=leg["gripper"], **(self.ex.skill_params or {}))
+        skill = Skill(leg.label, InterpolatedMotion(duration=duration), gripper_before=leg.gripper_before,
+                      gripper=leg.gripper, **(self.ex.skill_params or {}))
         skill.setup(self.robot)
-        skill.initialise(leg["pose"])
-        self.leg = leg
-        self.reverting, self.label, self.skill = True, leg["label"], skill
+        skill.initialise(leg.pose)
+        motion.leg = leg
+        self.phase, self.label, self.skill = Phase.LEG, leg.label, skill
         # The simulator schedules disturbances by task node and rejects other names: a revert
         # motion is no task node, so none is active during it (nor during the hold before it).
         self._set_active(None)
-        kind = self.leg_kind
-        if kind == "stand_up":
-            self.monitoring = False  # a motion no nominal model covers; its samples are unlabelled
-            return self.ep.log(t, "stand_up_start" if first else "stand_up_leg", self.node,
-                               pose=leg["pose"], duration=duration, **info)
+        if motion.kind is LegKind.STAND_UP:
+            self.monitor.active = False  # a motion no nominal model covers; its samples are unlabelled
+            self.ep.log(t, "stand_up_start" if first else "stand_up_leg", self.node, pose=leg.pose,
+                        duration=duration, **info)
+            return
         if self.ex.monitor_reverts:
-            self._monitor_start(leg["label"], t, leg["pose"])
+            self.monitor.start(leg.label, self.node, t, leg.pose)
         else:
-            self.monitoring = False
-            self.ep.log(t, "introspection_unavailable", self.node, skill=leg["label"], error="monitor_reverts=False")
-        return self.ep.log(t, "revert_start" if first else "revert_leg", self.node, skill=leg["label"],
-                           target=self.node, revert_pose=leg["pose"], pose_of=leg["pose_of"], duration=duration,
-                           **info)
+            self.monitor.unavailable(leg.label, self.node, t, "monitor_reverts=False")
+        self.ep.log(t, "revert_start" if first else "revert_leg", self.node, skill=leg.label, target=self.node,
+                    revert_pose=leg.pose, pose_of=leg.pose_of, duration=duration, **info)
 
-    def _start_revert(self, target: str, t: float, pose_now: np.ndarray, world: dict) -> dict:
-        legs = self._revert_legs(target, world)
-        self.node, self.legs, self.leg_kind = target, legs[1:], "revert"
-        info = {"legs": len(legs)} if len(legs) > 1 else {}
-        put_back = [leg["pose_of"] for leg in legs if leg["gripper"] == "open"]
-        if put_back:
-            info["put_back_at"] = put_back[0]
-        event = self._start_leg(legs[0], t, pose_now, True, **info)
-        return {**event, "revert_pose": legs[-1]["pose"], "pose_of": legs[-1]["pose_of"], **info}
+    def _leg_done(self, obs: Observation) -> Episode | None:
+        motion = self.motion
+        if motion.kind is LegKind.STAND_UP and self._missed_grasp(obs):
+            return None
+        if motion.todo:
+            self._start_leg(motion.todo.pop(0), obs.t, obs.pose, False)
+            return None
+        if self.ex.rest_after_revert > 0:
+            self.phase, self.rest_until = Phase.REST, obs.t + self.ex.rest_after_revert
+            return None
+        return self._end_recovery(obs.t)
 
-    def _finish(self, t: float, outcome: str, reason: str) -> Episode:
-        if self.skill is not None and self.skill.status == Status.RUNNING:
-            self.skill.terminate(Status.INVALID)
-        self._monitor_stop()
-        self.robot.stop()
-        self._set_active(None)
-        self.hold, self.legs, self.rest_until, self.settling = None, [], None, None
-        for r in self.ep.reverts:
-            if r["outcome"] == "pending":
-                r["outcome"] = "unresolved"
-        self.ep.outcome, self.ep.reason = outcome, reason
-        self.ep.success = outcome == "success"
-        self.ep.log(t, "end", None, outcome=outcome, reason=reason)
-        return self.ep
-
-    # --- main loop -----------------------------------------------------------------------------
-    def execute(self) -> Episode:
-        obs = self.robot.reset(self.rng) if self.ex.reset else self.robot.observe()
-        self.last_obs = obs
-        self.home = obs.pose.copy()
-        self.ep.add_sample(obs, "")
-        self.ep.metadata["home"] = self.home.tolist()
-        t0 = obs.t
-        end = self._start_node(self.task.start, obs.t)
-        if end is not None:
-            return end
-        while True:
-            obs = self.robot.observe()
-            self.last_obs = obs
-            self.ep.add_sample(obs, self.label)
-            if obs.t - t0 > self.ex.max_duration:
-                self.ep.log(obs.t, "timeout", self.node, budget=self.ex.max_duration)
-                return self._finish(obs.t, "timeout", f"time budget of {self.ex.max_duration} s exceeded "
-                                    f"in {self.label!r}")
-            if obs.reflex_active:
-                end = self._reflex(obs)
-                if end is not None:
-                    return end
-                continue
-            if self.hold is not None:
-                if obs.t >= self.hold["until"]:
-                    self._start_recovery(obs)
-                continue
-            if self.settling is not None:
-                end = self._settle(obs.t)
-                if end is not None:
-                    return end
-                continue
-            if self.rest_until is not None:
-                if obs.t >= self.rest_until:
-                    self.rest_until = None
-                    end = self._end_revert(obs.t)
-                    if end is not None:
-                        return end
-                continue
-            verdict: Verdict | None = self.monitor.update(obs) if self.monitoring else None
-            if verdict is not None and verdict.reason == "outside_coverage" and not self.gated:
-                # the monitor does not judge this execution: its start is unlike every training one
-                self.gated = True
-                self.ep.log(obs.t, "introspection_unavailable", self.node, skill=self.label,
-                            error="outside_coverage",
-                            start_distance=float(getattr(self.monitor, "start_distance", float("nan"))),
-                            goal_distance=float(getattr(self.monitor, "goal_distance", float("nan"))))
-            if verdict is not None and verdict.anomalous and self.policy.response is Response.IGNORE:
-                self._ignore(obs, verdict)
-            elif verdict is not None and verdict.anomalous:
-                end = self._handle_interruption(obs, verdict, None)
-                if end is not None:
-                    return end
-                continue
-            else:
-                self.flagged = False
-            status = self.skill.tick(obs)
-            if status == Status.RUNNING:
-                continue
-            if status != Status.SUCCESS:
-                end = self._handle_interruption(obs, None, self.skill.feedback_message or status.value)
-                if end is not None:
-                    return end
-                continue
-            self._monitor_stop()
-            if self.reverting and self.leg_kind == "stand_up" and self._missed_grasp(obs):
-                continue
-            if self.reverting and self.legs:
-                self._start_leg(self.legs.pop(0), obs.t, obs.pose, False)
-                continue
-            if self.reverting:
-                if self.ex.rest_after_revert > 0:
-                    self.rest_until = obs.t + self.ex.rest_after_revert
-                    continue
-                end = self._end_revert(obs.t)
-                if end is not None:
-                    return end
-                continue
-            done = self.node
-            self.ep.log(obs.t, "node_done", done)
-            self.in_a_row.pop(done, None)
-            for r in self.ep.reverts:
-                if r["outcome"] == "pending" and r["node"] == done:
-                    r["outcome"], r["t_recovered"] = "recovered", obs.t
-            nxt = self.task[done].next
-            if nxt:
-                end = self._start_node(nxt[0], obs.t)
-                if end is not None:
-                    return end
-                continue
-            # Task done: hold still where the hand is (a hand still pressing towards an unreached
-            # contact goal can jam the opening fingers) and let the scene come to rest.
-            self.robot.stop()
-            self._set_active(None)
-            self.label, t_done = "", obs.t
-            while obs.t - t_done < self.ex.final_settle:
-                obs = self.robot.observe()
-                self.ep.add_sample(obs, "")
-            check = getattr(self.robot, "success", None)
-            verdict_ok = check() if callable(check) else None
-            if verdict_ok is False:
-                return self._finish(obs.t, "task_failed", "all nodes completed but the robot's success check failed")
-            return self._finish(obs.t, "success", "all nodes completed")
-
-    def _missed_grasp(self, obs: Observation) -> bool:
-        """After a stand-up grasp that closed on nothing: lift straight up, then try again."""
-        leg = self.leg
-        if not (leg and leg.get("check_grasp")) or gripper_holds(self._world()) is not False:
-            return False
-        self.ep.log(obs.t, "stand_up_missed", self.node, attempt=self.stand_ups)
-        lift = obs.pose.copy()
-        lift[2] = max(lift[2], leg["lift_to"])
-        # the node restarts after the lift: its precondition fails again and the next attempt
-        # (if any is left) waits for the object to rest and plans from where it lies then
-        self.legs = []
-        self._start_leg({"pose": lift, "pose_of": "stand_up", "label": "", "gripper_before": None,
-                         "gripper": "open", "after_miss": True}, obs.t, obs.pose, False)
-        return True
-
-    def _end_revert(self, t: float) -> Episode | None:
-        if self.leg_kind == "stand_up":
-            self.ep.log(t, "stand_up_done", self.node, grasped=not self.leg.get("after_miss", False))
+    def _end_recovery(self, t: float) -> Episode | None:
+        if self.motion.kind is LegKind.STAND_UP:
+            self.ep.log(t, "stand_up_done", self.node, grasped=not self.motion.leg.after_miss)
         else:
             self.ep.log(t, "revert_done", self.node, skill=self.label)
             if self._extend_revert(t):
@@ -741,119 +688,139 @@ class _Run:
         why = (f"{stable_if.describe()} no longer holds" if stable_if is not None
                else f"policy {self.ep.policy!r} chose {further!r} on arrival")
         self.ep.log(t, "revert_extended", self.node, target=further, reason=why)
-        pending = [r for r in self.ep.reverts if r["outcome"] == "pending"]
+        pending = [r for r in self.reverts if r.outcome == "pending"]
         if pending:
-            pending[-1]["target"], pending[-1]["extended_from"] = further, self.node
-        event = self._start_revert(further, t, world[EE_FRAME], world)
+            pending[-1].target, pending[-1].extended_from = further, self.node
+        revert_pose, pose_of, _ = self._start_revert(further, t, world[EE_FRAME], world)
         if pending:
-            pending[-1]["revert_pose"], pending[-1]["pose_of"] = event["revert_pose"], event["pose_of"]
+            pending[-1].revert_pose, pending[-1].pose_of = revert_pose, pose_of
         return True
 
-    def _record_anomaly(self, obs: Observation, verdict: Verdict | None, failure: str | None,
-                        event: str = "anomaly") -> None:
-        """Log an anomaly: a verdict, a skill failure (`failure`: its message) or a reflex."""
-        t, node, label = obs.t, self._current_node(), self.label
-        if verdict is not None:
-            record = {"t": t, "node": node, "skill": label, "metric": float(verdict.metric),
-                      "threshold": float(verdict.threshold), "log_lik": float(verdict.log_lik),
-                      "reason": verdict.reason, "during_revert": self.reverting}
-            self.ep.log(t, event, node, skill=label, metric=verdict.metric,
-                        threshold=verdict.threshold, reason=verdict.reason)
-        elif failure is not None:
-            record = {"t": t, "node": node, "skill": label, "metric": None,
-                      "threshold": None, "log_lik": None, "reason": "skill_failed",
-                      "message": failure, "during_revert": self.reverting}
-            self.ep.log(t, "skill_failed", node, skill=label, message=failure)
-        else:
-            record = {"t": t, "node": node, "skill": label, "metric": None, "threshold": None,
-                      "log_lik": None, "reason": "reflex", "during_revert": self.reverting}
-            self.ep.log(t, "anomaly", node, skill=label, reason="reflex")
-        self.ep.anomalies.append(record)
-
-    def _current_node(self) -> str | None:
-        """The task node the run is in: the one running, reverted to, or waiting for a stand-up."""
-        return self.settling["node"] if self.settling is not None else self.node
-
-    def _ignore(self, obs: Observation, verdict: Verdict) -> None:
-        """A flag under a policy that does not act on flags: recorded once per run of flags."""
-        if not self.flagged:
-            self._record_anomaly(obs, verdict, None, event="anomaly_ignored")
-        self.flagged = True
-
-    def _reflex(self, obs: Observation) -> Episode | None:
-        """The robot's collision reflex stopped it: an anomaly in the current node. Recover the
-        robot from it, then handle it as a flag; without recovery the task ends there."""
-        node, label = self._current_node(), self.label
-        if self.policy.response is Response.IGNORE or not isinstance(self.robot, SupportsReflexRecovery):
-            self._record_anomaly(obs, None, None)
-            why = ("the robot cannot be told to recover (no recover_from_reflex)"
-                   if self.policy.response is not Response.IGNORE else f"policy {self.ep.policy!r} does not recover")
-            self.ep.log(obs.t, "reflex_stop", node, skill=label)
-            return self._finish(obs.t, "reflex_stop", f"the collision reflex stopped the robot in {label!r} "
-                                f"at t={obs.t:.3f} s and {why}")
-        self.robot.recover_from_reflex()
-        return self._handle_interruption(obs, None, None)
-
-    def _handle_interruption(self, obs: Observation, verdict: Verdict | None, failure: str | None):
-        """An anomaly (verdict), a skill failure or a reflex (neither): stop, record, bound, hold."""
-        t, label = obs.t, self.label
-        node = self._current_node()
-        if self.skill is not None and self.skill.status == Status.RUNNING:
-            self.skill.terminate(Status.INVALID)
+    # --- stand-ups -----------------------------------------------------------------------------
+    def _wait_for_stand_up(self, name: str, t: float, world: dict) -> Episode | None:
+        """`name`'s precondition fails: if it names a remedy (attempts left, the object in sight),
+        hold still until the object rests (SETTLE), then stand it up; else the episode ends."""
+        requires = self.task[name].requires
+        remedy = getattr(requires, "stand_up", None)
+        if remedy is None or self.stand_ups >= self.ex.max_stand_ups or requires.frame not in world:
+            return self._precondition_failed(name, t)
+        if self.stand_up_return is None:
+            self.stand_up_return = world[EE_FRAME].copy()
         self.robot.stop()
-        self._monitor_stop()
-        self._record_anomaly(obs, verdict, failure)
-        self.node, self.settling, self.rest_until = node, None, None
-        self.legs = []
-        for r in self.ep.reverts:
-            if r["outcome"] == "pending":
-                r["outcome"], r["t_interrupted"] = "interrupted", t
-        if not self.ex.recovery or self.policy.response is not Response.RECOVER:
-            self.ep.log(t, "anomaly_stopped", node)
-            why = "recovery disabled" if not self.ex.recovery else f"policy {self.ep.policy!r}"
-            return self._finish(t, "anomaly_stopped", f"anomaly in {label!r} at t={t:.3f} s with {why}")
-        self.recoveries_at[node] = self.recoveries_at.get(node, 0) + 1
-        self.in_a_row[node] = self.in_a_row.get(node, 0) + 1
-        n_total = len(self.ep.anomalies)
-        if self.recoveries_at[node] > self.ex.max_recoveries_per_node:
-            reason = (f"node {node!r} needed more than max_recoveries_per_node="
-                      f"{self.ex.max_recoveries_per_node} recoveries")
-        elif n_total > self.ex.max_recoveries:
-            reason = f"the episode needed more than max_recoveries={self.ex.max_recoveries} recoveries"
-        else:
-            reason = ""
-        if reason:
-            self.ep.log(t, "recovery_failed", node, reason=reason)
-            return self._finish(t, "recovery_failed", reason)
-        self.hold = {"until": t + self.ex.hold_after_anomaly, "node": node, "skill": label, "t": t}
-        self.label, self.skill = "", None
+        self.label = ""  # waiting is no skill: its samples are unlabelled
         self._set_active(None)
+        self.phase = Phase.SETTLE
+        self.settle = _Settle(name, remedy, requires.frame, t, world[requires.frame][:3].copy(),
+                              t + self.ex.settle_timeout)
         return None
 
-    def _start_recovery(self, obs: Observation) -> None:
-        """End of the hold: perceive, ask the policy, start the revert motion."""
-        hold, self.hold = self.hold, None
-        node, label, t = hold["node"], hold["skill"], hold["t"]
+    def _settle(self, t: float) -> Episode | None:
+        """While waiting for a fallen object to rest: start its stand-up once it does."""
+        s = self.settle
+        timed_out = t >= s.until
+        if t - s.t_ref < _SETTLE_WINDOW and not timed_out:
+            return None
         world = self._world()
-        target = self.policy.select_target(self.task, node, world, self.rng)
-        allowed = candidate_targets(self.task, node)
-        if target not in allowed:
-            raise ValidationError(
-                f"policy {self.ep.policy!r} chose {target!r} for node {node!r}; allowed: {allowed}"
-            )
-        path = self.task.chart.revert_path(node, world)
-        chosen, steps = target, 0
-        if self.ex.escalate_after is not None:
-            for _ in range(self.in_a_row.get(node, 0) - self.ex.escalate_after):
-                further = self.task.chart.dependency(target)  # static: stable_if ignored
-                if further is None:
-                    break
-                target, steps = further, steps + 1
-        event = self._start_revert(target, obs.t, obs.pose, world)
-        self.ep.reverts.append({
-            "t": t, "node": node, "skill": label, "target": target, "chart_path": path,
-            "revert_pose": event["revert_pose"], "pose_of": event["pose_of"],
-            "legs": event.get("legs", 1), "put_back_at": event.get("put_back_at"),
-            "t_revert": obs.t, "outcome": "pending", "t_recovered": None,
-            "policy_target": chosen, "escalated": steps,
-        })
+        now = world.get(s.frame)
+        if now is None:  # out of sight: nothing to wait for (the stand-up logs why it cannot run)
+            timed_out = True
+        elif np.linalg.norm(now[:3] - s.ref) >= self.ex.settle_speed * (t - s.t_ref) and not timed_out:
+            s.ref, s.t_ref = now[:3].copy(), t  # still moving: wait another window
+            return None
+        if timed_out:
+            self.ep.log(t, "settle_timeout", s.node, frame=s.frame, waited=self.ex.settle_timeout)
+        if now is not None:  # it may have rolled off the table while the hand waited
+            end = self._unreachable(s.node, t, now, f"{s.frame!r}, to be stood up,")
+            if end is not None:
+                return end
+        if self._start_stand_up(s.node, t, world, s.remedy):
+            return None
+        return self._precondition_failed(s.node, t)
+
+    def _start_stand_up(self, name: str, t: float, world: dict, remedy) -> bool:
+        """Start the legs that stand `node.requires.frame` back up; False if it does not lie."""
+        frame = self.task[name].requires.frame
+        pose_now = world[EE_FRAME]
+        # set down where it stood when the episode began: the state the nodes' nominal executions
+        # start from (a pre_pick towards an object knocked next to the place zone is not one)
+        was = (self.first_world or {}).get(frame)
+        plan = StandUpPlan(remedy, frame, None if was is None else was[:2], self.history.home)
+        back = pose_now if self.stand_up_return is None else self.stand_up_return
+        try:
+            legs = plan.legs(world, back)  # ... then back to where the node starts
+        except (KeyError, ValidationError) as exc:
+            self.ep.log(t, "stand_up_unavailable", name, frame=frame, error=str(exc))
+            return False
+        self.stand_ups += 1
+        self.node = name
+        self.motion = _Motion(LegKind.STAND_UP, legs[0], legs[1:], plan)
+        self._start_leg(legs[0], t, pose_now, True, frame=frame, attempt=self.stand_ups, legs=len(legs))
+        return True
+
+    def _missed_grasp(self, obs: Observation) -> bool:
+        """After a stand-up grasp that closed on nothing: lift straight up, then try again."""
+        leg = self.motion.leg
+        if not leg.check_grasp or gripper_holds(self._world()) is not False:
+            return False
+        self.ep.log(obs.t, "stand_up_missed", self.node, attempt=self.stand_ups)
+        lift = obs.pose.copy()
+        lift[2] = max(lift[2], leg.lift_to)
+        # the node restarts after the lift: its precondition fails again and the next attempt
+        # (if any is left) waits for the object to rest and plans from where it lies then
+        self.motion.todo = []
+        self._start_leg(Leg(lift, STAND_UP, "", gripper="open", after_miss=True), obs.t, obs.pose, False)
+        return True
+
+    def _precondition_failed(self, name: str, t: float) -> Episode:
+        # e.g. the object lies on its side: re-running the node cannot work, a person must help
+        requires = self.task[name].requires
+        self.ep.log(t, "precondition_failed", name, requires=requires.to_dict())
+        return self._finish(t, "precondition_failed", f"{name!r} requires {requires.describe()}, "
+                            "which does not hold in the perceived world")
+
+    # --- the robot and the world ---------------------------------------------------------------
+    def _set_active(self, name: str | None) -> None:
+        if self.tells_node:
+            self.robot.set_active_node(name)
+
+    def _world(self) -> dict[str, np.ndarray]:
+        world = dict(self.robot.perceive())
+        if EE_FRAME not in world and self.last_obs is not None:
+            world[EE_FRAME] = self.last_obs.pose.copy()
+        return world
+
+    def _unreachable(self, name: str, t: float, pose: np.ndarray, what: str) -> Episode | None:
+        """End the episode if the robot reports `pose` outside its workspace."""
+        if not isinstance(self.robot, SupportsReachability) or self.robot.reachable(pose):
+            return None
+        # e.g. the object was knocked off the table: no re-execution can reach it
+        self.ep.log(t, "goal_unreachable", name, goal=pose)
+        return self._finish(t, "goal_unreachable",
+                            f"{what} at {np.round(pose[:3], 3).tolist()} is outside the workspace")
+
+    def _finish(self, t: float, outcome: str, reason: str) -> Episode:
+        if self.skill is not None and self.skill.status == Status.RUNNING:
+            self.skill.terminate(Status.INVALID)
+        self.monitor.stop()
+        self.robot.stop()
+        self._set_active(None)
+        self.phase = Phase.DONE
+        for r in self.reverts:
+            if r.outcome == "pending":
+                r.outcome = "unresolved"
+        self.ep.anomalies = [a.to_dict() for a in self.anomalies]
+        self.ep.reverts = [r.to_dict() for r in self.reverts]
+        self.ep.outcome, self.ep.reason = outcome, reason
+        self.ep.success = outcome == "success"
+        self.ep.log(t, "end", None, outcome=outcome, reason=reason)
+        return self.ep
+
+
+#: The step that handles one sample in each phase (DONE has none: the loop has ended).
+_STEPS: dict[Phase, Callable[[_Run, Observation], Episode | None]] = {
+    Phase.NODE: _Run._step_motion,
+    Phase.LEG: _Run._step_motion,
+    Phase.HOLD: _Run._step_hold,
+    Phase.REST: _Run._step_rest,
+    Phase.SETTLE: _Run._step_settle,
+}

@@ -398,6 +398,16 @@ class TaskGraph:
         except KeyError:
             raise KeyError(f"task {self.name!r} has no node {name!r} (nodes: {list(self.nodes)})") from None
 
+    def check_chain(self, user: str) -> None:
+        """Raise a `ValidationError` unless the task is a chain (no node has two successors;
+        with one start and every node reachable, none has two predecessors either)."""
+        branching = [n.name for n in self if len(n.next) > 1]
+        if branching:
+            raise ValidationError(
+                f"task {self.name!r}: node(s) {branching} have several successors; {user} runs "
+                "linear chains only"
+            )
+
     def successors(self, name: str) -> tuple[str, ...]:
         return self[name].next
 
