@@ -69,6 +69,8 @@ __all__ = ["Executor", "Phase", "REVERT_PREFIX", "revert_skill_name"]
 
 #: Seconds over which a fallen object's perceived motion is compared with `settle_speed`.
 _SETTLE_WINDOW = 0.5
+#: What the executor asks of a policy (`revertive.task.policies.RecoveryPolicy`).
+_POLICY_HOOKS = ("name", "response", "select_target", "on_arrival", "update")
 #: Skill settings a node may set in its task file (else the executor's `skill_params`, else defaults).
 SKILL_PARAMS = ("gripper_time", "goal_tolerance", "settle_time", "max_goal_error", "stiffness")
 
@@ -249,9 +251,8 @@ class Executor:
         self._check(task)
         rng = check_random_state(rng)
         policy = RevertPolicy() if policy is None else policy
-        if not isinstance(policy, RecoveryPolicy):
-            hooks = ("name", "response", "select_target", "on_arrival", "update")
-            missing = [h for h in hooks if not hasattr(policy, h)]
+        missing = [h for h in _POLICY_HOOKS if not hasattr(policy, h)]
+        if missing:
             raise ValidationError(f"policy {type(policy).__name__} lacks {missing} of the recovery "
                                   "policy hooks (subclass revertive.task.policies.Policy)")
         skills = {n.name: self._make_skill(n, robot) for n in task}
