@@ -72,11 +72,17 @@ def to_goal_frame(X: npt.ArrayLike, goal: npt.ArrayLike) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Observation:
-    """One synchronized sample: time (s since reset), pose (7,) and wrench (6,)."""
+    """One synchronized sample: time (s since reset), pose (7,) and wrench (6,).
+
+    `reflex_active`: the robot stopped itself because its estimated external force or torque
+    passed its collision thresholds (a Panda's collision reflex), and it ignores motion commands
+    until told to recover (`SupportsReflexRecovery`). Not part of the 13-D sample.
+    """
 
     t: float
     pose: np.ndarray
     wrench: np.ndarray
+    reflex_active: bool = False
 
     def __post_init__(self) -> None:
         pose = np.asarray(self.pose, dtype=float).reshape(-1)
@@ -88,6 +94,7 @@ class Observation:
         object.__setattr__(self, "pose", pose)
         object.__setattr__(self, "wrench", wrench)
         object.__setattr__(self, "t", float(self.t))
+        object.__setattr__(self, "reflex_active", bool(self.reflex_active))
 
     def as_array(self) -> np.ndarray:
         """The 13-D sample (pose then wrench), the layout every model is trained on."""
@@ -134,9 +141,9 @@ class Robot(Protocol):
     returns at once. `stop()` holds the current pose. `perceive()` returns the poses (7,) of the
     objects of interest by name (the goals that skills re-read when re-executed).
 
-    Optional extras the executor uses when present: `set_active_node(name)`, `success()` (the
-    robot's own task check), `reachable(pose) -> bool` (a goal outside the workspace ends the
-    episode as "goal_unreachable" instead of a futile execution).
+    Optional capabilities the executor uses when a robot has them, each declared by its own
+    protocol below: `SupportsActiveNode`, `SupportsSuccessCheck`, `SupportsReachability`,
+    `SupportsReflexRecovery`.
     """
 
     def reset(self, rng: np.random.Generator) -> Observation: ...
@@ -150,3 +157,33 @@ class Robot(Protocol):
     def time(self) -> float: ...
 
     def perceive(self) -> dict[str, np.ndarray]: ...
+
+
+@runtime_checkable
+class SupportsActiveNode(Protocol):
+    """A robot told which task node runs (None: none; a simulator times disturbances by it)."""
+
+    def set_active_node(self, name: str | None) -> None: ...
+
+
+@runtime_checkable
+class SupportsSuccessCheck(Protocol):
+    """A robot with its own check of the task's end state (None: it cannot tell)."""
+
+    def success(self) -> bool | None: ...
+
+
+@runtime_checkable
+class SupportsReachability(Protocol):
+    """A robot that knows its workspace: a goal outside it ends the episode as
+    "goal_unreachable" instead of a futile execution."""
+
+    def reachable(self, pose: np.ndarray) -> bool: ...
+
+
+@runtime_checkable
+class SupportsReflexRecovery(Protocol):
+    """A robot with a collision reflex (see `Observation.reflex_active`) that can be told to
+    recover from it: afterwards it accepts motion commands again, holding the pose it stopped at."""
+
+    def recover_from_reflex(self) -> None: ...

@@ -13,7 +13,7 @@ from revertive.exceptions import FileFormatError
 from revertive.recording import Recording
 from revertive.robot import CHANNELS, Observation
 
-__all__ = ["OUTCOMES", "Episode"]
+__all__ = ["OUTCOMES", "AnomalyRecord", "Episode", "RevertRecord"]
 
 _FORMAT = "revertive.Episode"
 _VERSION = 1
@@ -24,6 +24,7 @@ OUTCOMES = (
     "task_failed",      # every node completed but the robot's success check failed
     "recovery_failed",  # a recovery bound was exceeded; the robot was stopped
     "anomaly_stopped",  # an anomaly with recovery disabled; the robot was stopped
+    "reflex_stop",      # the robot's collision reflex stopped it and nothing recovered it
     "timeout",          # the episode exceeded its time budget
     "goal_unreachable",  # a re-perceived goal lay outside the robot's workspace (`robot.reachable`)
     "precondition_failed",  # a node's `requires` did not hold in the world it was (re)started in
@@ -47,6 +48,68 @@ def _plain(v):
 
 
 @dataclass
+class AnomalyRecord:
+    """One anomaly as the executor records it (`Episode.anomalies` holds its `to_dict()`).
+
+    `reason`: the verdict's ("threshold", "dropout", ...), "skill_failed" (then `message` is the
+    skill's) or "reflex" (the robot's collision reflex). Verdict fields are None for the others.
+    """
+
+    t: float
+    node: str | None
+    skill: str
+    reason: str
+    during_revert: bool
+    metric: float | None = None
+    threshold: float | None = None
+    log_lik: float | None = None
+    message: str | None = None
+
+    def to_dict(self) -> dict:
+        d = {"t": self.t, "node": self.node, "skill": self.skill, "metric": self.metric,
+             "threshold": self.threshold, "log_lik": self.log_lik, "reason": self.reason}
+        if self.message is not None:
+            d["message"] = self.message
+        d["during_revert"] = self.during_revert
+        return d
+
+
+@dataclass
+class RevertRecord:
+    """One recovery as the executor records it (`Episode.reverts` holds its `to_dict()`; the
+    fields are described there). `extended_from` and `t_interrupted` are written only when set."""
+
+    t: float
+    node: str
+    skill: str
+    target: str
+    chart_path: list[str]
+    revert_pose: np.ndarray
+    pose_of: str
+    legs: int
+    put_back_at: str | None
+    t_revert: float
+    policy_target: str
+    escalated: int
+    outcome: str = "pending"
+    t_recovered: float | None = None
+    extended_from: str | None = None
+    t_interrupted: float | None = None
+
+    def to_dict(self) -> dict:
+        d = {"t": self.t, "node": self.node, "skill": self.skill, "target": self.target,
+             "chart_path": self.chart_path, "revert_pose": self.revert_pose, "pose_of": self.pose_of,
+             "legs": self.legs, "put_back_at": self.put_back_at, "t_revert": self.t_revert,
+             "outcome": self.outcome, "t_recovered": self.t_recovered,
+             "policy_target": self.policy_target, "escalated": self.escalated}
+        if self.extended_from is not None:
+            d["extended_from"] = self.extended_from
+        if self.t_interrupted is not None:
+            d["t_interrupted"] = self.t_interrupted
+        return d
+
+
+@dataclass
 class Episode:
     """What happened in one run.
 
@@ -54,13 +117,15 @@ class Episode:
     ----------
     events : list of dict
         Every transition in order, each with "t" (s, robot clock), "type" and "node"; types:
-        node_start, node_done, anomaly, skill_failed, revert_start, revert_leg, revert_done,
-        introspection_unavailable, recovery_failed, anomaly_stopped, timeout, goal_unreachable,
-        precondition_failed, stand_up_start, stand_up_leg, stand_up_done, stand_up_unavailable,
-        end.
+        node_start, node_done, anomaly, anomaly_ignored (a flag under a policy that ignores
+        them: the node goes on), skill_failed, revert_start, revert_leg, revert_done,
+        revert_extended, introspection_unavailable, recovery_failed, anomaly_stopped,
+        reflex_stop, timeout, goal_unreachable, precondition_failed, settle_timeout,
+        stand_up_start, stand_up_leg, stand_up_done, stand_up_missed, stand_up_unavailable, end.
     anomalies : list of dict
-        Every verdict that fired (t, node, skill running, metric, threshold, log_lik, reason), and
-        skill failures (reason "skill_failed").
+        Every verdict that fired (t, node, skill running, metric, threshold, log_lik, reason),
+        skill failures (reason "skill_failed") and collision reflexes (reason "reflex"). Under a
+        policy that ignores flags, each run of consecutive anomalous verdicts counts once.
     reverts : list of dict
         Each recovery: t (of the anomaly), node (where it happened; for an anomaly during a revert
         towards X, X), skill (the running label), target (the policy's choice), chart_path (the
