@@ -3,9 +3,11 @@
 Detectors fitted on nominal executions of one skill (`F1Threshold`, `F2Threshold`,
 `GradientThreshold` on L-curves; the model-free `EnvelopeDetector` on raw samples), calibrated by
 cross-validation (leave-one-out by default); `SkillLibrary` (one model + detector per skill),
-`OnlineMonitor` (one `Verdict` per sample), `SkillIdentifier`; `metrics`, `figures`, `synthetic`.
+`OnlineMonitor` (one `Verdict` per sample), `AlarmTracker` (alarm onsets and offsets from
+verdicts), `SkillIdentifier`; `metrics`, `figures`, `synthetic`.
 """
 
+from revertive.introspection.alarms import AlarmEvent, AlarmKind, AlarmTracker
 from revertive.introspection.calibration import (
     Fold,
     calibrate_curve_detector,
@@ -30,6 +32,9 @@ from revertive.introspection.thresholds import (
 from revertive.introspection.verdict import Monitor, Verdict
 
 __all__ = [
+    "AlarmEvent",
+    "AlarmKind",
+    "AlarmTracker",
     "DETECTORS",
     "EnvelopeDetector",
     "F1Threshold",
