@@ -1,0 +1,56 @@
+"""ROS commands: `revertive ros monitor` (argument parsing only; needs the `ros` extra)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from revertive.cli import app
+from revertive.exceptions import RevertiveError
+
+ros_app = typer.Typer(no_args_is_help=True, help="Run revertive on a ROS 1 graph (needs rospy).")
+app.add_typer(ros_app, name="ros")
+
+# roslaunch appends remappings (__name:=..., __log:=...); they go to rospy, not to typer.
+_ROS_ARGS = {"allow_extra_args": True, "ignore_unknown_options": True}
+
+
+@ros_app.command("monitor", context_settings=_ROS_ARGS)
+def monitor(
+    ctx: typer.Context,
+    library: Annotated[str | None, typer.Argument(help="Library folder (or ~library).")] = None,
+    mapping: Annotated[
+        str | None, typer.Option(help="Mapping TOML or shipped name (or ~mapping).")
+    ] = None,
+    namespace: Annotated[str | None, typer.Option(help="Output namespace (default /revertive).")] = None,
+    debounce: Annotated[int | None, typer.Option(help="Samples over threshold to flag (default 1).")] = None,
+    warmup: Annotated[int | None, typer.Option(help="Samples after a start never flagged (default 0).")] = None,
+    max_dropouts: Annotated[int | None, typer.Option(help="Missing samples before a dropout (default 5).")] = None,
+    expected_hz: Annotated[
+        float | None, typer.Option(help="Expected sample rate (default 0: estimated from the stamps).")
+    ] = None,
+    stall_after: Annotated[
+        float | None, typer.Option(help="WARN after this many s without a sample (default 5 periods).")
+    ] = None,
+    error_after: Annotated[
+        float | None, typer.Option(help="ERROR after this many s without a sample (default 1).")
+    ] = None,
+    diagnostics_hz: Annotated[float | None, typer.Option(help="/diagnostics rate (default 5).")] = None,
+    queue_size: Annotated[int | None, typer.Option(help="Subscriber queue length (default 10000).")] = None,
+    stale: Annotated[str | None, typer.Option(help="keep | drop | interpolate.")] = None,
+    nan: Annotated[str | None, typer.Option(help="error | drop | interpolate.")] = None,
+    duplicate_stamps: Annotated[str | None, typer.Option(help="keep_last | keep_first | error.")] = None,
+    non_monotonic: Annotated[str | None, typer.Option(help="error | sort.")] = None,
+    unknown_label: Annotated[str | None, typer.Option(help="error | keep.")] = None,
+) -> None:
+    """Monitor the mapping's topics; publish verdict, anomaly, metric, threshold, log_likelihood,
+    alarm under the namespace and /diagnostics. Every option is also a private parameter ~name."""
+    from revertive.ros.rospy_node import run_monitor
+
+    given = {k: v for k, v in ctx.params.items() if v is not None}
+    try:
+        run_monitor(given, argv=["revertive", *ctx.args])
+    except (RevertiveError, OSError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=1) from None
