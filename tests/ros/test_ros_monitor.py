@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
 
 import numpy as np
 import pytest
@@ -147,7 +148,8 @@ def test_killing_the_player_warns_then_errors_and_the_node_recovers(
     after = [lv for lv, _, _ in _levels(diags, "/health")[n_before:]]
     first_error = after.index(2)
     assert 1 in after[:first_error], f"no WARN before ERROR: {after}"
-    assert "nothing arrived" in [m for lv, m, _ in _levels(diags, "/health") if lv == 2][0]
+    why = [m for lv, m, _ in _levels(diags, "/health")[n_before:] if lv in (1, 2)]
+    assert "stalled" in why[0] and "nothing arrived" in why[-1], why
     n_error = len(_levels(diags, "/health"))
     player = play(bag)
     wait_for(lambda: any(lv == 0 for lv, _, _ in _levels(diags, "/health")[n_error:]), 20,
@@ -168,16 +170,16 @@ def test_bad_inputs_are_counted_in_diagnostics_and_the_node_keeps_running(
     with rosbag.Bag(str(baxter_dir / "S05.bag")) as b:
         msgs = [m for _, m, _ in b.read_messages(topics=[TOPIC])][1000:1100]
     pub = test_node.Publisher(TOPIC, type(msgs[0]), queue_size=1000)
-    wrong = test_node.Publisher(TOPIC, String, queue_size=10)
-    wait_for(lambda: pub.get_num_connections() > 0 and wrong.get_num_connections() > 0, 10,
-             "publishers connected")
+    wait_for(lambda: pub.get_num_connections() > 0, 10, "the publisher to connect")
     for m in msgs[:50]:
         pub.publish(m)
     nan = msgs[50]
     nan.wrench_stamped.wrench.force.x = float("nan")
     pub.publish(nan)
     pub.publish(msgs[10])  # stamp earlier than the previous one's
-    wrong.publish(String("not a Tag_MultiModal"))
+    # another node publishes a std_msgs/String on the mapped topic (one node has one type a topic)
+    subprocess.run(["rostopic", "pub", "-1", TOPIC, "std_msgs/String", "data: not a Tag"],
+                   check=True, timeout=60, stdout=subprocess.DEVNULL)
     for m in msgs[51:]:
         pub.publish(m)
     wait_for(lambda: len(verdicts.items) >= 99, 20, "the good messages' verdicts")
@@ -191,10 +193,13 @@ def test_bad_inputs_are_counted_in_diagnostics_and_the_node_keeps_running(
         f"{TOPIC}: stamp earlier than the previous message's": "1",
         f"{TOPIC}: wrong message type": "1",
     }
-    wait_for(lambda: all(counts().get(k) == v for k, v in wanted.items()), 10,
-             f"the counts {wanted}")
+    try:
+        wait_for(lambda: all(counts().get(k) == v for k, v in wanted.items()), 10, "the counts")
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}: {wanted} not in {counts()}") from None
     c = counts()
-    assert c[f"{TOPIC}: received"] == "103" and c["samples"] == "99"
+    # 99 good, one with a NaN, one repeated (stamp backwards), one String: 102 read, 99 samples
+    assert c[f"{TOPIC}: received"] == "102" and c["samples"] == "99"
     assert any(lv == 1 and "dropped since last report" in m for lv, m, _ in _levels(diags, "/bad"))
     assert len(verdicts.items) == 99
     assert json.loads(verdicts.items[-1].data)["stamp_ns"] == (

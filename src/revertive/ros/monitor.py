@@ -217,7 +217,7 @@ class MonitorCore:
         Messages dropped since the previous call raise the level to at least WARN and are named
         in `why` (stale groups kept as a hold are counted but are not a fault)."""
         level, why = self.health.status(now_ns)
-        bad = {k: n for k, n in self.assembler.counts.items() if not _benign(k[1])}
+        bad = {k: n for k, n in self.assembler.counts.items() if not benign(k[1])}
         new = {k: n - self._reported.get(k, 0) for k, n in bad.items()
                if n > self._reported.get(k, 0)}
         self._reported = bad
@@ -240,6 +240,6 @@ class MonitorCore:
         return level, why, values
 
 
-def _benign(cause: str) -> bool:
+def benign(cause: str) -> bool:
     """Counted causes that are not dropped or bad messages (held stale values, kept labels)."""
     return cause.startswith("stale ") and cause.endswith("(kept)") or "kept as its text" in cause

@@ -17,7 +17,13 @@ import time
 from dataclasses import dataclass, fields
 from typing import Any
 
-from revertive.ros.monitor import DiagnosticLevel, MonitorCore, MonitorOutput, StreamHealth
+from revertive.ros.monitor import (
+    DiagnosticLevel,
+    MonitorCore,
+    MonitorOutput,
+    StreamHealth,
+    benign,
+)
 from revertive.ros.rospy_env import import_rospy
 
 __all__ = ["MonitorOptions", "RospyMonitorNode"]
@@ -147,7 +153,8 @@ class RospyMonitorNode:
             details = {k: self.core.assembler.first_detail[k] for k in new}
         for (topic, cause), detail in details.items():
             self._logged.add((topic, cause))
-            self.rospy.logwarn("revertive monitor: %s: %s (first: %s); further ones are only "
+            log = self.rospy.loginfo if benign(cause) else self.rospy.logwarn
+            log("revertive monitor: %s: %s (first: %s); further ones are only "
                                "counted in /diagnostics", topic, cause, detail)
         status = DiagnosticStatus(level=level, name=f"revertive monitor {self.options.namespace}",
                                   message=f"{DiagnosticLevel.NAMES[level]}: {why}",
