@@ -32,6 +32,18 @@ def start_monitor(library: Path, mapping: str, namespace: str, *options: str,
     return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ))
 
 
+def launch_monitor(library: Path, namespace: str, log: Path, **params: str) -> subprocess.Popen:
+    """`roslaunch revertive_ros monitor.launch` (node /revertive_monitor, options as params)."""
+    from revertive.ros import launch_path
+
+    env = dict(os.environ, ROS_PACKAGE_PATH=str(launch_path()),
+               REVERTIVE=revertive_command()[0])
+    args = [f"library:={library}", f"namespace:={namespace}",
+            *(f"{k}:={v}" for k, v in params.items())]
+    return subprocess.Popen(["roslaunch", "revertive_ros", "monitor.launch", *args], env=env,
+                            stdout=open(log, "w"), stderr=subprocess.STDOUT)  # noqa: SIM115
+
+
 def wait_for(predicate, timeout: float, what: str, proc: subprocess.Popen | None = None) -> None:
     deadline = time.monotonic() + timeout
     while not predicate():

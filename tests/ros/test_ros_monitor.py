@@ -11,6 +11,7 @@ import pytest
 from _ros_helpers import (
     Collector,
     kill_player,
+    launch_monitor,
     offline_verdicts,
     play,
     start_monitor,
@@ -33,10 +34,14 @@ def monitor_node(test_node, baxter_library, tmp_path, request):
     """Factory: start `revertive ros monitor` under a namespace; stopped after the test."""
     procs = []
 
-    def start(namespace: str, *options: str):
+    def start(namespace: str, *options: str, launch: dict | None = None):
         name = f"revertive_monitor_{namespace.strip('/')}"
-        proc = start_monitor(baxter_library[1], MAPPING, namespace, *options, name=name,
-                             log=tmp_path / f"{name}.log")
+        if launch is not None:  # through the shipped launch file: options as private params
+            name = "revertive_monitor"
+            proc = launch_monitor(baxter_library[1], namespace, tmp_path / "launch.log", **launch)
+        else:
+            proc = start_monitor(baxter_library[1], MAPPING, namespace, *options, name=name,
+                                 log=tmp_path / f"{name}.log")
         procs.append(proc)
         wait_for(lambda: subscribed(TOPIC, f"/{name}"), 120, f"{name} to subscribe", proc)
         return proc
@@ -166,7 +171,7 @@ def test_bad_inputs_are_counted_in_diagnostics_and_the_node_keeps_running(
 
     diags = Collector(test_node, "/diagnostics", DiagnosticArray)
     verdicts = Collector(test_node, "/bad/verdict", String)
-    monitor_node("/bad", "--diagnostics-hz", "20")
+    monitor_node("/bad", launch={"diagnostics_hz": "20"})  # the launch file's parameters
     with rosbag.Bag(str(baxter_dir / "S05.bag")) as b:
         msgs = [m for _, m, _ in b.read_messages(topics=[TOPIC])][1000:1100]
     pub = test_node.Publisher(TOPIC, type(msgs[0]), queue_size=1000)

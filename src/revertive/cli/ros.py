@@ -49,8 +49,11 @@ def monitor(
     from revertive.ros.rospy_node import run_monitor
 
     given = {k: v for k, v in ctx.params.items() if v is not None}
+    ros_args = list(ctx.args)
+    if library is not None and ":=" in library:  # roslaunch gave no library argument
+        ros_args.insert(0, given.pop("library"))
     try:
-        run_monitor(given, argv=["revertive", *ctx.args])
+        run_monitor(given, argv=["revertive", *ros_args])
     except (RevertiveError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=1) from None
