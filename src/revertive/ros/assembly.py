@@ -4,7 +4,8 @@ The rules are the import's (`revertive.io.mapping`, `revertive.io.report`), appl
 as it arrives, with the same field paths (`revertive.io.rosbag` getters), stale groups
 (`revertive.io._assemble.field_group`) and skill labels (`SkillField.label`). The clock topic's
 messages define the samples; every other topic contributes its latest message with stamp <= the
-clock stamp (zero-order hold). What an online node cannot do without waiting for the future is
+clock stamp (zero-order hold) that has arrived before the clock message (messages arriving in
+stamp order give the import's samples). What an online node cannot do without waiting for the future is
 said and counted, never done silently:
 
 - `non_monotonic`: a stamp earlier than the topic's previous one is dropped and counted under

@@ -1,0 +1,171 @@
+"""The ROS-free core of the monitor node: online assembly (the import's rules) and stream health."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from revertive.io._assemble import TopicColumns, assemble, field_group
+from revertive.io.mapping import Mapping
+from revertive.io.report import ImportPolicy, ImportReport
+from revertive.ros.assembly import SampleAssembler, as_message
+from revertive.ros.monitor import DiagnosticLevel, StreamHealth
+
+POSE = {c: f"pose.{f}" for c, f in zip(
+    ("x", "y", "z", "qx", "qy", "qz", "qw"),
+    ("position.x", "position.y", "position.z", "orientation.x", "orientation.y",
+     "orientation.z", "orientation.w"), strict=True)}
+WRENCH = {c: f"wrench.{f}" for c, f in zip(
+    ("fx", "fy", "fz", "tx", "ty", "tz"),
+    ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z"), strict=True)}
+
+
+def _mapping() -> Mapping:
+    return Mapping.from_dict({
+        "name": "two_topics", "clock": "/pose",
+        "topics": [
+            {"topic": "/pose", "channels": POSE,
+             "skill": {"field": "tag", "labels": {"0": "", "1": "reach", "2": "grasp"}}},
+            {"topic": "/wrench", "channels": WRENCH},
+        ]})
+
+
+def _pose_msg(stamp_ns: int, v: np.ndarray, tag: int):
+    return as_message({
+        "header": {"stamp": {"sec": stamp_ns // 10**9, "nanosec": stamp_ns % 10**9}},
+        "pose": {"position": dict(zip("xyz", v[:3], strict=True)),
+                 "orientation": dict(zip("xyzw", v[3:7], strict=True))},
+        "tag": tag})
+
+
+def _wrench_msg(stamp_ns: int, v: np.ndarray):
+    return as_message({
+        "header": {"stamp": {"sec": stamp_ns // 10**9, "nanosec": stamp_ns % 10**9}},
+        "wrench": {"force": dict(zip("xyz", v[:3], strict=True)),
+                   "torque": dict(zip("xyz", v[3:], strict=True))}})
+
+
+def _stream(seed: int = 0):
+    """Interleaved messages: poses at 100 Hz, wrenches at ~130 Hz starting a little later, some
+    repeated (stale) values."""
+    rng = np.random.default_rng(seed)
+    t0 = 1_700_000_000_000_000_000
+    poses = [(t0 + i * 10_000_000, rng.normal(size=7), 1 if i < 60 else 2) for i in range(120)]
+    for i in range(5, 120, 17):
+        poses[i] = (poses[i][0], poses[i - 1][1], poses[i][2])  # stale pose
+    wrenches = [(t0 + 25_000_000 + i * 7_700_000, rng.normal(size=6)) for i in range(150)]
+    # at equal stamps the held topic's message arrives first (the import holds stamp <= t)
+    events = [(s, 1, "/pose", v, tag) for s, v, tag in poses]
+    events += [(s, 0, "/wrench", v, None) for s, v in wrenches]
+    return sorted(events, key=lambda e: (e[0], e[1])), poses, wrenches
+
+
+def test_online_assembly_equals_the_import_on_the_same_messages():
+    events, poses, wrenches = _stream()
+    mapping = _mapping()
+    online = SampleAssembler(mapping)
+    samples = []
+    for stamp, _, topic, v, tag in events:
+        msg = _pose_msg(stamp, v, tag) if topic == "/pose" else _wrench_msg(stamp, v)
+        s = online.add(topic, msg, receive_ns=stamp)
+        if s is not None:
+            samples.append(s)
+    cols = [
+        TopicColumns("/pose", [p[0] for p in poses], np.array([p[1] for p in poses]),
+                     tuple(POSE), tuple(POSE.values()),
+                     tuple(field_group(f) for f in POSE.values()),
+                     raw_labels=np.array([p[2] for p in poses], dtype=object),
+                     skill=mapping.topics[0].skill),
+        TopicColumns("/wrench", [w[0] for w in wrenches], np.array([w[1] for w in wrenches]),
+                     tuple(WRENCH), tuple(WRENCH.values()),
+                     tuple(field_group(f) for f in WRENCH.values())),
+    ]
+    report = ImportReport("offline")
+    rec = assemble(cols, mapping, ImportPolicy(), "offline", report)
+    t0 = rec.metadata["t0_unix_ns"]
+    assert [s.stamp_ns for s in samples] == list(t0 + np.round(rec.t * 1e9).astype(np.int64))
+    np.testing.assert_array_equal(np.array([s.x for s in samples]), rec.X)
+    assert [s.skill for s in samples] == list(rec.skill)
+    dropped = report.dropped["/pose"]["before the first message of /wrench"]
+    assert online.counts[("/pose", "before the first message of /wrench")] == dropped == 3
+    assert online.counts[("/pose", "stale pose (kept)")] == report.stale["/pose"]["pose"]
+
+
+@pytest.mark.parametrize(
+    ("change", "cause"),
+    [
+        ("nan", "non-finite channel value"),
+        ("backwards", "stamp earlier than the previous message's"),
+        ("duplicate", "duplicate message (same stamp, same values)"),
+        ("differs", "duplicate stamp with different values (online: keep_first)"),
+        ("label", "unknown skill value"),
+        ("field", "mapped field unreadable"),
+    ],
+)
+def test_a_bad_message_is_counted_under_its_cause_and_the_stream_goes_on(change, cause):
+    mapping = Mapping.from_dict({"name": "one", "topics": [
+        {"topic": "/pose", "channels": {**POSE, **{c: f"pose.{f.split('.', 1)[1]}"
+                                                   for c, f in WRENCH.items()}},
+         "skill": {"field": "tag", "labels": {"1": "reach"}}}]})
+    rng = np.random.default_rng(1)
+
+    def msg(stamp: int, v: np.ndarray, tag: int = 1):
+        m = _pose_msg(stamp, v[:7], tag)
+        m.pose.force = as_message(dict(zip("xyz", v[7:10], strict=True)))
+        m.pose.torque = as_message(dict(zip("xyz", v[10:], strict=True)))
+        return m
+
+    asm = SampleAssembler(mapping)
+    good = [msg(1000 * i, rng.normal(size=13)) for i in range(1, 4)]
+    bad_v = rng.normal(size=13)
+    bad = {
+        "nan": msg(3500, np.where(np.arange(13) == 8, np.nan, bad_v)),
+        "backwards": msg(500, bad_v),
+        "duplicate": good[-1],
+        "differs": msg(3000, bad_v),
+        "label": msg(3500, bad_v, tag=7),
+        "field": msg(3500, bad_v),
+    }[change]
+    if change == "field":
+        del bad.pose.torque
+    out = [asm.add("/pose", m, 0) for m in [*good, bad, msg(4000, rng.normal(size=13))]]
+    assert [o is not None for o in out] == [True, True, True, False, True]
+    assert asm.counts == {("/pose", cause): 1}
+    assert asm.received("/pose") == 5
+
+
+def test_a_missing_field_on_the_first_message_names_the_field():
+    asm = SampleAssembler(_mapping())
+    assert asm.add("/wrench", as_message({"header": {"stamp": 1.0}, "wrench": {}}), 0) is None
+    (key, n), = asm.counts.items()
+    assert key == ("/wrench", "mapped field missing") and n == 1
+    assert "force" in asm.first_detail[key]
+
+
+def test_resampling_is_refused_with_a_clear_error():
+    from revertive.exceptions import ValidationError
+
+    with pytest.raises(ValidationError, match="resample_hz"):
+        SampleAssembler(_mapping(), ImportPolicy(resample_hz=100.0))
+
+
+def test_health_ok_while_samples_arrive_warn_on_a_stall_error_when_nothing_arrives():
+    ms = 1_000_000
+    h = StreamHealth(error_after=1.0)
+    h.start(0)
+    assert h.status(100 * ms)[0] == DiagnosticLevel.WARN  # waiting for the first sample
+    assert h.status(1000 * ms) == (DiagnosticLevel.ERROR, "no sample arrived in 1.00 s since start")
+    for i in range(200):
+        h.sample(1000 * ms + i * 10 * ms, i * 10 * ms)
+    assert h.rate_hz == pytest.approx(100.0)
+    last = 1000 * ms + 199 * 10 * ms
+    assert h.status(last + 5 * ms)[0] == DiagnosticLevel.OK
+    level, why = h.status(last + 80 * ms)
+    assert level == DiagnosticLevel.WARN and "stalled" in why
+    level, why = h.status(last + 1200 * ms)
+    assert level == DiagnosticLevel.ERROR and "nothing arrived" in why
+    # a slow stream: 20 Hz where 100 Hz is expected
+    for i in range(40):
+        h.sample(last + 2000 * ms + i * 50 * ms, 0)
+    level, why = h.status(last + 2000 * ms + 39 * 50 * ms + ms)
+    assert level == DiagnosticLevel.WARN and "slow" in why
