@@ -112,16 +112,17 @@ def offline_verdicts(library, bag: Path) -> tuple[list[tuple[int, object]], list
 
 
 def write_pulse_bag(src: Path, dst: Path, start_ns: int, stop_ns: int, onset_ns: int,
-                    duration_ns: int, force: tuple[float, float, float]) -> int:
+                    duration_ns: int, force: tuple[float, float, float], skip: range = range(0)
+                    ) -> int:
     """Copy the messages of `src` stamped in [start_ns, stop_ns] to `dst` (rosbags writer), adding
-    `force` (N) to wrench_stamped.wrench.force from `onset_ns` for `duration_ns`. Returns the
-    number of messages changed."""
+    `force` (N) to wrench_stamped.wrench.force from `onset_ns` for `duration_ns`, and leaving out
+    the copied messages numbered in `skip`. Returns the number of messages changed."""
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS1_NOETIC)
-    n_changed = 0
+    n_changed = n_copied = 0
     with AnyReader([src], default_typestore=store) as reader, Writer(dst) as writer:
         conns = {}
         for c in reader.connections:
@@ -131,6 +132,9 @@ def write_pulse_bag(src: Path, dst: Path, start_ns: int, stop_ns: int, onset_ns:
             msg = reader.deserialize(raw, conn.msgtype)
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             if not start_ns <= stamp <= stop_ns:
+                continue
+            n_copied += 1
+            if n_copied - 1 in skip:
                 continue
             if onset_ns <= stamp < onset_ns + duration_ns:
                 f = msg.wrench_stamped.wrench.force

@@ -92,6 +92,7 @@ def test_bag_play_gives_the_offline_verdicts_sample_for_sample(
 @pytest.mark.slow
 def test_force_pulse_written_into_the_bag_raises_an_alarm_within_100_ms(
         test_node, monitor_node, baxter_library, baxter_dir, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Bool, String
 
     library = baxter_library[0]
@@ -108,11 +109,12 @@ def test_force_pulse_written_into_the_bag_raises_an_alarm_within_100_ms(
     onset = int(seg_stamps[len(seg_stamps) // 2])
     pulse = tmp_path / "pulse.bag"
     n = write_pulse_bag(bag, pulse, int(seg_stamps[0]) - 200_000_000, onset + 1_000_000_000,
-                        onset, 300_000_000, (0.0, 0.0, 40.0))
+                        onset, 300_000_000, (0.0, 0.0, 40.0), skip=range(5, 8))
     assert n > 20
     verdicts = Collector(test_node, "/pulse/verdict", String)
     alarms = Collector(test_node, "/pulse/alarm", String)
     anomaly = Collector(test_node, "/pulse/anomaly", Bool)
+    diags = Collector(test_node, "/diagnostics", DiagnosticArray)
     monitor_node("/pulse")
     assert play(pulse, "-r", "2").wait(120) == 0
     wait_for(lambda: any(a["kind"] == "onset" for a in alarms.json()), 10, "an alarm onset")
@@ -124,6 +126,10 @@ def test_force_pulse_written_into_the_bag_raises_an_alarm_within_100_ms(
     assert [m.data for m in anomaly.snapshot()][:2] == [False, True]
     before = [v for v in verdicts.json() if v["stamp_ns"] < onset]
     assert before and not any(v["anomalous"] for v in before)
+    # the three messages left out of the bag (before the skill starts) are counted as lost
+    wait_for(lambda: any(
+        kv.key == f"{TOPIC}: lost before the node (gaps in header.seq)" and kv.value == "3"
+        for arr in diags.snapshot() for s in arr.status for kv in s.values), 5, "the lost count")
 
 
 def _levels(diags: Collector, namespace: str) -> list[tuple[int, str, dict]]:

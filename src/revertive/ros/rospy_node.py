@@ -6,7 +6,9 @@ the connection header carries (as `rosbag` does). Decoded messages go to `Monito
 outputs are published under the namespace (default /revertive): `verdict` (String, JSON),
 `anomaly` (Bool, latched, on change), `metric`, `threshold`, `log_likelihood` (Float64), `alarm`
 (String, JSON per onset and offset) and `/diagnostics` (DiagnosticArray) at `diagnostics_hz`.
-Each counted cause of dropped or bad messages is logged once (rospy.logwarn), then only counted.
+Each counted cause of dropped or bad messages is logged once (rospy.logwarn), then only counted;
+messages lost before they reach the node (queue overflow, lossy link) are counted from gaps in
+each publisher's `header.seq` (rosbag play and rospy publishers number messages contiguously).
 """
 
 from __future__ import annotations
@@ -97,6 +99,7 @@ class RospyMonitorNode:
         self._lock = threading.Lock()
         self._decoder = _Decoder()
         self._logged: set[tuple[str, str]] = set()
+        self._seq: dict[tuple[str, str], int] = {}
         ns = options.namespace.rstrip("/")
 
         def pub(name: str, cls: Any, latch: bool = False) -> Any:
@@ -128,9 +131,23 @@ class RospyMonitorNode:
                                           f"{type(exc).__name__}: {exc}")
             return
         with self._lock:
+            self._check_seq(topic, any_msg, msg)
             out = self.core.on_message(topic, msg, now, msgtype)
         if out is not None:
             self._publish(out)
+
+    def _check_seq(self, topic: str, any_msg: Any, msg: Any) -> None:
+        """Count messages lost on the way (a rospy queue overflow, a lossy link): gaps in each
+        publisher's header.seq. A seq that goes back is a restarted publisher, not a loss."""
+        seq = getattr(getattr(msg, "header", None), "seq", None)
+        if not isinstance(seq, int):
+            return
+        key = (topic, any_msg._connection_header.get("callerid", ""))
+        last = self._seq.get(key)
+        self._seq[key] = seq
+        if last is not None and seq > last + 1:
+            self.core.assembler.count(topic, "lost before the node (gaps in header.seq)",
+                                      f"seq {last} -> {seq}", n=seq - last - 1)
 
     def _publish(self, out: MonitorOutput) -> None:
         String, Float64 = self._msg["String"], self._msg["Float64"]
