@@ -57,3 +57,50 @@ def monitor(
     except (RevertiveError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=1) from None
+
+
+sim_app = typer.Typer(no_args_is_help=True, help="The MuJoCo simulator as a service.")
+app.add_typer(sim_app, name="sim")
+
+
+@sim_app.command("serve", context_settings=_ROS_ARGS)
+def sim_serve(
+    ctx: typer.Context,
+    task: Annotated[str, typer.Argument(help="Task: pick_and_place or drawer.")],
+    ros: Annotated[bool, typer.Option("--ros", help="Serve on ROS 1 topics (the only transport).")] = False,
+    seed: Annotated[int, typer.Option(help="Trial seed (layout, noise, disturbances).")] = 0,
+    disturb: Annotated[
+        list[str] | None, typer.Option("--disturb", help="NODE:human or NODE:tool (repeatable).")
+    ] = None,
+    duration: Annotated[
+        float | None, typer.Option(help="Stop after this many simulated seconds (default: never).")
+    ] = None,
+) -> None:
+    """Run the simulator in real time as a robot on ROS topics (see revertive.ros.rospy_robot)."""
+    if not ros:
+        typer.echo("error: only --ros is supported: `revertive sim serve --ros TASK`", err=True)
+        raise typer.Exit(code=2)
+    import numpy as np
+
+    from revertive.ros.rospy_env import import_rospy
+    from revertive.ros.rospy_robot import RobotServer
+    from revertive.sim import HumanCollision, ToolCollision, make
+    from revertive.task.graph import load_task
+    from revertive.task.trial import parse_disturbance
+
+    try:
+        nodes = [n.name for n in load_task(task)]
+        chosen = [parse_disturbance(d, nodes) for d in disturb or ()]
+        env = make(task, seed=seed)
+        env.set_disturbances([(HumanCollision if kind == "human" else ToolCollision)(node=node)
+                              for node, kind in chosen])
+        first = env.reset(np.random.default_rng(seed))  # as `revertive run` seeds its trial
+        rospy = import_rospy()
+        rospy.init_node("revertive_sim", argv=["revertive", *ctx.args])
+        server = RobotServer(env)
+        rospy.loginfo("revertive sim: %s seed %d, disturbances %s", task, seed, chosen)
+        server.serve(first, duration)
+        rospy.loginfo("revertive sim: %d samples, %d late", server.n_samples, server.n_late)
+    except (RevertiveError, OSError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=1) from None
