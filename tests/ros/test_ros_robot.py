@@ -7,7 +7,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from _ros_helpers import revertive_command, stop, subscribed, wait_for
+from _ros_helpers import Collector, revertive_command, stop, subscribed, wait_for
 
 TASK, SEED, DISTURBED = "pick_and_place", 4, "pre_place"
 
@@ -39,6 +39,8 @@ def learned_task():
 
 @pytest.mark.slow
 def test_the_executor_recovers_a_pushed_episode_over_ros(test_node, learned_task, tmp_path):
+    from std_msgs.msg import String
+
     from revertive.ros.rospy_robot import RobotTopics, RosRobot
     from revertive.task import Executor, RevertPolicy
 
@@ -49,18 +51,24 @@ def test_the_executor_recovers_a_pushed_episode_over_ros(test_node, learned_task
          "--disturb", f"{DISTURBED}:human", "__name:=revertive_sim"],
         stdout=log, stderr=subprocess.STDOUT)
     robot = RosRobot(timeout=10.0)
+    truth = Collector(test_node, RobotTopics().ground_truth, String)
     try:
         wait_for(lambda: subscribed(RobotTopics().pose_target, "/revertive_sim"), 120,
                  "the served simulator", server)
         ep = Executor().run(graph, robot, library.monitor(), RevertPolicy(),
                             np.random.default_rng(SEED))
         served_success = robot.success()
+        wait_for(lambda: truth.items, 10, "the served simulator's ground truth")
     finally:
         robot.close()
         stop(server)
         log.close()
     assert ep.outcome == "success", (ep.reason, (tmp_path / "sim.log").read_text()[-2000:])
     assert served_success is True  # the simulator's own check, asked over ROS
+    (push,) = truth.json()[-1]  # the push the simulator fired, in the node it was meant for
+    assert push["node"] == DISTURBED and push["kind"] == "human_collision"
     pushed = [a for a in ep.anomalies if a["node"] == DISTURBED]
     assert pushed, f"no anomaly detected in {DISTURBED}: {ep.anomalies}"
+    delay = pushed[0]["t"] - push["onset"]
+    assert 0.0 <= delay <= 1.0, f"first {DISTURBED} anomaly {delay:.3f} s after the push"
     assert any(r["node"] == DISTURBED and r["outcome"] == "recovered" for r in ep.reverts)

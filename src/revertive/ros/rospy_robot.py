@@ -12,7 +12,9 @@ Topics (`RobotTopics`, every name configurable; defaults under /revertive_robot)
 - `active_node` (std_msgs/String): the executor's running node ("" none), which a served
   simulator uses to fire its disturbances; a real robot may ignore it.
 - `success` (std_msgs/Bool, latched): the served robot's own task check, published on request
-  (`check_success`, std_msgs/Empty); `RosRobot.success()` asks and waits for the answer.
+  (`check_success`, std_msgs/Empty); `RosRobot.success()` asks and waits for the answer. A
+  served simulator answers on `ground_truth` (std_msgs/String, latched) too: the JSON list of
+  the disturbances it fired (`SimEnv.disturbance_log`), for scoring.
 
 `RosRobot.observe()` blocks until the next pair arrives and returns samples in order, none
 skipped. A robot cannot be reset by software: `reset(rng)` returns the next sample (the served
@@ -21,6 +23,7 @@ simulator was reset with its trial's seed when it started).
 
 from __future__ import annotations
 
+import json
 import queue
 import threading
 import time
@@ -54,6 +57,7 @@ class RobotTopics:
     active_node: str = "/revertive_robot/active_node"
     success: str = "/revertive_robot/success"
     check_success: str = "/revertive_robot/check_success"
+    ground_truth: str = "/revertive_robot/ground_truth"
 
 
 def _pose_of(p: Any) -> np.ndarray:
@@ -247,6 +251,8 @@ class RobotServer:
         self._pose, self._wrench = pub(t.ee_pose, PoseStamped), pub(t.wrench, WrenchStamped)
         self._gripper = pub(t.gripper_state, Float64MultiArray)
         self._objects, self._success = pub(t.objects, TFMessage), pub(t.success, Bool, True)
+        self._truth = pub(t.ground_truth, String, True)
+        self._string = String
 
         def inbox(kind: str):
             return lambda msg: self._inbox.put((kind, msg))
@@ -276,6 +282,9 @@ class RobotServer:
             elif kind == "node":
                 self.robot.set_active_node(msg.data or None)
             elif kind == "success":
+                log = getattr(self.robot, "disturbance_log", None)  # a simulator's ground truth
+                if callable(log):
+                    self._truth.publish(self._string(json.dumps(log())))
                 self._success.publish(self._cls["Bool"](bool(self.robot.success())))
 
     def _publish(self, obs: Observation) -> None:
