@@ -1,7 +1,9 @@
-"""ROS commands: `revertive ros monitor` (argument parsing only; needs the `ros` extra)."""
+"""ROS commands: `revertive ros monitor`, `revertive ros robot` and `revertive sim serve --ros`
+(argument parsing only; they need the `ros` extra)."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -57,6 +59,58 @@ def monitor(
     except (RevertiveError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=1) from None
+
+
+@ros_app.command("robot", context_settings=_ROS_ARGS)
+def robot(
+    ctx: typer.Context,
+    task: Annotated[str, typer.Argument(help="Task: pick_and_place or drawer.")],
+    library: Annotated[Path, typer.Option(help="A saved SkillLibrary directory.")],
+    motions: Annotated[
+        Path | None,
+        typer.Option(help="Learned motions (MotionLibrary JSON; default: the cache's, as "
+                          "`revertive run` writes them)."),
+    ] = None,
+    policy: Annotated[str, typer.Option(help="Recovery policy: revert or retry.")] = "revert",
+    seed: Annotated[int, typer.Option(help="Seed of the policy's choices.")] = 0,
+    timeout: Annotated[float, typer.Option(help="s without a sample before giving up.")] = 5.0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the episode as JSON.")] = False,
+) -> None:
+    """Run one episode of TASK through the executor on a robot over ROS topics (RosRobot;
+    topic names in revertive.ros.rospy_robot.RobotTopics), e.g. `revertive sim serve --ros`."""
+    import numpy as np
+
+    from revertive.introspection import SkillLibrary
+    from revertive.ros.rospy_env import import_rospy
+    from revertive.ros.rospy_robot import RosRobot
+    from revertive.skills import MotionLibrary
+    from revertive.task import Executor, RetryPolicy, RevertPolicy, load_task
+    from revertive.task.trial import cache_dir
+
+    try:
+        if policy not in ("revert", "retry"):
+            raise typer.BadParameter(f"policy must be revert or retry, got {policy!r}")
+        path = motions if motions is not None else cache_dir() / task / "motions.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no learned motions (give --motions, or run "
+                                    f"`revertive run {task}` once to learn and cache them)")
+        graph = load_task(task).with_motions(MotionLibrary.load(path))
+        monitor = SkillLibrary.load(library).monitor()
+        rospy = import_rospy()
+        rospy.init_node("revertive_executor", argv=["revertive", *ctx.args],
+                        disable_signals=True)
+        ros_robot = RosRobot(timeout=timeout)
+        chosen = RevertPolicy() if policy == "revert" else RetryPolicy()
+        episode = Executor().run(graph, ros_robot, monitor, chosen, np.random.default_rng(seed))
+    except (RevertiveError, OSError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=1) from None
+    if as_json:
+        typer.echo(episode.to_json(samples=False))
+        return
+    s = episode.summary()
+    typer.echo(f"{s['task']}: {s['outcome']} (success={s['success']}), {s['anomalies']} "
+               f"anomalies, {s['reverts']} reverts ({s['recovered']} recovered)")
 
 
 sim_app = typer.Typer(no_args_is_help=True, help="The MuJoCo simulator as a service.")
