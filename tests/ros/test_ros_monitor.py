@@ -56,8 +56,8 @@ def test_bag_play_gives_the_offline_verdicts_sample_for_sample(
         test_node, monitor_node, baxter_library, baxter_dir, tmp_path):
     from std_msgs.msg import String
 
+    from revertive.introspection.evaluation import evaluate_library
     from revertive.io import Dataset
-    from revertive.io.evaluation import evaluate_library
 
     library = baxter_library[0]
     bag = baxter_dir / "S06.bag"

@@ -26,12 +26,12 @@ import numpy as np
 from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
 from revertive.introspection.alarms import AlarmEvent, AlarmTracker
-from revertive.introspection.verdict import Verdict
 from revertive.io.mapping import Mapping
 from revertive.io.report import ImportPolicy
 from revertive.io.stream import StreamMonitor, StreamSample
 from revertive.robot import N_CHANNELS
 from revertive.ros.assembly import SampleAssembler, finite_or_none
+from revertive.verdict import Verdict
 
 __all__ = ["DiagnosticLevel", "MonitorCore", "MonitorOutput", "StreamHealth", "verdict_dict"]
 
