@@ -40,15 +40,14 @@ from revertive.task import (
     Episode,
     Executor,
     LearnedRevertPolicy,
-    RetryPolicy,
     RevertPolicy,
     load_task,
 )
+from revertive.task.policies import POLICIES, make_policy
 
-__all__ = ["POLICIES", "PREPARE_SEED", "cache_dir", "disturbance_schedule", "parse_disturbance",
+__all__ = ["PREPARE_SEED", "cache_dir", "disturbance_schedule", "parse_disturbance",
            "run_trial", "simulate_episode", "simulated_trial"]
 
-POLICIES = ("revert", "retry", "learned")
 _KINDS = ("human", "tool")
 #: Seed of the artefacts `run_trial` trains and caches: fixed, so every trial seed reuses them.
 PREPARE_SEED = 0
@@ -216,8 +215,9 @@ def run_trial(
     disturb : list of "NODE:human" / "NODE:tool"
         One collision in the named node each (its onset and force drawn by the simulator, see
         `revertive.sim.disturbances`); repeat a node for several.
-    policy : {"revert", "retry", "learned"}
-        Recovery policy; "learned" loads and saves its beliefs in the cache (it learns across runs).
+    policy : {"none", "stop", "retry", "restart", "revert", "learned"}
+        Recovery policy (`revertive.task.policies.POLICIES`); "learned" loads and saves its
+        beliefs in the cache (it learns across runs).
     model, detector, n_demos : training settings of the cached library (ignored with `library`).
     monitor_params : dict, optional
         Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts).
@@ -227,7 +227,7 @@ def run_trial(
     from revertive.sim import HumanCollision, ToolCollision
 
     if policy not in POLICIES:
-        raise ValidationError(f"policy must be one of {POLICIES}, got {policy!r}")
+        make_policy(policy)  # the error names the allowed policies
     root = Path(cache) if cache is not None else cache_dir()
     base = load_task(task)
     disturbances = [parse_disturbance(d, [n.name for n in base]) for d in disturb]
@@ -240,7 +240,7 @@ def run_trial(
     if policy == "learned":
         chosen = LearnedRevertPolicy.load(policy_path) if policy_path.is_file() else LearnedRevertPolicy()
     else:
-        chosen = RevertPolicy() if policy == "revert" else RetryPolicy()
+        chosen = make_policy(policy)
     executor = Executor(max_recoveries_per_node=max_recoveries_per_node, max_recoveries=max_recoveries,
                         recovery=recovery, monitor_reverts=monitor_reverts)
     schedule = [(HumanCollision if kind == "human" else ToolCollision)(node=node)
