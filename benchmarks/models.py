@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/models.py            # median of 3 repeats
     .venv/bin/python benchmarks/models.py --quick    # 1 repeat, smaller memory test
+    .venv/bin/python benchmarks/models.py --seeds 200,201,202  # state recovery over seeds only
 
 Fit: D = 13, 5 true states, self-transition 0.97, 10 training and 5 held-out sequences of 1000
 samples, three variants (distinct Gaussian, VAR(1), overlapping Gaussian). hmmlearn runs in the
@@ -86,6 +87,26 @@ def fit_table(repeats: int) -> None:
             print(f"{'':<12}{name:<28}{t:>8.2f}{t / t5:>8.2f}{K:>4}{ll:>10.3f}"
                   f"{ll - true_ll:>9.3f}{ll - hmm5_ll:>9.3f}"
                   f"{adjusted_rand_score(truth, pred):>7.3f}")
+
+
+def seeds_table(seeds: list[int]) -> None:
+    """sHDP-HMM state recovery on the sets of several seeds (issue 20): K and Viterbi ARI."""
+    print(f"\nState recovery over seeds {seeds} (Kmax=20, random_state=0; oracle = true model)")
+    head = f"{'set':<12}{'seed':>6}{'model':>16}{'K':>4}{'ARI':>7}{'oracle':>8}{'monotone':>10}"
+    print(head)
+    print("-" * len(head))
+    for variant in ("distinct", "var", "overlapping"):
+        obs = "autoregressive" if variant == "var" else "gaussian"
+        for seed in seeds:
+            data = make_synthetic(variant, random_state=seed)
+            truth = np.concatenate(data.test_states)
+            oracle = adjusted_rand_score(truth, data.true_model.predict(data.test))
+            m = StickyHDPHMM(observation=obs, n_max_states=20, random_state=0).fit(data.train)
+            elbo = m.elbo_history_
+            monotone = bool(np.all(np.diff(elbo) >= -1e-9 * abs(elbo[-1])))
+            print(f"{variant:<12}{seed:>6}{obs[:5]:>16}{m.n_states_:>4}"
+                  f"{adjusted_rand_score(truth, m.predict(data.test)):>7.3f}{oracle:>8.3f}"
+                  f"{monotone!s:>10}")
 
 
 class _NumpyFilter:
@@ -202,9 +223,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="1 repeat, smaller memory test")
     parser.add_argument("--memory-child", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--seeds", default=None,
+                        help="only the state-recovery table over these comma-separated seeds")
     args = parser.parse_args()
     if args.memory_child:
         _memory_child(args.memory_child)
+        return
+    if args.seeds:
+        seeds_table([int(s) for s in args.seeds.split(",")])
         return
     repeats = 1 if args.quick else 3
     print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")

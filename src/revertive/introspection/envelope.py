@@ -295,7 +295,7 @@ class _EnvelopeStream:
 
     def update(self, x: np.ndarray) -> tuple[float, float, float]:
         det = self.detector
-        half = int(det._half_widths(np.array([self.t]))[0])
+        half = det.max_shift + int(det.time_tolerance * min(self.t, det.n_support_))
         idx = np.clip(self.t + np.arange(-half, half + 1), 0, det.n_support_ - 1)
         dev = np.abs(x - det.mean_[idx]) / det.spread_[idx]  # (2 half + 1, n_channels)
         score = float(np.min(np.max(dev, axis=1)))
