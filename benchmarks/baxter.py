@@ -8,8 +8,16 @@ model and detector: false alarms on the held-out nominal skill executions (flag 
 edges of the per-sample verdict, and the share of executions with none), and identification
 accuracy (whole execution, all five skill models) with the mean time to correct identification.
 
+The bags hold no collision. Injected collisions (issue 20): every held-out execution is also
+tested once with a pulse added by `SyntheticSkills.disturb` (strength 1): a half-sine force
+burst of 10-20 N (random direction) and 0.5-1.5 N m torque lasting 5-15 samples (0.05-0.15 s at
+step 1, 0.2-0.6 s at step 4), with a 1-2 cm pose offset that ramps in during the burst and decays
+to 30 %, at an onset uniform in 15-75 % of the execution. Reported: pulses flagged within
+`TOLERANCE` samples of the onset, and disturbed executions flagged before the onset.
+
     python benchmarks/baxter.py            # HMM and sHDP-HMM, F1/F2/gradient + envelope
     python benchmarks/baxter.py --quick    # HMM only, every 2nd sample
+    python benchmarks/baxter.py --models hmm --detectors f2,envelope --step 4
 
 `<shared>` is `$REVERTIVE_SHARED`, else `../shared` next to the repository, else /work/shared.
 """
@@ -26,6 +34,7 @@ import numpy as np
 
 from revertive.introspection import SkillLibrary
 from revertive.introspection.metrics import flag_times
+from revertive.introspection.synthetic import SyntheticSkills
 
 DETECTORS = ("f1", "f2", "gradient", "envelope")
 MODEL_PARAMS = {
@@ -35,6 +44,7 @@ MODEL_PARAMS = {
     "shdp": {"n_max_states": 10, "n_laps": 30},
 }
 BAGS = ("S04.bag", "S05.bag", "S06.bag")
+TOLERANCE = 20  # samples after an injected pulse's onset in which a flag counts as detection
 
 
 def data_dir() -> Path:
@@ -76,9 +86,12 @@ def run(models: list[str], step: int = 1, seed: int = 0, cache: str | None = Non
     skills = list(trials[0])
     results: dict = {}
     ident: dict = {}
+    pulses = SyntheticSkills(n_skills=1)
     for model in models:
         for detector in detectors:
             n_flags, n_clean, n_exec, seconds = 0, 0, 0, 0.0
+            n_hit, n_early = 0, 0
+            rng = np.random.default_rng(seed)  # the same pulses for every model and detector
             for test in range(3):
                 train = {s: [trials[i][s] for i in range(3) if i != test] for s in skills}
                 lib = SkillLibrary(model=model, detector=detector, random_state=seed,
@@ -91,6 +104,10 @@ def run(models: list[str], step: int = 1, seed: int = 0, cache: str | None = Non
                     n_clean += len(events) == 0
                     n_exec += 1
                     seconds += len(verdicts) * step / 100.0  # bags are ~100 Hz
+                    Xd, dist = pulses.disturb(trials[test][s], rng, strength=1.0)
+                    flags = flag_times([v.anomalous for v in monitor.run(s, Xd)])
+                    n_early += bool(flags.size and flags[0] < dist.onset)
+                    n_hit += bool(flags.size and dist.onset <= flags[0] <= dist.onset + TOLERANCE)
                 if detector == "f2":
                     rep = lib.identifier().evaluate({s: [trials[test][s]] for s in skills})
                     acc, times = ident.get(model, (0, []))
@@ -98,7 +115,8 @@ def run(models: list[str], step: int = 1, seed: int = 0, cache: str | None = Non
                                     times + [t for ts in rep.times.values() for t in ts])
             results[(model, detector)] = {
                 "false_alarms": n_flags, "clean": n_clean / n_exec, "n_exec": n_exec,
-                "fa_per_min": 60.0 * n_flags / seconds,
+                "fa_per_min": 60.0 * n_flags / seconds, "pulses_detected": n_hit,
+                "flagged_before_pulse": n_early,
             }
             print(f"  {model}/{detector} done", file=sys.stderr, flush=True)
     identification = {
@@ -118,18 +136,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--step", type=int, default=None,
                     help="keep every step-th sample (default 1, --quick 2)")
     ap.add_argument("--cache", default=None, help="directory caching fitted models and folds")
+    ap.add_argument("--detectors", default=",".join(DETECTORS),
+                    help=f"comma-separated subset of {DETECTORS}")
     args = ap.parse_args(argv)
+    detectors = tuple(d for d in args.detectors.split(",") if d)
     models = args.models.split(",") if args.models else (["hmm"] if args.quick else
                                                           ["hmm", "shdp"])
     step = args.step or (2 if args.quick else 1)
     t0 = time.perf_counter()
-    out = run(models, step=step, seed=args.seed, cache=args.cache)
+    out = run(models, step=step, seed=args.seed, cache=args.cache, detectors=detectors)
     print(f"Baxter pick-and-place, 3 nominal trials, train on 2 / test on 1, 3 rotations; "
           f"skills {out['skills']}; every {step} sample(s)")
-    print(f"\n{'model':6} {'detector':9} {'false alarms':>12} {'clean %':>8} {'FA/min':>7}")
+    print(f"\n{'model':6} {'detector':9} {'false alarms':>12} {'clean %':>8} {'FA/min':>7} "
+          f"{'pulses hit':>10} {'early':>6}")
     for (model, detector), r in out["detection"].items():
         print(f"{model:6} {detector:9} {r['false_alarms']:12d} {100 * r['clean']:8.1f} "
-              f"{r['fa_per_min']:7.2f}")
+              f"{r['fa_per_min']:7.2f} {r['pulses_detected']:>7d}/{r['n_exec']:<2d} "
+              f"{r['flagged_before_pulse']:6d}")
     print("\nidentification (15 held-out skill executions per model)")
     for model, r in out["identification"].items():
         print(f"  {model:5} accuracy {r['accuracy']:.3f}, mean time to correct identification "
