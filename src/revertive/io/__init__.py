@@ -5,8 +5,8 @@ A `Dataset` is a folder of trials (Parquet, one file per `Recording`, plus a JSO
 `Mapping` (topics and fields -> channels and skill label) under an `ImportPolicy`, and return
 an `ImportReport` that accounts for every message. `import_source` fills a dataset from files.
 
-`revertive.io.stream` (`StreamMonitor`, `parse_sample`, `udp_lines`) feeds live samples to a
-monitor and `revertive.io.evaluation` (`evaluate_library`, `leave_one_out_evaluation`) scores a
+`revertive.io.stream` (`StreamMonitor`, `parse_sample`, `udp_lines`, `fd_lines`) feeds live samples
+to a monitor and writes verdicts and alarm events, and `revertive.io.evaluation` (`evaluate_library`, `leave_one_out_evaluation`) scores a
 `SkillLibrary` on a dataset; both import `revertive.introspection`, so they load on first use.
 """
 
@@ -29,7 +29,9 @@ from revertive.io.summary import format_summary, summarize
 
 _LAZY = {
     "StreamMonitor": "stream",
+    "StreamRateError": "stream",
     "StreamSample": "stream",
+    "fd_lines": "stream",
     "parse_sample": "stream",
     "udp_lines": "stream",
     "verdict_json": "stream",
