@@ -5,9 +5,11 @@ A `Dataset` is a folder of trials (Parquet, one file per `Recording`, plus a JSO
 `Mapping` (topics and fields -> channels and skill label) under an `ImportPolicy`, and return
 an `ImportReport` that accounts for every message. `import_source` fills a dataset from files.
 
-`revertive.io.stream` (`StreamMonitor`, `parse_sample`, `udp_lines`, `fd_lines`) feeds live samples
-to a monitor and writes verdicts and alarm events, and `revertive.io.evaluation` (`evaluate_library`, `leave_one_out_evaluation`) scores a
-`SkillLibrary` on a dataset; both import `revertive.introspection`, so they load on first use.
+`revertive.io.stream` (`StreamMonitor`, `parse_sample`, `udp_lines`, `fd_lines`) feeds live
+samples to a monitor and writes verdicts and alarm events; `revertive.io.mcap_log` (`McapLog`,
+`write_episode`, `read_log`, `replay_lines`) logs sessions and episodes as MCAP; and
+`revertive.io.evaluation` (`evaluate_library`, `leave_one_out_evaluation`) scores a
+`SkillLibrary` on a dataset. They load on first use.
 """
 
 from importlib import import_module
@@ -35,6 +37,10 @@ _LAZY = {
     "parse_sample": "stream",
     "udp_lines": "stream",
     "verdict_json": "stream",
+    "McapLog": "mcap_log",
+    "read_log": "mcap_log",
+    "replay_lines": "mcap_log",
+    "write_episode": "mcap_log",
     "evaluate_library": "evaluation",
     "leave_one_out_evaluation": "evaluation",
     "format_evaluation": "evaluation",

@@ -1,0 +1,77 @@
+"""MCAP logs of monitor sessions and episodes: channels, schemas, verdicts, replay."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import pytest
+from _io_helpers import smooth_trial
+
+from revertive.exceptions import FileFormatError
+from revertive.io.mcap_log import CHANNELS, McapLog, read_log, read_samples, replay_lines
+from revertive.io.stream import StreamMonitor
+
+
+def _session_lines(rec) -> list[str]:
+    lines = []
+    for i in range(len(rec)):
+        x = rec.X[i].tolist()
+        if i == 30:
+            x[8] = None  # one missing value
+        lines.append(json.dumps({"t": float(rec.t[i]), "x": x, "skill": str(rec.skill[i])}))
+    return lines
+
+
+def test_monitor_session_log_reads_back_with_channels_schemas_and_verdicts(small_library, tmp_path):
+    from mcap.reader import make_reader
+
+    library, _, _ = small_library
+    rec = smooth_trial(17)
+    rec.X[90:100] += 3.0  # an alarm in the second skill
+    path = tmp_path / "session.mcap"
+    out = io.StringIO()
+    with McapLog(path, metadata={"library": "small"}) as log:
+        StreamMonitor(library.monitor(), observers=[log]).run_jsonl(_session_lines(rec), out)
+    rows = [json.loads(r) for r in out.getvalue().splitlines()]
+    session = [r for r in rows if "anomalous" in r]
+    alarms = [r for r in rows if "alarm" in r]
+    assert alarms  # the bump raised an alarm
+
+    with open(path, "rb") as fh:  # the mcap package's own reader
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        topics = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+        assert set(topics) == set(CHANNELS)
+        for topic, schema in topics.items():
+            assert schema.name == CHANNELS[topic][0] and schema.encoding == "jsonschema"
+            assert json.loads(schema.data)["properties"]["timestamp"]["type"] == "object"
+        assert all(c.message_encoding == "json" for c in summary.channels.values())
+        assert {m.name: json.loads(m.metadata["library"]) for m in reader.iter_metadata()} == {
+            "revertive": "small"}
+
+    logged = [m for t, _, m in read_log(path) if t == "/introspection/verdict"]
+    assert [{k: m[k] for k in session[0]} for m in logged] == session
+    assert [m["value"] for t, _, m in read_log(path, ["/introspection/log_lik"])] == [
+        r["log_lik"] for r in session]
+    logged_alarms = [m for _, _, m in read_log(path, ["/introspection/alarm"])]
+    assert [{"alarm": m.pop("kind"), **{k: v for k, v in m.items() if k != "timestamp"}}
+            for m in logged_alarms] == alarms
+    nodes = [m["skill"] for _, _, m in read_log(path, ["/task/node"])]
+    assert nodes == ["reach", "grasp"]
+
+    samples = read_samples(path)
+    assert len(samples) == len(rec) and np.isnan(samples[30][1][8])
+    np.testing.assert_array_equal(np.delete(np.array([s[1] for s in samples]), 30, 0),
+                                  np.delete(rec.X, 30, 0))
+    replayed = io.StringIO()  # the replay gives the session's verdicts
+    StreamMonitor(library.monitor()).run_jsonl(replay_lines(path), replayed)
+    assert replayed.getvalue() == out.getvalue()
+
+
+def test_bad_mcap_file_is_named(tmp_path):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap file at all")
+    with pytest.raises(FileFormatError, match="bad.mcap"):
+        list(read_log(bad))
