@@ -220,3 +220,50 @@ def test_train_in_the_goal_frame_reads_goals_from_the_trials(tmp_path):
     res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"), "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.output)["overall"]["n_nominal_executions"] == 6
+
+
+def test_monitor_runs_until_stopped_with_heartbeats_and_an_mcap_log(small_library, tmp_path):
+    import signal
+    import socket
+
+    from revertive.io.mcap_log import read_log
+
+    _, lib_dir, _ = small_library
+    rec = smooth_trial(7)
+    log = tmp_path / "session.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from revertive.cli import app; app()", "monitor", str(lib_dir),
+         "--udp", "0", "--idle-timeout", "0", "--heartbeat", "0.05", "--mcap", str(log)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    rows = []
+    try:
+        line = proc.stderr.readline()
+        assert line.startswith("listening on udp 127.0.0.1:"), line
+        port = int(line.rsplit(":", 1)[1])
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            for i in range(len(rec)):
+                sample = {"t": float(rec.t[i]), "x": rec.X[i].tolist(), "skill": str(rec.skill[i])}
+                sock.sendto(json.dumps(sample).encode(), ("127.0.0.1", port))
+            # idle now: the monitor keeps running and says so, three times
+            while sum("heartbeat" in r for r in rows) < 3:
+                rows.append(json.loads(proc.stdout.readline()))
+            assert proc.poll() is None
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "stopped" in err
+    rows += [json.loads(v) for v in out.splitlines()]
+    verdicts = [r for r in rows if "anomalous" in r]
+    beats = [r for r in rows if "heartbeat" in r]
+    assert 0 < len(verdicts) <= len(rec) and beats[-1]["n_samples"] == len(verdicts)
+    logged = [m for topic, _, m in read_log(log) if topic == "/introspection/verdict"]
+    assert [{k: m[k] for k in verdicts[0]} for m in logged] == verdicts
+
+    replay = runner.invoke(app, ["monitor", str(lib_dir), "--replay", str(log)])
+    assert replay.exit_code == 0, replay.output
+    assert [json.loads(v) for v in replay.stdout.splitlines()] == [
+        r for r in rows if "heartbeat" not in r]

@@ -245,51 +245,130 @@ def crossval(
     )
 
 
+def _on_sigterm() -> None:
+    """SIGTERM ends a long-running command like Ctrl-C, so its files are closed properly."""
+    import signal
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
+
+
 @app.command()
 def monitor(
     library: Annotated[Path, typer.Argument(help="Library folder (from `revertive train`).")],
     udp: Annotated[
         int | None, typer.Option(help="Read datagrams on 127.0.0.1:PORT instead of stdin.")
     ] = None,
+    replay: Annotated[
+        Path | None, typer.Option(help="Replay the samples of an MCAP log (from --mcap) "
+                                       "instead of reading stdin.")
+    ] = None,
     idle_timeout: Annotated[
-        float, typer.Option(help="With --udp: stop after this many idle s.")
-    ] = 2.0,
+        float | None, typer.Option(help="Stop after this many s without input; 0: run until "
+                                        "stopped (Ctrl-C, SIGTERM). Default: 2 with --udp, "
+                                        "none on stdin (it ends at end of input).")
+    ] = None,
+    heartbeat: Annotated[
+        float, typer.Option(help="Write a heartbeat line after every this many s without "
+                                 "input; 0: none.")
+    ] = 1.0,
+    resample: Annotated[
+        bool, typer.Option(help="Resample a stream at another rate than the library's onto "
+                                "the library's (else such a stream is refused).")
+    ] = False,
+    verdicts: Annotated[
+        bool, typer.Option(help="Write a verdict line per sample (--no-verdicts: alarm, "
+                                "error and heartbeat lines only).")
+    ] = True,
+    mcap: Annotated[
+        Path | None, typer.Option(help="Log the session to this MCAP file (opens in "
+                                       "Foxglove; replay with --replay).")
+    ] = None,
     debounce: Annotated[int, typer.Option(help="Consecutive samples over threshold to flag.")] = 1,
     warmup: Annotated[int, typer.Option(help="Samples after a skill starts that never flag.")] = 0,
     on_error: Annotated[
         str, typer.Option(help="Bad input line: report (an error line) | raise.")
     ] = "report",
 ) -> None:
-    """Stream samples (JSON lines: t, x or pose+wrench, skill) in, verdicts (JSON lines) out.
+    """Stream samples (JSON lines: t, x or pose+wrench, skill, goal) in; verdicts, alarm onsets
+    and offsets and heartbeats (JSON lines) out.
 
-    Per-sample latency (p50, p99) is printed to stderr at the end.
+    UDP input listens on 127.0.0.1 only. Per-sample latency (p50, p99) is printed to stderr at
+    the end.
     """
     from revertive.introspection import SkillLibrary
-    from revertive.io.stream import StreamMonitor, udp_lines
+    from revertive.io.stream import StreamMonitor
 
+    stream = None
     try:
         lib = SkillLibrary.load(library)
-        stream = StreamMonitor(lib.monitor(debounce=debounce, warmup=warmup))
+        log = _session_log(mcap, library, lib)
+        stream = StreamMonitor(lib.monitor(debounce=debounce, warmup=warmup),
+                               sample_rate_hz=_library_rate(lib), resample=resample,
+                               observers=[log] if log is not None else [])
         stream.warm_up(lib.skills, lib.monitor())
-        if udp is not None:
-            lines = udp_lines(
-                udp,
-                idle_timeout=idle_timeout,
-                ready=lambda addr: typer.echo(f"listening on udp {addr[0]}:{addr[1]}", err=True),
-            )
-        else:
-            lines = sys.stdin
-        stream.run_jsonl(lines, sys.stdout, on_error=on_error)
+        _on_sigterm()
+        try:
+            stream.run_jsonl(_monitor_input(udp, replay, idle_timeout, heartbeat), sys.stdout,
+                             on_error=on_error, verdicts=verdicts)
+        except KeyboardInterrupt:
+            typer.echo("stopped", err=True)
+        finally:
+            if log is not None:
+                log.close()
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
-    s = stream.latency_summary()
-    if s["n_samples"]:
-        rate = s["samples_per_s"]
-        typer.echo(
-            f"{s['n_samples']} samples, {s['n_errors']} errors, latency p50 "
-            f"{s['p50_ms']:.3f} ms, p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.3f} ms, "
-            f"{'-' if rate is None else f'{rate:.0f}'} samples/s",
-            err=True,
+    _print_latency(stream.latency_summary())
+
+
+def _library_rate(lib) -> float | None:
+    """The library's sample rate (Hz) as it records it; None for a library that records none."""
+    rate = getattr(lib, "sample_rate_hz", None)
+    return None if rate is None else float(rate)
+
+
+def _session_log(path: Path | None, library: Path, lib):
+    if path is None:
+        return None
+    from revertive import __version__
+    from revertive.io.mcap_log import McapLog
+
+    return McapLog(path, metadata={"source": "revertive monitor", "library": str(library),
+                                   "skills": list(lib.skills), "revertive": __version__})
+
+
+def _monitor_input(udp: int | None, replay: Path | None, idle_timeout: float | None,
+                   heartbeat: float):
+    from revertive.io.stream import fd_lines, udp_lines
+
+    if udp is not None and replay is not None:
+        raise RevertiveError("--udp and --replay are two inputs: give one")
+    if replay is not None:
+        from revertive.io.mcap_log import replay_lines
+
+        return replay_lines(replay)
+    if udp is not None:
+        return udp_lines(
+            udp, idle_timeout=2.0 if idle_timeout is None else idle_timeout, heartbeat=heartbeat,
+            ready=lambda addr: typer.echo(f"listening on udp {addr[0]}:{addr[1]}", err=True),
         )
-    else:
+    try:
+        fd = sys.stdin.fileno()
+    except (AttributeError, OSError, ValueError):  # a stdin without a descriptor (tests)
+        return sys.stdin
+    return fd_lines(fd, idle_timeout=idle_timeout, heartbeat=heartbeat)
+
+
+def _print_latency(s: dict) -> None:
+    if not s["n_samples"]:
         typer.echo("no samples received", err=True)
+        return
+    rate = s["samples_per_s"]
+    typer.echo(
+        f"{s['n_samples']} samples, {s['n_errors']} errors, latency p50 "
+        f"{s['p50_ms']:.3f} ms, p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.3f} ms, "
+        f"{'-' if rate is None else f'{rate:.0f}'} samples/s",
+        err=True,
+    )

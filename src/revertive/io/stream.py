@@ -314,8 +314,9 @@ class StreamMonitor:
         """Run `monitor` (a spare one, not `self.monitor`) over two samples of every skill, so
         one-time costs (JIT compilation, caches) are not paid by the first live sample."""
         x = np.zeros(N_CHANNELS)
+        goal = {"goal": x[:7]} if getattr(monitor, "uses_goal", False) else {}
         for skill in skills:
-            monitor.start(skill)
+            monitor.start(skill, **goal)
             for k in range(2):
                 monitor.update(Observation(float(k), x[:7], x[7:]))
             monitor.stop()
