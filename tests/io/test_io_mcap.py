@@ -75,3 +75,59 @@ def test_bad_mcap_file_is_named(tmp_path):
     bad.write_bytes(b"not an mcap file at all")
     with pytest.raises(FileFormatError, match="bad.mcap"):
         list(read_log(bad))
+
+
+class _ForceMonitor:
+    """Flags a sample whose force exceeds 10 N (every skill known)."""
+
+    def __contains__(self, name):
+        return True
+
+    def start(self, skill):
+        self.skill = skill
+
+    def update(self, obs):
+        from revertive.introspection.verdict import Verdict
+
+        f = float(np.linalg.norm(obs.wrench[:3]))
+        return Verdict(obs.t, self.skill, f > 10.0, f, 10.0, 0.0, "threshold" if f > 10 else "nominal")
+
+    def stop(self):
+        self.skill = None
+
+
+def test_episode_log_holds_samples_verdicts_alarms_and_nodes(tmp_path):
+    from dataclasses import replace
+
+    from revertive.introspection.alarms import AlarmTracker
+    from revertive.io.mcap_log import ObservedMonitor, write_episode
+    from revertive.task import Executor, TaskGraph, load_task
+    from revertive.testing import FakeRobot, WrenchBurst
+
+    base = load_task("pick_and_place")
+    task = TaskGraph(base.name, [replace(n, motion="interpolated", duration=n.duration * 0.5)
+                                 for n in base], base.start, base.source)
+    robot = FakeRobot({"object": np.array([0.5, 0.1, 0.02, 0, 0, 0, 1.0]),
+                       "place_zone": np.array([0.5, -0.2, 0.0, 0, 0, 0, 1.0])},
+                      place_frame="place_zone",
+                      bursts=[WrenchBurst(node="pick", after=0.3, duration=0.05)])
+    monitor = ObservedMonitor(_ForceMonitor())
+    episode = Executor().run(task, robot, monitor, None, np.random.default_rng(0))
+    assert episode.n_anomalies == 1 and monitor.verdicts
+    tracker = AlarmTracker()
+    alarms = [e for v in monitor.verdicts for e in tracker.update(v)] + tracker.close()
+    path = write_episode(tmp_path / "episode.mcap", episode.recording, monitor.verdicts, alarms,
+                         metadata=episode.summary())
+    by_topic: dict[str, list] = {}
+    for topic, _, msg in read_log(path):
+        by_topic.setdefault(topic, []).append(msg)
+    assert len(by_topic["/robot/pose"]) == len(by_topic["/robot/wrench"]) == len(episode.t)
+    assert [m["t"] for m in by_topic["/robot/wrench"]] == episode.t
+    assert [(m["t"], m["anomalous"]) for m in by_topic["/introspection/verdict"]] == [
+        (v.t, v.anomalous) for v in monitor.verdicts]
+    assert [m["kind"] for m in by_topic["/introspection/alarm"]] == ["onset", "offset"]
+    nodes = by_topic["/task/node"]
+    assert [m["node"] for m in nodes if m["event"] == "node_start"][:2] == ["pre_pick", "pick"]
+    assert any(m["event"] == "revert_start" for m in nodes)
+    stamps = [m["timestamp"]["sec"] * 10**9 + m["timestamp"]["nsec"] for _, _, m in read_log(path)]
+    assert stamps == sorted(stamps)  # written in time order

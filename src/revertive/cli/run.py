@@ -27,17 +27,29 @@ def run(
     no_recovery: bool = typer.Option(False, "--no-recovery", help="Stop at the first anomaly."),
     as_json: bool = typer.Option(False, "--json", help="Print the episode as JSON."),
     samples: bool = typer.Option(False, help="With --json: include the full sample stream."),
+    mcap: Annotated[Path | None, typer.Option(
+        help="Log the episode to this MCAP file (samples, verdicts, alarms, task nodes; opens "
+             "in Foxglove).")] = None,
 ) -> None:
     """Run one episode and print its log."""
     from revertive.exceptions import RevertiveError
+    from revertive.io.mcap_log import ObservedMonitor
     from revertive.task.trial import run_trial
+
+    observed: list[ObservedMonitor] = []
+
+    def wrap(monitor):
+        observed.append(ObservedMonitor(monitor))
+        return observed[-1]
 
     try:
         episode = run_trial(task, library=library, seed=seed, disturb=disturb or (), policy=policy,
                             model=model, recovery=not no_recovery,
                             monitor_params={"warmup": warmup, "debounce": debounce},
-                            monitor_reverts=revert_monitoring)
-    except RevertiveError as exc:
+                            monitor_reverts=revert_monitoring, wrap_monitor=wrap if mcap else None)
+        if mcap is not None:
+            _episode_log(mcap, episode, observed[0].verdicts)
+    except (RevertiveError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     if as_json:
@@ -50,3 +62,14 @@ def run(
     s = episode.summary()
     typer.echo(f"\n{s['task']}: {s['outcome']} (success={s['success']}), {s['anomalies']} anomalies, "
                f"{s['reverts']} reverts ({s['recovered']} recovered), {s['duration']:.1f} s simulated")
+
+
+def _episode_log(path: Path, episode, verdicts: list) -> None:
+    from revertive.introspection.alarms import AlarmTracker
+    from revertive.io.mcap_log import write_episode
+
+    tracker = AlarmTracker()
+    alarms = [e for v in verdicts for e in tracker.update(v)] + tracker.close()
+    write_episode(path, episode.recording, verdicts, alarms,
+                  metadata={"source": "revertive run", **episode.summary(),
+                            "metadata": episode.metadata})

@@ -60,6 +60,7 @@ def run_trial(
     monitor_params: dict | None = None,
     monitor_reverts: bool = True,
     cache: str | Path | None = None,
+    wrap_monitor=None,
 ) -> Episode:
     """Run one episode of `task` in the simulator and return its `Episode`.
 
@@ -79,6 +80,9 @@ def run_trial(
         Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts).
     monitor_reverts : bool
         Introspect the revert motions too (see `Executor`).
+    wrap_monitor : callable, optional
+        Called with the monitor; the executor gets what it returns (e.g. an
+        `revertive.io.mcap_log.ObservedMonitor` that keeps the verdicts for an episode log).
     """
     if policy not in POLICIES:
         raise ValidationError(f"policy must be one of {POLICIES}, got {policy!r}")
@@ -110,6 +114,8 @@ def run_trial(
         motions_path = prepared_motions
     graph = base.with_motions(MotionLibrary.load(motions_path))
     monitor = SkillLibrary.load(library_path).monitor(**(monitor_params or {}))
+    if wrap_monitor is not None:
+        monitor = wrap_monitor(monitor)
     env = make(task, seed=seed)
     env.set_disturbances([(HumanCollision if kind == "human" else ToolCollision)(node=node)
                           for node, kind in disturbances])
