@@ -129,5 +129,7 @@ def test_episode_log_holds_samples_verdicts_alarms_and_nodes(tmp_path):
     nodes = by_topic["/task/node"]
     assert [m["node"] for m in nodes if m["event"] == "node_start"][:2] == ["pre_pick", "pick"]
     assert any(m["event"] == "revert_start" for m in nodes)
+    events = [(m["t"], m["event"]) for m in nodes if m["event"] != "label"]
+    assert events == [(e["t"], e["type"]) for e in episode.events]  # in the executor's order
     stamps = [m["timestamp"]["sec"] * 10**9 + m["timestamp"]["nsec"] for _, _, m in read_log(path)]
     assert stamps == sorted(stamps)  # written in time order

@@ -244,8 +244,9 @@ def write_episode(path: str | Path, recording: Any, verdicts: Iterable[Any],
             items.append((float(t), 0, i, "label", str(label)))
             last = label
         items.append((float(t), 1, i, "sample", recording.X[i]))
-    for k, e in enumerate(recording.events):
-        items.append((float(e["t"]), 0, -1 - k, "event", e))
+    n_events = len(recording.events)
+    for k, e in enumerate(recording.events):  # before the label change at the same time, in order
+        items.append((float(e["t"]), 0, k - n_events, "event", e))
     for k, v in enumerate(verdicts):
         items.append((float(v.t), 2, k, "verdict", v))
     for k, a in enumerate(alarms):
