@@ -30,7 +30,7 @@ def version() -> None:
 
 
 # Modules that define commands with `@app.command()` on the app above.
-_COMMAND_MODULES = ("run", "data", "experiments")
+_COMMAND_MODULES = ("run", "data", "experiments", "view")
 for _name in _COMMAND_MODULES:
     try:
         importlib.import_module(f"revertive.cli.{_name}")

@@ -179,6 +179,10 @@ def evaluate(
     tolerance: Annotated[float, typer.Option(help="Detection window after an onset (s).")] = 1.0,
     debounce: Annotated[int, typer.Option(help="Consecutive samples over threshold to flag.")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+    html: Annotated[
+        Path | None, typer.Option(help="Also write an HTML report here (tables and the curves "
+                                       "of every execution; PNGs in <name>_figures/).")
+    ] = None,
 ) -> None:
     """False alarms on nominal trials and detection on labelled anomalous ones, per skill."""
     from revertive.introspection import SkillLibrary
@@ -194,9 +198,24 @@ def evaluate(
             tolerance=tolerance,
             debounce=debounce,
         )
+        if html is not None:
+            _evaluation_report(html, result, lib, library, dataset, trial, debounce)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     typer.echo(json.dumps(result, indent=1) if as_json else format_evaluation(result))
+
+
+def _evaluation_report(path: Path, result: dict, lib, library: Path, dataset: Path, trial,
+                       debounce: int) -> None:
+    from revertive.cli.view import metric_names
+    from revertive.io import Dataset
+    from revertive.io.curves import library_curves, write_evaluation_report
+
+    curves = library_curves(lib, Dataset.open(dataset), list(trial) if trial else None,
+                            debounce=debounce)
+    write_evaluation_report(result, curves, path, metric_names=metric_names(lib),
+                            provenance={"library": str(library), "dataset": str(dataset),
+                                        "debounce": debounce})
 
 
 @app.command()
