@@ -81,8 +81,11 @@ def run(models: list[str], step: int = 1, seed: int = 0, cache: str | None = Non
             n_flags, n_clean, n_exec, seconds = 0, 0, 0, 0.0
             for test in range(3):
                 train = {s: [trials[i][s] for i in range(3) if i != test] for s in skills}
+                # two executions per skill: below the library's minimum of 3, allowed here to
+                # measure leave-one-trial-out on the only three bags there are
                 lib = SkillLibrary(model=model, detector=detector, random_state=seed,
-                                   model_params=MODEL_PARAMS[model], cache_dir=cache).fit(train)
+                                   model_params=MODEL_PARAMS[model], cache_dir=cache,
+                                   min_executions=2).fit(train)
                 monitor = lib.monitor()
                 for s in skills:
                     verdicts = monitor.run(s, trials[test][s])

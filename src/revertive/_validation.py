@@ -7,7 +7,7 @@ from numbers import Real
 
 import numpy as np
 
-from revertive.exceptions import NotFittedError, ValidationError
+from revertive.exceptions import NotFittedError, ParameterError, ValidationError
 
 
 def _describe_nonfinite(a: np.ndarray) -> str:
@@ -100,18 +100,22 @@ def check_scalar(
     include_min: bool = True,
     include_max: bool = True,
 ) -> None:
-    """Check a hyperparameter's type and range; the error names the parameter and the bound."""
+    """Check a hyperparameter's type and range; the `ParameterError` names the parameter and the
+    bound."""
     if isinstance(value, bool) or not isinstance(value, kind):
-        raise ValidationError(f"{name} must be {kind}, got {value!r}")
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        names = " or ".join(getattr(k, "__name__", str(k)) for k in kinds)
+        raise ParameterError(f"{name} must be {'a number' if kind is Real else names}, got "
+                             f"{value!r} ({type(value).__name__})")
     v = float(value)  # type: ignore[arg-type]
     if not np.isfinite(v):
-        raise ValidationError(f"{name} must be finite, got {value!r}")
+        raise ParameterError(f"{name} must be finite, got {value!r}")
     if min_val is not None and (v < min_val or (v == min_val and not include_min)):
         op = ">=" if include_min else ">"
-        raise ValidationError(f"{name} must be {op} {min_val}, got {value!r}")
+        raise ParameterError(f"{name} must be {op} {min_val}, got {value!r}")
     if max_val is not None and (v > max_val or (v == max_val and not include_max)):
         op = "<=" if include_max else "<"
-        raise ValidationError(f"{name} must be {op} {max_val}, got {value!r}")
+        raise ParameterError(f"{name} must be {op} {max_val}, got {value!r}")
 
 
 def check_is_fitted(estimator: object, attribute: str) -> None:

@@ -9,6 +9,10 @@ class ValidationError(RevertiveError, ValueError):
     """Bad user input: the message names the offending item, its shape and the problem."""
 
 
+class ParameterError(ValidationError):
+    """A hyperparameter of the wrong type or out of range: deterministic, so never retried."""
+
+
 class NotFittedError(RevertiveError, AttributeError):
     """An estimator was used before `fit` (or `load`)."""
 

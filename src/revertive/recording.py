@@ -103,3 +103,21 @@ class Recording:
         for name, a, b in self.segments():
             groups.setdefault(name, []).append(self.X[a:b])
         return groups
+
+    def content_hash(self) -> str:
+        """SHA-256 (hex) of the samples: times, values, skill labels and channel names (not the
+        events or metadata), so a trial imported twice, or renamed, hashes the same."""
+        import hashlib
+
+        h = hashlib.sha256()
+        h.update("\0".join(self.channels).encode())
+        h.update(np.ascontiguousarray(self.t, dtype="<f8").tobytes())
+        h.update(np.ascontiguousarray(self.X, dtype="<f8").tobytes())
+        h.update("\0".join(self.skill.tolist()).encode())
+        return h.hexdigest()
+
+    def sample_rate(self) -> float | None:
+        """The median sample rate (Hz), or None with fewer than 2 samples."""
+        if len(self) < 2:
+            return None
+        return float(1.0 / np.median(np.diff(self.t)))

@@ -112,8 +112,9 @@ def test_revert_motions_are_just_skills(train_data, hmm_params, generator):
 
 def test_bad_inputs(library, train_data, hmm_params):
     with pytest.raises(ValidationError, match=r"skill 'skill_0'.*sequence 1 has shape \(10, 12\)"):
-        SkillLibrary(model="hmm").fit({"skill_0": [np.zeros((10, 13)), np.zeros((10, 12))]})
-    with pytest.raises(ValidationError, match="needs at least 2"):
+        SkillLibrary(model="hmm").fit({"skill_0": [np.zeros((10, 13)), np.zeros((10, 12)),
+                                                   np.zeros((10, 13))]})
+    with pytest.raises(ValidationError, match="skill 'skill_0' has 1 execution; record at least 3"):
         SkillLibrary(model="hmm").fit({"skill_0": train_data["skill_0"][:1]})
     with pytest.raises(ValidationError, match="detector must be one of"):
         SkillLibrary(model="hmm", detector="f3").fit(train_data)

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from revertive._validation import check_scalar
-from revertive.exceptions import FileFormatError, ValidationError
+from revertive.exceptions import FileFormatError, ParameterError, ValidationError
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.thresholds import threshold_for_false_alarm
 
@@ -42,6 +42,7 @@ __all__ = [
     "Fold",
     "calibrate_curve_detector",
     "calibrate_envelope",
+    "calibration_statistics",
     "cross_validation_folds",
     "fit_skill_model",
     "fold_indices",
@@ -113,8 +114,8 @@ def fit_skill_model(model: str, params: dict, seed: int, sequences: list[np.ndar
             est = make_model(model, random_state=s, **params).fit(sequences)
             curves = [np.asarray(est.cumulative_log_likelihood(X), dtype=float) for X in sequences]
         except (ValidationError, FloatingPointError, np.linalg.LinAlgError) as exc:
-            if "bad parameters" in str(exc):  # a user error, not an unlucky start
-                raise
+            if isinstance(exc, ParameterError) or "bad parameters" in str(exc):
+                raise  # a user error, not an unlucky start: the same on every attempt
             logger.warning("%s fit failed with seed %d (%s); retrying", model, s, exc)
             last = exc
             continue
@@ -259,6 +260,41 @@ def heldout_outliers(peaks: np.ndarray, ratio: float) -> np.ndarray:
         return np.flatnonzero(~np.isfinite(peaks))
     out = np.flatnonzero(~np.isfinite(peaks) | (peaks > ratio * med))
     return out if 2 * out.size < peaks.size else np.arange(0)
+
+
+#: A threshold more than this multiple of the largest held-out peak is "far outside" the peaks.
+FAR_THRESHOLD_RATIO = 10.0
+
+
+def calibration_statistics(detector: Any, n_executions: int, n_folds: int | None,
+                           target_false_alarm: float) -> dict[str, Any]:
+    """A calibrated detector's held-out peaks, its folds and warnings about what they can tell.
+
+    Warned: a false-alarm estimate that is zero by construction (fewer held-out peaks than one
+    over the target: the threshold is at least the largest peak, so no held-out execution can
+    exceed it); folds that train on a single execution (no spread to learn from); a threshold
+    more than `FAR_THRESHOLD_RATIO` times the largest held-out peak.
+    """
+    peaks = np.asarray(detector.loo_peaks_, dtype=float)
+    folds = fold_indices(n_executions, n_folds)
+    train_sizes = [n_executions - len(idx) for idx in folds]
+    warnings = []
+    if n_executions * target_false_alarm < 1:
+        warnings.append(
+            f"held-out false-alarm rate {detector.loo_false_alarm_rate_:.3f} is zero by "
+            f"construction: {n_executions} held-out peaks cannot resolve a target of "
+            f"{target_false_alarm:g} (needs {int(np.ceil(1 / target_false_alarm))}); the "
+            "threshold extrapolates the peaks' tail")
+    if min(train_sizes) < 2:
+        warnings.append(f"{sum(s < 2 for s in train_sizes)} of {len(folds)} calibration folds "
+                        "train on a single execution")
+    top = float(np.max(peaks))
+    if top > 0 and detector.threshold_ > FAR_THRESHOLD_RATIO * top:
+        warnings.append(f"threshold {detector.threshold_:.4g} is {detector.threshold_ / top:.0f} "
+                        f"times the largest held-out peak ({top:.4g}): the peaks vary so much "
+                        "that anomalies far above nominal may pass unflagged")
+    return {"n_folds": len(folds), "fold_train_sizes": train_sizes,
+            "heldout_peaks": peaks.tolist(), "warnings": warnings}
 
 
 def calibrate_curve_detector(detector: Any, folds: Sequence[Fold], target_false_alarm: float,

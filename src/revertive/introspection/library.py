@@ -35,7 +35,7 @@ import logging
 import os
 import zipfile
 import zlib
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -43,9 +43,11 @@ import numpy as np
 
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
+from revertive.hygiene import QUATERNION, continuous_quaternions, tare_wrench
 from revertive.introspection.calibration import (
     calibrate_curve_detector,
     calibrate_envelope,
+    calibration_statistics,
     cross_validation_folds,
     fit_skill_model,
     heldout_outliers,
@@ -56,7 +58,8 @@ from revertive.introspection.thresholds import CURVE_DETECTORS
 from revertive.recording import Recording
 from revertive.robot import N_CHANNELS, to_goal_frame
 
-__all__ = ["DETECTORS", "FRAMES", "SkillLibrary", "UnknownSkillError", "make_detector"]
+__all__ = ["DETECTORS", "FRAMES", "MIN_EXECUTIONS", "RECOMMENDED_EXECUTIONS", "SkillLibrary",
+           "UnknownSkillError", "make_detector", "training_provenance"]
 
 logger = logging.getLogger(__name__)
 
@@ -66,6 +69,10 @@ DETECTORS: dict[str, type] = {**CURVE_DETECTORS, "envelope": EnvelopeDetector}
 _UNKNOWN_POLICIES = ("raise", "unmonitored")
 #: Coordinates of the position channels: as recorded, or relative to the skill's goal.
 FRAMES = ("world", "goal")
+#: Fewest executions per skill a library trains on, and fewest it trains on without a warning.
+MIN_EXECUTIONS = 3
+RECOMMENDED_EXECUTIONS = 5
+_MONITOR_KEYS = ("debounce", "max_dropouts", "warmup", "coverage")
 
 
 class UnknownSkillError(ValidationError, KeyError):
@@ -127,6 +134,44 @@ def _group_data(data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording],
     return groups, goal_groups
 
 
+def _versions() -> dict[str, str]:
+    import platform
+    from importlib import metadata
+
+    out = {"python": platform.python_version()}
+    for pkg in ("revertive", "numpy", "scipy", "scikit-learn", "hmmlearn", "numba"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: str | None,
+                        library: Any) -> dict[str, Any]:
+    """What a library was trained on, for its manifest: sample rate, channels and units, position
+    frame, the recordings (names and content hashes) and the package versions."""
+    out: dict[str, Any] = {"dataset": dataset, "position_frame": library.frame,
+                           "wrench_tare_samples": library.tare_samples,
+                           "quaternion_sign_continuity": library.sign_continuity,
+                           "sample_rate_hz": None, "channels": None, "units": None, "trials": [],
+                           "package_versions": _versions()}
+    if isinstance(data, Mapping):
+        return out
+    recs = list(data)
+    if trial_names is not None and len(trial_names) != len(recs):
+        raise ValidationError(f"{len(trial_names)} trial names for {len(recs)} recordings")
+    rates = [r for r in (rec.sample_rate() for rec in recs) if r is not None]
+    out["sample_rate_hz"] = float(np.median(rates)) if rates else None
+    out["channels"] = list(recs[0].channels)
+    units = recs[0].metadata.get("units")
+    out["units"] = dict(units) if isinstance(units, Mapping) else None
+    out["trials"] = [{"name": None if trial_names is None else str(trial_names[i]),
+                      "sha256": rec.content_hash(), "n_samples": len(rec)}
+                     for i, rec in enumerate(recs)]
+    return out
+
+
 class SkillLibrary:
     """Nominal models and calibrated detectors for a set of skills.
 
@@ -158,6 +203,19 @@ class SkillLibrary:
         What a monitor does when started on a skill the library does not know.
     frame : {"world", "goal"}, default "world"
         Coordinates of the position channels (see the module docstring).
+    min_executions : int, default 3
+        Fewest executions a skill may be trained on (`MIN_EXECUTIONS`); fewer is an error naming
+        the skill. Below `RECOMMENDED_EXECUTIONS` a skill trains with a logged warning.
+    tare_samples : int or None, default None
+        Take each execution's wrench relative to the mean of its first `tare_samples` samples,
+        in training and in the monitors (`revertive.hygiene`); None: the raw wrench.
+    sign_continuity : bool, default False
+        Choose each execution's quaternion signs for continuity (`revertive.hygiene`), in
+        training and in the monitors.
+    monitor_params : dict or None
+        Defaults of `monitor()` (debounce, warmup, max_dropouts, coverage), e.g. a preset's.
+    preset : str or None
+        The name of the preset these parameters came from (recorded, not used).
     outlier_ratio : float or None, default None
         Screen the training executions: one whose held-out peak exceeds this multiple of the
         median held-out peak (`heldout_outliers`) is left out, and the skill refitted and
@@ -191,6 +249,11 @@ class SkillLibrary:
         threshold_confidence: float | None = None,
         outlier_ratio: float | None = None,
         cv_folds: int | None = None,
+        min_executions: int = MIN_EXECUTIONS,
+        tare_samples: int | None = None,
+        sign_continuity: bool = False,
+        monitor_params: dict[str, Any] | None = None,
+        preset: str | None = None,
     ) -> None:
         self.model = model
         self.detector = detector
@@ -205,6 +268,11 @@ class SkillLibrary:
         self.threshold_confidence = threshold_confidence
         self.outlier_ratio = outlier_ratio
         self.cv_folds = cv_folds
+        self.min_executions = min_executions
+        self.tare_samples = tare_samples
+        self.sign_continuity = sign_continuity
+        self.monitor_params = monitor_params
+        self.preset = preset
 
     def get_params(self) -> dict[str, Any]:
         return {
@@ -216,6 +284,9 @@ class SkillLibrary:
             "unknown_skill": self.unknown_skill, "frame": self.frame,
             "threshold_confidence": self.threshold_confidence,
             "outlier_ratio": self.outlier_ratio, "cv_folds": self.cv_folds,
+            "min_executions": self.min_executions, "tare_samples": self.tare_samples,
+            "sign_continuity": self.sign_continuity, "monitor_params": self.monitor_params,
+            "preset": self.preset,
         }
 
     def __repr__(self) -> str:
@@ -246,6 +317,23 @@ class SkillLibrary:
             check_scalar(self.random_state, "random_state", kind=(int, np.integer))
         if self.frame not in FRAMES:
             raise ValidationError(f"frame must be one of {FRAMES}, got {self.frame!r}")
+        check_scalar(self.min_executions, "min_executions", kind=(int, np.integer), min_val=2)
+        if self.tare_samples is not None:
+            check_scalar(self.tare_samples, "tare_samples", kind=(int, np.integer), min_val=1)
+        unknown = set(self.monitor_params or {}) - set(_MONITOR_KEYS)
+        if unknown:
+            raise ValidationError(f"unknown monitor parameters {sorted(unknown)}; expected some "
+                                  f"of {list(_MONITOR_KEYS)}")
+
+    def prepare(self, X: np.ndarray, goal: Any = None, where: str = "X") -> np.ndarray:
+        """One whole execution as the models see it: goal frame, quaternion signs, wrench tare."""
+        X = self.to_model_frame(X, goal, where)
+        if getattr(self, "sign_continuity", False):
+            X = X.copy()
+            X[:, QUATERNION] = continuous_quaternions(X[:, QUATERNION])[0]
+        if getattr(self, "tare_samples", None) is not None:
+            X = tare_wrench(X, self.tare_samples)
+        return X
 
     def to_model_frame(self, X: np.ndarray, goal: Any = None, where: str = "X") -> np.ndarray:
         """`X` in the library's coordinates (a no-op for frame="world")."""
@@ -259,7 +347,9 @@ class SkillLibrary:
         return to_goal_frame(X, goal)
 
     def fit(self, data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording],
-            goals: Mapping[str, Sequence[Any]] | None = None) -> SkillLibrary:
+            goals: Mapping[str, Sequence[Any]] | None = None, *,
+            trial_names: Sequence[str] | None = None, dataset: str | None = None,
+            progress: Callable[[str], None] | None = None) -> SkillLibrary:
         """Fit every skill's model and detector, calibrated by cross-validation.
 
         Parameters
@@ -268,6 +358,11 @@ class SkillLibrary:
             list of `Recording`s whose labelled segments are grouped by skill.
         goals : {skill: [goal_i (7,), ...]}, optional
             With a mapping and frame="goal": each execution's goal (Recordings carry theirs).
+        trial_names, dataset : optional
+            Names of the recordings in `data` and the dataset they came from, recorded in the
+            manifest with each recording's content hash (`training_`).
+        progress : callable, optional
+            Called with each skill's name after it is fitted and calibrated.
 
         Returns
         -------
@@ -275,6 +370,7 @@ class SkillLibrary:
         """
         self._validate_params()
         groups, goal_groups = _group_data(data, goals)
+        self._check_counts(groups)
         base_seed = (self.random_state if self.random_state is not None
                      else int(np.random.SeedSequence().generate_state(1)[0]))
         model_params = dict(self.model_params or {})
@@ -285,13 +381,8 @@ class SkillLibrary:
                                        name=f"skill {name!r}")
             except ValidationError as exc:
                 raise ValidationError(f"skill {name!r}: {exc}") from None
-            seqs = [self.to_model_frame(X, g, f"skill {name!r}, execution {i}")
+            seqs = [self.prepare(X, g, f"skill {name!r}, execution {i}")
                     for i, (X, g) in enumerate(zip(seqs, goal_groups[name], strict=True))]
-            if len(seqs) < 2:
-                raise ValidationError(
-                    f"skill {name!r} has {len(seqs)} execution; cross-validated calibration "
-                    "needs at least 2"
-                )
             seed = _skill_seed(base_seed, name)
             est, det = self._fit_skill(name, seqs, seed, model_params)
             excluded: list[int] = []
@@ -312,17 +403,39 @@ class SkillLibrary:
                 "loo_false_alarm_rate": det.loo_false_alarm_rate_,
                 "margin": det.margin_,
                 "threshold": det.threshold_,
+                **calibration_statistics(det, len(seqs) - len(excluded), self.cv_folds,
+                                         self.target_false_alarm),
                 # where its executions started (see `revertive.introspection.coverage`)
                 "starts": distinct_starts([X for i, X in enumerate(seqs) if i not in excluded]).tolist(),
             }
             if self.frame == "goal":  # where the arm worked (the starts are relative to the goal)
                 calibration[name]["goals"] = distinct_positions(
                     [g for i, g in enumerate(goal_groups[name]) if i not in excluded]).tolist()
+            for message in calibration[name]["warnings"]:
+                logger.warning("skill %r: %s", name, message)
+            if progress is not None:
+                progress(name)
         self.skills_ = tuple(groups)
         self.models_ = models
         self.detectors_ = detectors
         self.calibration_ = calibration
+        self.training_ = training_provenance(data, trial_names, dataset, self)
         return self
+
+    def _check_counts(self, groups: Mapping[str, list]) -> None:
+        """Refuse skills with fewer than `min_executions` executions; warn on few."""
+        few = {name: len(v) for name, v in groups.items() if len(v) < self.min_executions}
+        if few:
+            listed = "; ".join(f"skill {n!r} has {k} execution{'s' * (k != 1)}"
+                               for n, k in few.items())
+            raise ValidationError(
+                f"{listed}; record at least {self.min_executions} executions of each skill "
+                "(calibration holds executions out to set the threshold)")
+        for name, v in groups.items():
+            if len(v) < RECOMMENDED_EXECUTIONS:
+                logger.warning("skill %r has %d executions; it trains, but its threshold rests on "
+                               "%d held-out peaks (record %d or more)", name, len(v), len(v),
+                               RECOMMENDED_EXECUTIONS)
 
     def _fit_skill(self, name: str, seqs: list[np.ndarray], seed: int, model_params: dict
                    ) -> tuple[Any, Any]:
@@ -382,12 +495,33 @@ class SkillLibrary:
         scores = self.log_likelihoods(X, goal)
         return max(scores, key=scores.__getitem__)
 
-    def monitor(self, *, debounce: int = 1, max_dropouts: int = 5, warmup: int = 0,
-                coverage: float | None = None) -> OnlineMonitor:
-        """A new `OnlineMonitor` on this library (see its docstring for the parameters)."""
+    def monitor(self, *, debounce: int | None = None, max_dropouts: int | None = None,
+                warmup: int | None = None, coverage: float | None = None) -> OnlineMonitor:
+        """A new `OnlineMonitor` on this library (see its docstring for the parameters).
+
+        A parameter left None takes the library's `monitor_params` value (a preset's), else the
+        monitor's own default (debounce 1, max_dropouts 5, warmup 0, no coverage).
+        """
         check_is_fitted(self, "skills_")
-        return OnlineMonitor(self, debounce=debounce, max_dropouts=max_dropouts, warmup=warmup,
-                             coverage=coverage)
+        given = {"debounce": debounce, "max_dropouts": max_dropouts, "warmup": warmup,
+                 "coverage": coverage}
+        params = {**(self.monitor_params or {}),
+                  **{k: v for k, v in given.items() if v is not None}}
+        return OnlineMonitor(self, **params)
+
+    # ------------------------------------------------------------------------------- provenance
+    @property
+    def sample_rate_hz(self) -> float | None:
+        """The median sample rate of the training recordings (Hz), None where unknown (a library
+        fitted on arrays, or saved before rates were recorded)."""
+        check_is_fitted(self, "skills_")
+        return getattr(self, "training_", {}).get("sample_rate_hz")
+
+    def trained_on(self, recording: Recording) -> bool:
+        """Whether `recording` (same samples, any name) is one the library was trained on."""
+        check_is_fitted(self, "skills_")
+        hashes = {t.get("sha256") for t in getattr(self, "training_", {}).get("trials", [])}
+        return recording.content_hash() in hashes
 
     def identifier(self) -> SkillIdentifier:
         """A new `SkillIdentifier` over every model of the library."""
@@ -413,7 +547,8 @@ class SkillLibrary:
                 "detector": det_meta, "calibration": self.calibration_[name],
             })
         manifest = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
-                    "params": self.get_params(), "skills": entries}
+                    "params": self.get_params(), "training": getattr(self, "training_", {}),
+                    "skills": entries}
         tmp = root / "manifest.json.tmp"
         tmp.write_text(json.dumps(manifest, indent=1))
         os.replace(tmp, root / "manifest.json")
@@ -477,6 +612,7 @@ class SkillLibrary:
         lib.models_ = models
         lib.detectors_ = detectors
         lib.calibration_ = calibration
+        lib.training_ = dict(manifest.get("training") or {})
         return lib
 
 

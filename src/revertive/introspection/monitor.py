@@ -16,6 +16,10 @@ Debounce: the detector must exceed its threshold on `debounce` consecutive valid
 verdict is anomalous. During the first `warmup` valid samples a crossing is reported with
 `reason="warmup"` and `anomalous=False`.
 
+Hygiene: with a library trained with `sign_continuity` or `tare_samples`, every execution's
+quaternion signs and wrench are treated as in training (`revertive.hygiene`), from its first
+valid sample.
+
 Coverage (optional, `coverage`): an execution whose first valid sample starts outside the
 skill's training coverage (`revertive.introspection.coverage`), or, with frame="goal", whose
 goal lies outside the coverage of the training goals, is not judged: every verdict says
@@ -32,6 +36,7 @@ import numpy as np
 
 from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
+from revertive.hygiene import QuaternionContinuity, WrenchTare
 from revertive.introspection.coverage import coverage_radius, start_distance
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.verdict import Verdict
@@ -118,6 +123,11 @@ class OnlineMonitor:
                 self._check_goal_coverage(self._offset[:3])
         if skill not in self._filters:
             self._filters[skill] = lib.models_[skill].filter()
+        self._hygiene = []  # the library's sign continuity and wrench tare, reset per execution
+        if getattr(lib, "sign_continuity", False):
+            self._hygiene.append(QuaternionContinuity())
+        if getattr(lib, "tare_samples", None) is not None:
+            self._hygiene.append(WrenchTare(lib.tare_samples))
         self._filter = self._filters[skill]
         self._filter.reset()
         self._detector = lib.detectors_[skill]
@@ -162,6 +172,8 @@ class OnlineMonitor:
         self._consecutive_missing = 0
         if self._offset is not None:
             x = x - self._offset  # a new array: the caller's sample is left as it was
+        for step in self._hygiene:  # each returns a new array when it changes the sample
+            x = step.update(x)
         if self._n_valid == 0 and self.coverage is not None:
             self._check_coverage(x)
         if self._outside:

@@ -19,7 +19,7 @@ import warnings
 import numpy as np
 
 from revertive._validation import check_random_state, check_scalar
-from revertive.exceptions import ValidationError
+from revertive.exceptions import ParameterError, ValidationError
 from revertive.models._scaling import (
     fit_scaler,
     gaussian_to_raw,
@@ -158,7 +158,7 @@ class GaussianHMM(BaseHMM):
         check_scalar(self.min_covar, "min_covar", min_val=0.0, include_min=False)
         check_scalar(self.max_attempts, "max_attempts", kind=int, min_val=1)
         if self.covariance_type not in _COVARIANCE_TYPES:
-            raise ValidationError(
+            raise ParameterError(
                 f"covariance_type must be one of {_COVARIANCE_TYPES}, got {self.covariance_type!r}"
             )
         if n_total < self.n_states:

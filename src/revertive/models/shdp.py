@@ -54,7 +54,7 @@ from scipy.optimize import minimize
 from scipy.special import digamma, expit, gammaln
 
 from revertive._validation import check_random_state, check_scalar
-from revertive.exceptions import ValidationError
+from revertive.exceptions import ParameterError, ValidationError
 from revertive.models import _kernels
 from revertive.models._emissions import DiagNormalGammaFamily, MNIWFamily
 from revertive.models._scaling import (
@@ -430,7 +430,7 @@ class StickyHDPHMM(BaseHMM):
 
     def _check_params(self, D: int) -> None:
         if self.observation not in _OBSERVATIONS:
-            raise ValidationError(
+            raise ParameterError(
                 f"observation must be one of {_OBSERVATIONS}, got {self.observation!r}"
             )
         check_scalar(self.n_max_states, "n_max_states", kind=int, min_val=1)
@@ -452,7 +452,7 @@ class StickyHDPHMM(BaseHMM):
         moves = tuple(self.moves)
         bad = [m for m in moves if m not in _MOVES]
         if bad:
-            raise ValidationError(f"unknown moves {bad}; expected a subset of {_MOVES}")
+            raise ParameterError(f"unknown moves {bad}; expected a subset of {_MOVES}")
 
     # ---------------------------------------------------------------- fitting
     def _fit(self, seqs: list[np.ndarray]) -> None:

@@ -1,0 +1,148 @@
+"""Sensor hygiene shared by import, training, the online monitor and the stream.
+
+Quaternion sign continuity: q and -q are the same orientation, and drivers flip between them (a
+Baxter's endpoint quaternion sits near (0, 1, 0, 0), where either sign is as likely). A model of
+the raw components sees a flip as a jump of 2 in every component. `continuous_quaternions` picks,
+for each sample, the sign closest to the previous sample's; the first sample of a recording (or
+stream) takes the sign that makes its largest-magnitude component positive, so separate
+recordings of one skill land in the same hemisphere. `QuaternionContinuity` applies the same rule
+one sample at a time.
+
+Force-torque tare: an unzeroed wrist sensor carries a bias of a few newtons that drifts between
+sessions (the Baxter recordings: 2-5 N). With `n_samples` given, each execution's wrench is taken
+relative to the mean wrench of its first `n_samples` samples; the mean is causal (sample i uses the
+first min(i + 1, n_samples) samples), so the batch form (training) and the online form (`WrenchTare`,
+the monitor) give the same values sample for sample.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from revertive._validation import check_scalar
+from revertive.exceptions import ValidationError
+from revertive.robot import CHANNELS
+
+__all__ = [
+    "FORCE_TORQUE",
+    "QUATERNION",
+    "QuaternionContinuity",
+    "WrenchTare",
+    "continuous_quaternions",
+    "quaternion_columns",
+    "tare_wrench",
+]
+
+#: Column slices of the 13-D sample.
+QUATERNION = slice(3, 7)
+FORCE_TORQUE = slice(7, 13)
+
+
+def quaternion_columns(channels: tuple[str, ...]) -> list[int] | None:
+    """Indices of qx, qy, qz, qw among `channels`, or None when any is missing."""
+    names = CHANNELS[QUATERNION]
+    if not all(n in channels for n in names):
+        return None
+    return [channels.index(n) for n in names]
+
+
+def _first_sign(q: np.ndarray) -> float:
+    return -1.0 if q[int(np.argmax(np.abs(q)))] < 0 else 1.0
+
+
+def continuous_quaternions(Q: np.ndarray, previous: np.ndarray | None = None
+                           ) -> tuple[np.ndarray, int]:
+    """Quaternions (n, 4) with signs chosen for continuity, and how many samples were flipped.
+
+    `previous` (4,): the last quaternion before these (a stream's), else the first sample's sign
+    is the canonical one (see the module docstring). Non-finite rows keep their values and do not
+    break the chain.
+    """
+    Q = np.array(Q, dtype=float, copy=True)
+    if Q.ndim != 2 or Q.shape[1] != 4:
+        raise ValidationError(f"quaternions have shape {Q.shape}, expected (n, 4)")
+    last = None if previous is None else np.asarray(previous, dtype=float).reshape(4)
+    n_flipped = 0
+    for i in range(Q.shape[0]):  # a loop: the sign of each sample depends on the previous choice
+        q = Q[i]
+        if not np.all(np.isfinite(q)):
+            continue
+        sign = _first_sign(q) if last is None else (-1.0 if float(q @ last) < 0 else 1.0)
+        if sign < 0:
+            Q[i] = -q
+            n_flipped += 1
+        last = Q[i]
+    return Q, n_flipped
+
+
+class QuaternionContinuity:
+    """The online form of `continuous_quaternions` on 13-D samples: `update(x)` -> x (a copy when
+    its quaternion was flipped); `reset()` forgets the previous sample."""
+
+    def __init__(self) -> None:
+        self._last: np.ndarray | None = None
+        self.n_flipped = 0
+
+    def reset(self) -> None:
+        self._last = None
+        self.n_flipped = 0
+
+    def update(self, x: np.ndarray) -> np.ndarray:
+        q = x[QUATERNION]
+        if not np.all(np.isfinite(q)):
+            return x
+        sign = _first_sign(q) if self._last is None else (-1.0 if float(q @ self._last) < 0 else 1.0)
+        if sign < 0:
+            x = x.copy()
+            x[QUATERNION] = -q
+            self.n_flipped += 1
+        self._last = x[QUATERNION].copy()
+        return x
+
+
+def _check_tare(n_samples: int) -> None:
+    check_scalar(n_samples, "tare_samples", kind=(int, np.integer), min_val=1)
+
+
+def tare_wrench(X: np.ndarray, n_samples: int) -> np.ndarray:
+    """A copy of one execution `X` (n, 13) with its wrench taken relative to its start (causal
+    mean of the first `n_samples` samples, see the module docstring)."""
+    _check_tare(n_samples)
+    out = np.array(X, dtype=float, copy=True)
+    W = out[:n_samples, FORCE_TORQUE]
+    offsets = np.cumsum(W, axis=0) / np.arange(1, W.shape[0] + 1)[:, None]
+    out[: W.shape[0], FORCE_TORQUE] -= offsets
+    out[W.shape[0]:, FORCE_TORQUE] -= offsets[-1] if W.shape[0] else 0.0
+    return out
+
+
+class WrenchTare:
+    """The online form of `tare_wrench`: `reset()` at a skill's start, `update(x)` -> tared copy.
+
+    Non-finite samples (dropouts) pass unchanged and do not count towards the tare.
+    """
+
+    def __init__(self, n_samples: int) -> None:
+        _check_tare(n_samples)
+        self.n_samples = n_samples
+        self.reset()
+
+    def reset(self) -> None:
+        self._sum = np.zeros(6)
+        self._count = 0
+
+    @property
+    def offset(self) -> np.ndarray:
+        """The wrench subtracted from the latest sample (zeros before any)."""
+        return self._sum / max(self._count, 1)
+
+    def update(self, x: np.ndarray) -> np.ndarray:
+        w = x[FORCE_TORQUE]
+        if not np.all(np.isfinite(w)):
+            return x
+        if self._count < self.n_samples:
+            self._sum = self._sum + w
+            self._count += 1
+        out = np.array(x, dtype=float, copy=True)
+        out[FORCE_TORQUE] = w - self.offset
+        return out
