@@ -40,7 +40,16 @@ def test_import_and_inspect(tmp_path):
         app,
         ["import", str(src), "--mapping", str(tmp_path / "m.toml"), "--out", str(tmp_path / "ds")],
     )
-    assert res.exit_code == 1 and "already has a trial 'trial1'" in res.output
+    assert res.exit_code == 1 and "already has trials ['trial1', 'trial2']" in res.output
+    assert "--overwrite" in res.output and "--skip-existing" in res.output
+    # a new file in the folder: --skip-existing imports it alone, --overwrite replaces all
+    write_ros1_bag(src / "trial3.bag", *synthetic_samples(83, seed=3))
+    base = ["import", str(src), "--mapping", str(tmp_path / "m.toml"), "--out", str(tmp_path / "ds")]
+    res = runner.invoke(app, [*base, "--skip-existing"])
+    assert res.exit_code == 0 and "1 trials, 83 samples written" in res.output, res.output
+    res = runner.invoke(app, [*base, "--overwrite"])
+    assert res.exit_code == 0 and "3 trials" in res.output, res.output
+    assert Dataset.open(tmp_path / "ds").names == ["trial1", "trial2", "trial3"]
 
 
 def test_import_errors_leave_no_dataset(tmp_path):
@@ -74,7 +83,8 @@ def test_import_errors_leave_no_dataset(tmp_path):
             str(tmp_path / "ds"),
         ],
     )
-    assert res.exit_code == 1 and "stale='forget' is not one of" in res.output
+    # a choice outside the enum is a usage error listing the allowed values
+    assert res.exit_code == 2 and "'forget' is not one of" in res.output and "keep" in res.output
     assert not (tmp_path / "ds").exists()
 
 
@@ -101,8 +111,20 @@ def test_train_evaluate_and_monitor_through_a_pipe(tmp_path):
     assert "trained 2 skills on 3 trials" in res.output
     res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"), "--json"])
     assert res.exit_code == 0, res.output
-    result = json.loads(res.output)
+    result = json.loads(res.stdout)
     assert result["overall"]["n_nominal_executions"] == 6
+    assert "trained on trials ['s0', 's1', 's2']" in res.stderr  # in-sample, and said so
+    manifest = json.loads((tmp_path / "lib" / "manifest.json").read_text())
+    assert manifest["params"]["preset"] == "real-robot"
+    assert manifest["params"]["monitor_params"] == {"debounce": 10, "warmup": 5}
+    training = manifest["training"]
+    assert [t["name"] for t in training["trials"]] == ["s0", "s1", "s2"]
+    assert training["trials"][0]["sha256"] == ds.load("s0").content_hash()
+    assert training["channels"][0] == "x" and training["sample_rate_hz"] > 0
+    assert "numpy" in training["package_versions"]
+    cal = manifest["skills"][0]["calibration"]
+    assert cal["n_folds"] == 3 and len(cal["heldout_peaks"]) == 3
+    assert any("zero by construction" in w for w in cal["warnings"])
 
     rec = smooth_trial(5)
     lines = [
@@ -130,7 +152,7 @@ def test_train_evaluate_and_monitor_through_a_pipe(tmp_path):
     assert out[10]["line"] == 11 and "not valid JSON" in out[10]["error"]
     verdicts = out[:10] + out[11:]
     assert [v["skill"] for v in verdicts] == rec.skill.tolist()
-    assert all(v["reason"] in ("nominal", "threshold") for v in verdicts)
+    assert all(v["reason"] in ("nominal", "warmup", "threshold") for v in verdicts)
     assert f"{len(lines)} samples, 1 errors, latency p50" in proc.stderr
     assert "samples/s" in proc.stderr
 
@@ -178,12 +200,12 @@ def test_monitor_over_udp(small_library):
     assert {v["skill"] for v in verdicts} <= {"reach", "grasp"}
 
 
-@pytest.mark.slow  # four library fits
+@pytest.mark.slow  # five library fits
 def test_crossval_never_trains_on_anomalous_trials(tmp_path):
     from revertive.io import anomaly_event
 
     ds = Dataset.create(tmp_path / "ds")
-    for seed in range(3):
+    for seed in range(4):  # folds train on 3 nominal trials, the library's minimum
         ds.add(smooth_trial(seed), name=f"s{seed}")
     bumped = smooth_trial(9, events=[anomaly_event(0.9, 1.0, "bump")])
     bumped.X[90:100] += 3.0
@@ -194,12 +216,12 @@ def test_crossval_never_trains_on_anomalous_trials(tmp_path):
         + ["--model-param", "n_states=2", "--model-param", "n_iter=10"],
     )
     assert res.exit_code == 0, res.output
-    result = json.loads(res.output)
-    assert [f["test"] for f in result["folds"]] == ["s0", "s1", "s2", "bumped"]
+    result = json.loads(res.stdout)
+    assert [f["test"] for f in result["folds"]] == ["s0", "s1", "s2", "s3", "bumped"]
     assert all("bumped" not in f["train"] for f in result["folds"])
-    assert result["folds"][3]["train"] == ["s0", "s1", "s2"]
-    assert result["overall"]["n_nominal_executions"] == 6  # the 2 skills of the 3 nominal trials
-    grasp = result["folds"][3]["result"]["per_skill"]["grasp"]
+    assert result["folds"][4]["train"] == ["s0", "s1", "s2", "s3"]
+    assert result["overall"]["n_nominal_executions"] == 8  # the 2 skills of the 4 nominal trials
+    grasp = result["folds"][4]["result"]["per_skill"]["grasp"]
     assert grasp["n_tp"] + grasp["n_fn"] == 1
 
 
@@ -219,4 +241,4 @@ def test_train_in_the_goal_frame_reads_goals_from_the_trials(tmp_path):
     assert res.exit_code == 0, res.output
     res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"), "--json"])
     assert res.exit_code == 0, res.output
-    assert json.loads(res.output)["overall"]["n_nominal_executions"] == 6
+    assert json.loads(res.stdout)["overall"]["n_nominal_executions"] == 6

@@ -17,8 +17,17 @@ app = typer.Typer(
 
 
 @app.callback()
-def _main() -> None:
+def _main(
+    verbose: int = typer.Option(0, "--verbose", "-v", count=True,
+                                help="More log output (-v: info, -vv: debug)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q",
+                               help="Errors only: no warnings, no progress bars."),
+) -> None:
     """revertive: robot introspection and revertive recovery."""
+    import logging
+
+    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s: %(message)s", force=True)
 
 
 @app.command()

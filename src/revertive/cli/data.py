@@ -10,6 +10,19 @@ from typing import Annotated
 import typer
 
 from revertive.cli import app
+from revertive.cli._options import (
+    DetectorKind,
+    DuplicateStamps,
+    FrameKind,
+    ModelKind,
+    NonFinite,
+    NonMonotonic,
+    PresetName,
+    Stale,
+    UnknownLabel,
+    progress_bar,
+    value,
+)
 from revertive.exceptions import RevertiveError
 
 
@@ -33,43 +46,55 @@ def import_(
         ),
     ] = None,
     stale: Annotated[
-        str | None, typer.Option(help="Stale samples: keep | drop | interpolate.")
+        Stale | None, typer.Option(help="Stale samples (default: the mapping's, else keep).")
     ] = None,
     nan: Annotated[
-        str | None, typer.Option(help="Non-finite values: error | drop | interpolate.")
+        NonFinite | None,
+        typer.Option(help="Non-finite values (default: the mapping's, else error)."),
     ] = None,
     duplicate_stamps: Annotated[
-        str | None, typer.Option(help="keep_last | keep_first | error.")
+        DuplicateStamps | None,
+        typer.Option(help="Repeated stamps (default: the mapping's, else keep_last)."),
     ] = None,
     non_monotonic: Annotated[
-        str | None, typer.Option(help="Stamps going backwards: error | sort.")
+        NonMonotonic | None,
+        typer.Option(help="Stamps going backwards (default: the mapping's, else error)."),
     ] = None,
     unknown_label: Annotated[
-        str | None, typer.Option(help="Skill values not in the mapping: error | keep.")
+        UnknownLabel | None,
+        typer.Option(help="Skill values not in the mapping (default: the mapping's, else error)."),
     ] = None,
     resample_hz: Annotated[
         float | None, typer.Option(help="Resample to this fixed rate (Hz).")
     ] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace trials of the same name.")] = False,
+    skip_existing: Annotated[
+        bool, typer.Option(help="Import only files whose trial the dataset does not have yet.")
+    ] = False,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print the import reports as JSON.")
     ] = False,
 ) -> None:
     """Import recordings into a dataset; prints what was read, written, dropped and repaired."""
-    from revertive.io import ImportPolicy, import_source, load_mapping
+    from revertive.io import ImportPolicy, find_sources, import_source, load_mapping
 
+    if overwrite and skip_existing:
+        raise _fail(ValueError("--overwrite and --skip-existing exclude each other"))
     try:
         m = load_mapping(mapping) if mapping is not None else None
         base = ImportPolicy.from_dict(m.policy, m.source) if m is not None else ImportPolicy()
         policy = base.updated(
-            stale=stale,
-            nan=nan,
-            duplicate_stamps=duplicate_stamps,
-            non_monotonic=non_monotonic,
-            unknown_label=unknown_label,
+            stale=value(stale),
+            nan=value(nan),
+            duplicate_stamps=value(duplicate_stamps),
+            non_monotonic=value(non_monotonic),
+            unknown_label=value(unknown_label),
             resample_hz=resample_hz,
         )
-        results = import_source(source, out, m, policy, overwrite=overwrite)
+        existing = "overwrite" if overwrite else ("skip" if skip_existing else "error")
+        with progress_bar("reading", len(find_sources(source))) as advance:
+            results = import_source(source, out, m, policy, existing=existing,
+                                    progress=lambda p: advance(p.name))
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     if as_json:
@@ -100,41 +125,71 @@ def _params(items: list[str] | None, what: str) -> dict:
     """key=value pairs (values parsed as JSON when they can be, else kept as text)."""
     out = {}
     for item in items or []:
-        key, sep, value = item.partition("=")
+        key, sep, val = item.partition("=")
         if not sep or not key:
             raise typer.BadParameter(f"{what} {item!r} is not key=value")
         try:
-            out[key] = json.loads(value)
+            out[key] = json.loads(val)
         except json.JSONDecodeError:
-            out[key] = value
+            out[key] = val
     return out
+
+
+def _library_params(preset: PresetName, **given) -> dict:
+    from revertive.introspection.presets import get_preset
+
+    monitor = {k: given.pop(k) for k in ("debounce", "warmup") if given.get(k) is not None}
+    params = get_preset(value(preset)).library_params(**given)
+    params["monitor_params"] = {**(params["monitor_params"] or {}), **monitor} or None
+    return params
+
+
+_PRESET_HELP = "Settings to start from (`revertive presets` lists them); options given override."
 
 
 @app.command()
 def train(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
     out: Annotated[Path, typer.Option("--out", help="Library folder to write.")],
-    model: Annotated[str, typer.Option(help="Per-skill model: shdp | hmm.")] = "shdp",
-    detector: Annotated[str, typer.Option(help="Detector: f2 | f1 | gradient | envelope.")] = "f2",
+    preset: Annotated[PresetName, typer.Option(help=_PRESET_HELP)] = PresetName.real_robot,
+    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model [default: the preset's].")] = None,
+    detector: Annotated[DetectorKind | None, typer.Option(help="Detector [default: the preset's].")] = None,
     target_false_alarm: Annotated[
-        float, typer.Option(help="Target false-alarm rate per execution.")
-    ] = 0.01,
+        float | None, typer.Option(help="Target false-alarm rate per execution [default: the preset's].")
+    ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     trial: Annotated[
         list[str] | None, typer.Option(help="Train on these trials only (repeatable).")
     ] = None,
     nominal_only: Annotated[bool, typer.Option(help="Skip trials with anomaly labels.")] = True,
     model_param: Annotated[
-        list[str] | None, typer.Option(help="Model hyperparameter key=value.")
+        list[str] | None, typer.Option(help="Model hyperparameter key=value (over the preset's).")
     ] = None,
     detector_param: Annotated[
-        list[str] | None, typer.Option(help="Detector parameter key=value.")
+        list[str] | None, typer.Option(help="Detector parameter key=value (over the preset's).")
     ] = None,
     frame: Annotated[
-        str, typer.Option(help="Position frame: world | goal (needs the executor's goal events).")
-    ] = "world",
+        FrameKind | None,
+        typer.Option(help="Position frame; goal needs the executor's goal events [default: the preset's]."),
+    ] = None,
+    cv_folds: Annotated[
+        int | None, typer.Option(help="Calibration folds [default: the preset's; 0: leave-one-out].")
+    ] = None,
+    threshold_confidence: Annotated[
+        float | None, typer.Option(help="Tolerance-bound confidence of the thresholds.")
+    ] = None,
+    tare_samples: Annotated[
+        int | None, typer.Option(help="Tare the wrench on each execution's first N samples.")
+    ] = None,
+    debounce: Annotated[
+        int | None, typer.Option(help="Monitors' debounce, recorded in the library [default: the preset's].")
+    ] = None,
+    warmup: Annotated[
+        int | None, typer.Option(help="Monitors' warmup, recorded in the library [default: the preset's].")
+    ] = None,
+    n_jobs: Annotated[int, typer.Option(help="Processes for the calibration refits.")] = 1,
 ) -> None:
-    """Train per-skill models with leave-one-out calibrated thresholds; save the library."""
+    """Train per-skill models with cross-validated thresholds; save the library."""
     from revertive.introspection import SkillLibrary
     from revertive.io import Dataset
 
@@ -147,26 +202,51 @@ def train(
                 f"skipping {len(chosen) - len(names)} trials with anomaly labels "
                 "(--no-nominal-only to keep them)"
             )
-        library = SkillLibrary(
-            model=model,
-            detector=detector,
-            target_false_alarm=target_false_alarm,
-            random_state=seed,
-            model_params=_params(model_param, "model parameter") or None,
-            detector_params=_params(detector_param, "detector parameter") or None,
-            frame=frame,
+        params = _library_params(
+            preset, model=value(model), detector=value(detector),
+            target_false_alarm=target_false_alarm, frame=value(frame),
+            cv_folds=cv_folds, threshold_confidence=threshold_confidence,
+            tare_samples=tare_samples, debounce=debounce, warmup=warmup,
+            model_params=_params(model_param, "model parameter"),
+            detector_params=_params(detector_param, "detector parameter"),
         )
-        library.fit([ds.load(n) for n in names])  # Recordings carry the goals frame="goal" needs
+        if params["cv_folds"] == 0:
+            params["cv_folds"] = None
+        library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
+        recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
+        with progress_bar("training", len(ds.skills(names))) as advance:
+            library.fit(recordings, trial_names=names, dataset=str(dataset), progress=advance)
         library.save(out)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
-    typer.echo(f"trained {len(library)} skills on {len(names)} trials -> {out}")
+    typer.echo(f"trained {len(library)} skills on {len(names)} trials (preset {value(preset)}) -> {out}")
     for skill, cal in library.calibration_.items():
-        typer.echo(
-            f"  {skill:<20} executions {cal['n_sequences']:>3}  threshold "
-            f"{cal['threshold']:.4g}  leave-one-out false alarms "
+        fa = "-" if cal["warnings"] and "by construction" in cal["warnings"][0] else \
             f"{cal['loo_false_alarm_rate']:.3f}"
+        typer.echo(
+            f"  {skill:<20} executions {cal['n_sequences']:>3}  folds {cal['n_folds']:>3}  "
+            f"threshold {cal['threshold']:.4g}  held-out false alarms {fa}"
         )
+
+
+def _check_against_training(lib, ds, names: list[str]) -> None:
+    """Warn (stderr) about trials the library was trained on and trials at another rate."""
+    rate = lib.sample_rate_hz
+    shared, off_rate = [], []
+    for name in names:
+        rec = ds.load(name)
+        if lib.trained_on(rec):
+            shared.append(name)
+        r = rec.sample_rate()
+        if rate is not None and r is not None and abs(r - rate) > 0.05 * rate:
+            off_rate.append(f"{name} ({r:.4g} Hz)")
+    if shared:
+        typer.echo(f"warning: the library was trained on trials {shared}: their false alarms "
+                   "are in-sample, not an estimate for new recordings", err=True)
+    if off_rate:
+        typer.echo(f"warning: the library was trained at {rate:.4g} Hz; trials "
+                   f"{', '.join(off_rate)} are at another rate (resample them on import)",
+                   err=True)
 
 
 @app.command()
@@ -177,23 +257,27 @@ def evaluate(
         list[str] | None, typer.Option(help="Evaluate on these trials only (repeatable).")
     ] = None,
     tolerance: Annotated[float, typer.Option(help="Detection window after an onset (s).")] = 1.0,
-    debounce: Annotated[int, typer.Option(help="Consecutive samples over threshold to flag.")] = 1,
+    debounce: Annotated[
+        int | None,
+        typer.Option(help="Consecutive samples over threshold to flag [default: the library's].")
+    ] = None,
+    warmup: Annotated[
+        int | None, typer.Option(help="Samples after a skill starts that never flag [default: the library's].")
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
-    """False alarms on nominal trials and detection on labelled anomalous ones, per skill."""
+    """False alarms on nominal trials; detections, misses and delays on labelled ones, per skill."""
     from revertive.introspection import SkillLibrary
     from revertive.io import Dataset
     from revertive.io.evaluation import evaluate_library, format_evaluation
 
     try:
         lib = SkillLibrary.load(library)
-        result = evaluate_library(
-            lib,
-            Dataset.open(dataset),
-            list(trial) if trial else None,
-            tolerance=tolerance,
-            debounce=debounce,
-        )
+        ds = Dataset.open(dataset)
+        names = list(trial) if trial else ds.names
+        _check_against_training(lib, ds, names)
+        result = evaluate_library(lib, ds, names, tolerance=tolerance, debounce=debounce,
+                                  warmup=warmup)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     typer.echo(json.dumps(result, indent=1) if as_json else format_evaluation(result))
@@ -202,32 +286,29 @@ def evaluate(
 @app.command()
 def crossval(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
-    model: Annotated[str, typer.Option(help="Per-skill model: shdp | hmm.")] = "shdp",
-    detector: Annotated[str, typer.Option(help="Detector: f2 | f1 | gradient | envelope.")] = "f2",
+    preset: Annotated[PresetName, typer.Option(help=_PRESET_HELP)] = PresetName.real_robot,
+    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model [default: the preset's].")] = None,
+    detector: Annotated[DetectorKind | None, typer.Option(help="Detector [default: the preset's].")] = None,
     target_false_alarm: Annotated[
-        float, typer.Option(help="Target false-alarm rate per execution.")
-    ] = 0.01,
+        float | None, typer.Option(help="Target false-alarm rate per execution [default: the preset's].")
+    ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     trial: Annotated[list[str] | None, typer.Option(help="Use these trials only.")] = None,
     model_param: Annotated[
-        list[str] | None, typer.Option(help="Model hyperparameter key=value.")
+        list[str] | None, typer.Option(help="Model hyperparameter key=value (over the preset's).")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Leave-one-out over trials: train on all but one, evaluate on it, for every trial."""
     from revertive.io import Dataset
-    from revertive.io.evaluation import format_evaluation, leave_one_out_evaluation
+    from revertive.io.evaluation import evaluate_library, format_evaluation
 
     try:
-        result = leave_one_out_evaluation(
-            Dataset.open(dataset),
-            list(trial) if trial else None,
-            model=model,
-            detector=detector,
-            target_false_alarm=target_false_alarm,
-            random_state=seed,
-            model_params=_params(model_param, "model parameter") or None,
-        )
+        ds = Dataset.open(dataset)
+        params = _library_params(preset, model=value(model), detector=value(detector),
+                                 target_false_alarm=target_false_alarm,
+                                 model_params=_params(model_param, "model parameter"))
+        result = _crossval(ds, list(trial) if trial else None, params, seed, evaluate_library)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     if as_json:
@@ -245,6 +326,50 @@ def crossval(
     )
 
 
+def _crossval(ds, names, params: dict, seed: int, evaluate_library) -> dict:
+    """`leave_one_out_evaluation` with a progress bar over the folds."""
+    from revertive.introspection import SkillLibrary
+    from revertive.io.evaluation import _pooled
+
+    splits = ds.leave_one_out(names)
+    folds, rows = [], []
+    with progress_bar("folds", len(splits)) as advance:
+        for split in splits:
+            train = [n for n in split.train if not ds.info(n).has_anomalies]
+            if not train:
+                raise RevertiveError(f"fold {split.test!r}: no nominal trial left to train on")
+            lib = SkillLibrary(**params, random_state=seed).fit([ds.load(n) for n in train],
+                                                                trial_names=train)
+            result = evaluate_library(lib, ds, [split.test])
+            folds.append({"test": split.test, "train": train, "result": result})
+            rows += result["trials"]
+            advance(split.test)
+    return {"folds": folds, "overall": _pooled(rows)}
+
+
+@app.command()
+def presets(
+    as_json: Annotated[bool, typer.Option("--json", help="Print the presets as JSON.")] = False,
+) -> None:
+    """The named settings `train`, `crossval`, `evaluate` and `monitor` start from."""
+    from revertive.introspection.presets import DEFAULT_PRESET, PRESETS
+
+    if as_json:
+        typer.echo(json.dumps({k: p.as_dict() for k, p in PRESETS.items()}, indent=1))
+        return
+    for name, p in PRESETS.items():
+        d = p.as_dict()
+        typer.echo(f"{name}{' (default)' if name == DEFAULT_PRESET else ''}: {p.purpose}")
+        typer.echo(f"  validated on: {p.validated_on}")
+        for key in ("model", "detector", "target_false_alarm", "frame", "cv_folds",
+                    "threshold_confidence", "outlier_ratio", "tare_samples"):
+            typer.echo(f"  {key:<21} {d[key]}")
+        typer.echo(f"  {'model_params':<21} {json.dumps(d['model_params'].get(p.model, {}))}")
+        typer.echo(f"  {'detector_params':<21} "
+                   f"{json.dumps(d['detector_params'].get(p.detector, {}))}")
+        typer.echo(f"  {'monitor_params':<21} {json.dumps(d['monitor_params'])}")
+
+
 @app.command()
 def monitor(
     library: Annotated[Path, typer.Argument(help="Library folder (from `revertive train`).")],
@@ -254,8 +379,13 @@ def monitor(
     idle_timeout: Annotated[
         float, typer.Option(help="With --udp: stop after this many idle s.")
     ] = 2.0,
-    debounce: Annotated[int, typer.Option(help="Consecutive samples over threshold to flag.")] = 1,
-    warmup: Annotated[int, typer.Option(help="Samples after a skill starts that never flag.")] = 0,
+    debounce: Annotated[
+        int | None,
+        typer.Option(help="Consecutive samples over threshold to flag [default: the library's].")
+    ] = None,
+    warmup: Annotated[
+        int | None, typer.Option(help="Samples after a skill starts that never flag [default: the library's].")
+    ] = None,
     on_error: Annotated[
         str, typer.Option(help="Bad input line: report (an error line) | raise.")
     ] = "report",

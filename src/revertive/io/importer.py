@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 from revertive.exceptions import ValidationError
 from revertive.io.csvfile import read_csv
-from revertive.io.dataset import Dataset
+from revertive.io.dataset import MANIFEST, Dataset
 from revertive.io.mapping import Mapping, load_mapping
 from revertive.io.report import ImportPolicy, ImportReport
 from revertive.io.rosbag import read_bag
@@ -55,6 +56,10 @@ def read_recording(
     )
 
 
+#: What an import does with a trial the dataset already has.
+EXISTING_POLICIES = ("error", "overwrite", "skip")
+
+
 def import_source(
     source: str | os.PathLike,
     out: str | os.PathLike,
@@ -62,29 +67,48 @@ def import_source(
     policy: ImportPolicy | None = None,
     *,
     overwrite: bool = False,
+    existing: str | None = None,
+    progress: Callable[[Path], None] | None = None,
 ) -> list[tuple[str, ImportReport]]:
     """Import every recording under `source` into the dataset at `out` (created if needed).
 
     Trials are named after their files' stems. Every file is read and checked before anything is
-    written, so a bad file leaves the dataset unchanged. Returns (trial name, report) pairs.
+    written, so a bad file leaves the dataset unchanged. `existing` says what to do with trials the
+    dataset already has: "error" (default; the message lists them all), "overwrite" (also
+    `overwrite=True`) or "skip" (their files are not read; they are left out of the result).
+    `progress` is called with each file's path after it is read. Returns (trial name, report)
+    pairs.
     """
+    existing = existing or ("overwrite" if overwrite else "error")
+    if existing not in EXISTING_POLICIES:
+        raise ValidationError(f"existing={existing!r} is not one of {EXISTING_POLICIES}")
     mapping = load_mapping(mapping) if mapping is not None else None
     paths = find_sources(source)
-    imported = [
-        (p.stem if p.suffix else p.name, *read_recording(p, mapping, policy)) for p in paths
-    ]
-    names = [n for n, _, _ in imported]
+    names = [p.stem if p.suffix else p.name for p in paths]
     if len(set(names)) != len(names):
         raise ValidationError(f"{source}: several files give the same trial name: {names}")
+    have = set(Dataset.open(out).names) if (Path(out) / MANIFEST).is_file() else set()
+    clash = [n for n in names if n in have]
+    if clash and existing == "error":
+        raise ValidationError(
+            f"dataset {out} already has trials {clash}: pass --overwrite to replace them or "
+            "--skip-existing to import only the new files"
+        )
+    imported = []
+    for name, path in zip(names, paths, strict=True):
+        if existing == "skip" and name in have:
+            continue
+        imported.append((name, *read_recording(path, mapping, policy)))
+        if progress is not None:
+            progress(path)
+    if not imported:
+        return []
     channels = imported[0][1].channels
     for n, rec, _ in imported:
         if rec.channels != channels:
             raise ValidationError(f"{n}: channels {rec.channels} differ from {channels}")
     meta = {"mapping": mapping.name} if mapping is not None else {}
     ds = Dataset.create(out, channels, metadata=meta, exist_ok=True)
-    for n in names:
-        if n in ds and not overwrite:
-            raise ValidationError(f"dataset {out} already has a trial {n!r} (use overwrite)")
     for n, rec, _ in imported:
-        ds.add(rec, name=n, overwrite=overwrite)
+        ds.add(rec, name=n, overwrite=existing == "overwrite")
     return [(n, rep) for n, _, rep in imported]
