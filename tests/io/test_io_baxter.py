@@ -61,11 +61,21 @@ def test_bags_import_without_loss(baxter_dir, baxter_dataset):
         )
 
 
+def test_training_on_two_executions_per_skill_is_refused(baxter_dataset, tmp_path):
+    ds, _ = baxter_dataset
+    res = runner.invoke(app, ["train", str(ds.path), "--out", str(tmp_path / "lib"),
+                              "--trial", "S04", "--trial", "S05"])
+    assert res.exit_code == 1
+    assert "skill 'pre_pick' has 2 executions" in res.output
+    assert "record at least 3 executions" in res.output
+    assert not (tmp_path / "lib").exists()
+
+
 @pytest.mark.slow
-def test_train_two_evaluate_third_and_stream(baxter_dataset, tmp_path):
+def test_train_three_evaluate_and_stream(baxter_dataset, tmp_path):
     ds, _ = baxter_dataset
     lib_dir = tmp_path / "library"
-    # A small full-covariance HMM per skill: two executions per skill are all there is to train on
+    # A small full-covariance HMM per skill; three executions per skill are all there is
     res = runner.invoke(
         app,
         [
@@ -75,10 +85,6 @@ def test_train_two_evaluate_third_and_stream(baxter_dataset, tmp_path):
             "hmm",
             "--out",
             str(lib_dir),
-            "--trial",
-            "S04",
-            "--trial",
-            "S05",
             "--model-param",
             "n_states=3",
             "--model-param",
@@ -89,20 +95,17 @@ def test_train_two_evaluate_third_and_stream(baxter_dataset, tmp_path):
     )
     assert res.exit_code == 0, res.output
     print("\n" + res.output)
+    assert "has 3 executions; it trains" in res.stderr  # fewer than recommended: warned
     res = runner.invoke(app, ["evaluate", str(lib_dir), str(ds.path), "--trial", "S06", "--json"])
     assert res.exit_code == 0, res.output
-    result = json.loads(res.output)
+    assert "trained on trials ['S06']" in res.stderr  # in-sample, and said so
+    result = json.loads(res.stdout)
     overall = result["overall"]
-    print("held-out nominal trial S06 (trained on S04, S05):")
+    print("nominal trial S06 (in-sample):")
     for skill, s in result["per_skill"].items():
         print(
             f"  {skill:<16} false alarms {s['n_false_alarms']:>3} over {s['nominal_seconds']:.1f} s"
         )
-    print(
-        f"  all: {overall['n_false_alarms']} false alarms in "
-        f"{overall['n_executions_with_false_alarm']}/{overall['n_executions']} executions, "
-        f"{overall['false_alarms_per_minute']:.1f} per minute"
-    )
     assert list(result["per_skill"]) == SKILL_ORDER and not result["unmonitored"]
     assert overall["n_nominal_executions"] == 5
     assert overall["n_false_alarms"] == sum(r["n_flags"] for r in result["trials"])

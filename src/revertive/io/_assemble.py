@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from revertive.exceptions import ValidationError
+from revertive.hygiene import continuous_quaternions, quaternion_columns
+from revertive.io.dataset import anomaly_event
 from revertive.io.mapping import Mapping, SkillField
 from revertive.io.report import ImportPolicy, ImportReport
 from revertive.recording import Recording
@@ -352,6 +354,7 @@ def assemble(
     perm = [order.index(c) for c in mapping.channels if c in order]
     X = X[:, perm]
     channels = tuple(order[i] for i in perm)
+    _quaternion_signs(X, channels, policy, mapping.clock, report)
     skill = label_out if label_out is not None else np.full(grid.size, "", dtype=object)
     report.samples_written = int(grid.size)
     t0 = int(grid[0])
@@ -375,3 +378,40 @@ def assemble(
         metadata=meta,
         channels=channels,
     )
+
+
+def _quaternion_signs(X: np.ndarray, channels: tuple[str, ...], policy: ImportPolicy,
+                      clock: str, report: ImportReport) -> None:
+    """Apply the `quaternion_signs` policy to X in place (see `revertive.io.report`)."""
+    quat = quaternion_columns(channels)
+    if quat is None or policy.quaternion_signs == "keep":
+        return
+    Q = X[:, quat]
+    finite = np.all(np.isfinite(Q), axis=1)
+    if not np.all(np.abs(np.linalg.norm(Q[finite], axis=1) - 1.0) <= 0.01):
+        report.notes.append("qx, qy, qz, qw are not unit quaternions: their signs are kept")
+        return
+    X[:, quat], n_flipped = continuous_quaternions(Q)
+    report.repair(clock, "quaternion sign flipped for continuity", n_flipped)
+
+
+def flag_events(stamps_ns: np.ndarray, flags: np.ndarray, t0_ns: int, kind: str = "labelled"
+                ) -> list[dict]:
+    """Anomaly labels from 0/1 flags at `stamps_ns` (sorted): each run of non-zero flags is one
+    anomaly from its first stamp to the first zero-flag stamp after it (or its last stamp), in
+    seconds since `t0_ns` (the recording's first sample)."""
+    on = np.asarray(flags) != 0
+    edges = np.diff(np.concatenate([[False], on, [False]]).astype(np.int8))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    out = []
+    for a, b in zip(starts, stops, strict=True):
+        end_ns = stamps_ns[b] if b < len(stamps_ns) else stamps_ns[b - 1]
+        out.append(anomaly_event((int(stamps_ns[a]) - t0_ns) * 1e-9, (int(end_ns) - t0_ns) * 1e-9,
+                                 kind, source_label="flag"))
+    return out
+
+
+def onset_events(onsets_ns: np.ndarray, t0_ns: int, kind: str = "labelled") -> list[dict]:
+    """Anomaly labels (no end) at each distinct onset stamp, in seconds since `t0_ns`."""
+    return [anomaly_event((int(t) - t0_ns) * 1e-9, None, kind, source_label="onset")
+            for t in np.unique(np.asarray(onsets_ns, dtype=np.int64))]

@@ -3,7 +3,12 @@
 Two layouts are read:
 
 * plain: a header `t` (or `time`, seconds), one column per channel, optionally `skill`
-  (the skill name, empty = none). `write_csv` writes this layout.
+  (the skill name, empty = none) and anomaly labels: `anomaly` (0/1 per sample; each run of 1s
+  is one anomaly from its first sample to the next 0) and/or `anomaly_onset` (a cell holding an
+  onset time in seconds, on the `t` clock, marks one anomaly without an end). Labels become the
+  recording's anomaly events, never channels. With all 13 standard channels present, other
+  columns are ignored and named in the report. `write_csv` writes this layout
+  (without anomaly labels).
 * flattened topic export (the original system's `*-tag_multimodal.csv`): columns are field paths
   with a leading dot (`.endpoint_state.pose.position.x`, `.tag`), as `rostopic echo -p`-style
   tools write them. A mapping says which columns are channels and which is the skill; time is
@@ -21,6 +26,7 @@ absolute time is kept in metadata "t0_unix_ns").
 from __future__ import annotations
 
 import csv
+import logging
 import os
 import re
 from pathlib import Path
@@ -28,10 +34,19 @@ from pathlib import Path
 import numpy as np
 
 from revertive.exceptions import ValidationError
-from revertive.io._assemble import TopicColumns, assemble, field_group
+from revertive.io._assemble import (
+    TopicColumns,
+    assemble,
+    field_group,
+    flag_events,
+    onset_events,
+)
 from revertive.io.mapping import Mapping, SkillField, TopicMapping, load_mapping
 from revertive.io.report import ImportPolicy, ImportReport
 from revertive.recording import Recording
+from revertive.robot import CHANNELS
+
+logger = logging.getLogger(__name__)
 
 _TIME_COLUMNS = ("t", "time", "%time")
 
@@ -134,15 +149,60 @@ def _time_column_ns(path: Path, rows, lines, col: int, name: str) -> np.ndarray:
     return out
 
 
-def _plain_columns(path: Path, header, rows, lines) -> tuple[TopicColumns, Mapping]:
+#: Plain-layout columns that label anomalies (never channels): 0/1 per sample, or onset times.
+ANOMALY_FLAG_COLUMN = "anomaly"
+ANOMALY_ONSET_COLUMN = "anomaly_onset"
+
+
+def _plain_channels(path: Path, header: list[str], tcol: str, report: ImportReport) -> list[str]:
+    """The channel columns: every other column, or with all 13 standard channels present only
+    those (the rest are ignored, named in the report and the log)."""
+    reserved = (tcol, "skill", ANOMALY_FLAG_COLUMN, ANOMALY_ONSET_COLUMN)
+    channels = [h for h in header if h not in reserved]
+    if set(CHANNELS) <= set(channels):
+        extra = [h for h in channels if h not in CHANNELS]
+        if extra:
+            note = (f"columns {extra} are not channels of the 13-D sample (nor t, skill, "
+                    f"{ANOMALY_FLAG_COLUMN}, {ANOMALY_ONSET_COLUMN}): ignored")
+            report.notes.append(note)
+            logger.warning("%s: %s", path, note)
+        channels = [h for h in channels if h in CHANNELS]
+    if not channels:
+        raise ValidationError(f"{path}: no channel columns besides {tcol!r}")
+    return channels
+
+
+def _plain_anomalies(path: Path, header, rows, lines, stamps: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(flag stamps, 0/1 flags, onset stamps or None) of the anomaly label columns."""
+    flags = np.zeros(len(rows))
+    if ANOMALY_FLAG_COLUMN in header:
+        flags = _floats(path, rows, lines, header.index(ANOMALY_FLAG_COLUMN), ANOMALY_FLAG_COLUMN)
+        bad = np.flatnonzero(~np.isin(flags, (0.0, 1.0)))
+        if bad.size:
+            i = int(bad[0])
+            raise ValidationError(
+                f"{path}: line {lines[i]}, column {ANOMALY_FLAG_COLUMN!r}: {rows[i][header.index(ANOMALY_FLAG_COLUMN)]!r}"
+                " is not 0 or 1 (1 marks a sample inside an anomaly)")
+    onsets = None
+    if ANOMALY_ONSET_COLUMN in header:
+        col = header.index(ANOMALY_ONSET_COLUMN)
+        filled = [i for i, r in enumerate(rows) if r[col].strip()]
+        values = _floats(path, [rows[i] for i in filled], [lines[i] for i in filled], col,
+                         ANOMALY_ONSET_COLUMN)
+        onsets = _seconds_to_ns(path, values, [lines[i] for i in filled], ANOMALY_ONSET_COLUMN)
+    order = np.argsort(stamps, kind="stable")
+    return stamps[order], flags[order], onsets
+
+
+def _plain_columns(path: Path, header, rows, lines, report: ImportReport
+                   ) -> tuple[TopicColumns, Mapping]:
     tcol = next((h for h in ("t", "time") if h in header), None)
     if tcol is None:
         raise ValidationError(
             f"{path}: plain CSV layout needs a 't' or 'time' column; header is {header}"
         )
-    channels = [h for h in header if h not in (tcol, "skill")]
-    if not channels:
-        raise ValidationError(f"{path}: no channel columns besides {tcol!r}")
+    channels = _plain_channels(path, header, tcol, report)
     stamps = _seconds_to_ns(path, _floats(path, rows, lines, header.index(tcol), tcol), lines, tcol)
     values = np.column_stack([_floats(path, rows, lines, header.index(c), c) for c in channels])
     has_skill = "skill" in header
@@ -288,10 +348,16 @@ def read_csv(
         report.notes.append(note)
         layout = "flattened csv"
     else:
-        cols, mapping = _plain_columns(path, header, rows, lines)
+        cols, mapping = _plain_columns(path, header, rows, lines, report)
+        flag_stamps, flags, onsets = _plain_anomalies(path, header, rows, lines, cols.stamps_ns)
         policy = policy or ImportPolicy()
         layout = "plain csv"
     rec = assemble([cols], mapping, policy, source, report, metadata={"format": layout})
+    if layout == "plain csv":
+        t0 = int(rec.metadata["t0_unix_ns"])
+        rec.events += flag_events(flag_stamps, flags, t0)
+        rec.events += [] if onsets is None else onset_events(onsets, t0)
+        rec.events.sort(key=lambda e: e["t"])
     rec.metadata["import_report"] = report.as_dict()
     return rec, report
 

@@ -14,6 +14,13 @@ first message of some other topic are dropped and counted. With `resample_hz` th
 are instead a uniform grid over the span all topics cover, every channel is linearly
 interpolated and the skill label is held (zero-order).
 
+Anomaly labels (optional `[anomaly]` table): `topic`, `field` (default "data"), `time` (default
+"bag", the receive time; or a stamp field such as "header.stamp") and `mode`: "flag" (default;
+the field is 0/1 or a bool, each run of non-zero messages is one anomaly from its first message
+to the next zero one) or "onset" (every message marks one anomaly onset, without an end); `kind`
+names the anomaly type (default "labelled"). They become the recording's anomaly events, never
+channels.
+
 The same mapping drives CSV import of the flattened export layout, where the column of a field is
 its path with a leading dot (".endpoint_state.pose.position.x").
 """
@@ -29,7 +36,10 @@ from pathlib import Path
 from revertive.exceptions import ValidationError
 
 _TOPIC_KEYS = {"topic", "msgtype", "time", "channels", "skill"}
-_TOP_KEYS = {"name", "robot", "task", "clock", "units", "topics", "policy"}
+_TOP_KEYS = {"name", "robot", "task", "clock", "units", "topics", "policy", "anomaly"}
+_ANOMALY_KEYS = {"topic", "field", "time", "mode", "kind"}
+#: How an anomaly topic's messages label anomalies (see the module docstring).
+ANOMALY_MODES = ("flag", "onset")
 
 
 @dataclass(frozen=True)
@@ -66,6 +76,36 @@ class TopicMapping:
 
 
 @dataclass(frozen=True)
+class AnomalyTopic:
+    """A topic whose messages label anomalies (never channels)."""
+
+    topic: str
+    field: str = "data"
+    time: str = "bag"
+    mode: str = "flag"
+    kind: str = "labelled"
+
+    @classmethod
+    def from_dict(cls, raw: object, source: str) -> AnomalyTopic:
+        where = f"{source}: [anomaly]"
+        if not isinstance(raw, dict):
+            raise ValidationError(f"{where} is not a table")
+        bad = set(raw) - _ANOMALY_KEYS
+        if bad:
+            raise ValidationError(f"{where}: unknown keys {sorted(bad)}; allowed: "
+                                  f"{sorted(_ANOMALY_KEYS)}")
+        if not isinstance(raw.get("topic"), str) or not raw["topic"]:
+            raise ValidationError(f"{where}: 'topic' (a topic name) is required")
+        out = cls(**{k: raw[k] for k in raw})
+        if out.mode not in ANOMALY_MODES:
+            raise ValidationError(f"{where}: mode {out.mode!r} is not one of {ANOMALY_MODES}")
+        for key in ("field", "time", "kind"):
+            if not isinstance(getattr(out, key), str) or not getattr(out, key):
+                raise ValidationError(f"{where}: {key!r} must be a non-empty string")
+        return out
+
+
+@dataclass(frozen=True)
 class Mapping:
     """A parsed mapping file (see the module docstring)."""
 
@@ -77,6 +117,7 @@ class Mapping:
     units: dict[str, str] = field(default_factory=dict)
     policy: dict = field(default_factory=dict)
     source: str = "<python>"
+    anomaly: AnomalyTopic | None = None
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -180,6 +221,7 @@ class Mapping:
             units=dict(raw.get("units", {})),
             policy=dict(raw.get("policy", {})),
             source=source,
+            anomaly=None if "anomaly" not in raw else AnomalyTopic.from_dict(raw["anomaly"], source),
         )
 
 

@@ -20,6 +20,11 @@ Policies, applied per topic in this order, each counted in the `ImportReport`:
 5. `unknown_label` -- a raw skill value not in the mapping's labels: "error" (default; names the
    row and the value) or "keep" (the raw text becomes the skill name, counted as repaired).
 
+6. `quaternion_signs` -- q and -q are one orientation: "continuous" (default) picks each
+   sample's sign closest to the previous one's (`revertive.hygiene.continuous_quaternions`),
+   counted as repaired; applied only when qx, qy, qz, qw are all channels and every finite row
+   is a unit quaternion (norm within 1 %), else noted and left alone. "keep": the signs as read.
+
 Nothing is ever dropped silently: `ImportReport.accounted_for()` checks, per topic, that
 messages read = messages used + messages dropped.
 """
@@ -37,6 +42,7 @@ _CHOICES = {
     "non_monotonic": ("error", "sort"),
     "nan": ("error", "drop", "interpolate"),
     "unknown_label": ("error", "keep"),
+    "quaternion_signs": ("continuous", "keep"),
 }
 
 
@@ -50,6 +56,7 @@ class ImportPolicy:
     non_monotonic: str = "error"
     nan: str = "error"
     unknown_label: str = "error"
+    quaternion_signs: str = "continuous"
     resample_hz: float | None = None
 
     def __post_init__(self) -> None:

@@ -25,8 +25,14 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 
 from revertive.exceptions import FileFormatError, ValidationError
-from revertive.io._assemble import TopicColumns, assemble, field_group
-from revertive.io.mapping import Mapping, TopicMapping, load_mapping
+from revertive.io._assemble import (
+    TopicColumns,
+    assemble,
+    field_group,
+    flag_events,
+    onset_events,
+)
+from revertive.io.mapping import AnomalyTopic, Mapping, TopicMapping, load_mapping
 from revertive.io.report import ImportPolicy, ImportReport
 from revertive.recording import Recording
 
@@ -242,6 +248,28 @@ def _read_topic(reader: AnyReader, conns: list, tm: TopicMapping, source: str) -
     )
 
 
+def _read_anomaly_topic(reader: AnyReader, present: dict, mapping: Mapping, source: str
+                        ) -> TopicColumns | None:
+    """The mapping's anomaly topic as one column (its field), or None without one; a bag without
+    that topic has no anomaly (an empty column), never an error: nominal trials publish none."""
+    spec = mapping.anomaly
+    if spec is None:
+        return None
+    if spec.topic not in present:
+        return TopicColumns(spec.topic, np.zeros(0, np.int64), np.zeros((0, 1)), ("anomaly",),
+                            (spec.field,), ("",))
+    tm = TopicMapping(topic=spec.topic, channels={"anomaly": spec.field}, time=spec.time)
+    return _read_topic(reader, present[spec.topic], tm, source)
+
+
+def _anomaly_events(labels: TopicColumns, spec: AnomalyTopic, t0_ns: int) -> list[dict]:
+    order = np.argsort(labels.stamps_ns, kind="stable")
+    stamps = labels.stamps_ns[order]
+    if spec.mode == "onset":
+        return onset_events(stamps, t0_ns, spec.kind)
+    return flag_events(stamps, labels.values[order, 0], t0_ns, spec.kind)
+
+
 def read_bag(
     path: str | os.PathLike,
     mapping: Mapping | str | os.PathLike,
@@ -310,6 +338,7 @@ def read_bag(
                         f"the mapping {mapping.name} expects {tm.msgtype}"
                     )
             columns.append(_read_topic(reader, conns, tm, source))
+        labels = _read_anomaly_topic(reader, present, mapping, source)
     finally:
         reader.close()
     rec = assemble(
@@ -320,5 +349,9 @@ def read_bag(
         report,
         metadata={"format": "ros2 bag" if is_ros2 else "ros1 bag"},
     )
+    if labels is not None:
+        events = _anomaly_events(labels, mapping.anomaly, int(rec.metadata["t0_unix_ns"]))
+        rec.events += events
+        report.notes.append(f"{len(events)} anomaly labels from {mapping.anomaly.topic}")
     rec.metadata["import_report"] = report.as_dict()
     return rec, report
