@@ -31,7 +31,8 @@ error naming both rates, or resampled onto the library's rate when asked.
 
 Python API: wrap any `Monitor` (e.g. `SkillLibrary.monitor()`) in `StreamMonitor` and call
 `feed(sample)` per sample from any source, or `run_jsonl(lines, out)` over an iterable of lines.
-Latency is measured per sample from the line's arrival to its verdict being written.
+Latency is measured per input line, from its arrival to its verdicts being written (a line held
+for the rate check waits for the check).
 """
 
 from __future__ import annotations
@@ -264,24 +265,29 @@ class StreamMonitor:
         clock = time.perf_counter_ns
         self._first_ns = self._first_ns or clock()
 
-        def write(texts: list[str], arrived: int | None) -> None:
+        pending: list[int] = []  # arrival times of lines whose verdicts are not out yet
+
+        def write(texts: list[str]) -> None:
             if texts:
                 out.write("\n".join(texts) + "\n")
                 if flush:
                     out.flush()
-            if arrived is not None:
-                done = clock()
-                self._latency_ns.append(done - arrived)
-                self._last_ns = done
+
+        def settle() -> None:  # the pending lines' verdicts are out: their latency ends now
+            if pending:
+                self._last_ns = clock()
+                self._latency_ns.extend(self._last_ns - a for a in pending)
+                pending.clear()
 
         try:
             for lineno, line in enumerate(lines, start=1):
                 arrived = clock()
                 if line is IDLE_TICK:
-                    write([json.dumps(self.heartbeat())], None)
+                    write([json.dumps(self.heartbeat())])
                     continue
                 if not line.strip():
                     continue
+                pending.append(arrived)
                 try:
                     done = self.push(parse_sample(line))
                 except StreamRateError:
@@ -290,16 +296,20 @@ class StreamMonitor:
                     if on_error == "raise":
                         raise ValidationError(f"input line {lineno}: {exc}") from None
                     self.n_errors += 1
-                    write([json.dumps({"line": lineno, "error": str(exc)})], arrived)
+                    write([json.dumps({"line": lineno, "error": str(exc)})])
+                    settle()
                     continue
-                write(self._texts(done, verdicts), arrived if done else None)
-            write(self._texts(self._monitored(self.rate.flush()), verdicts), None)
+                if done:  # else the line is held for the rate check, or resampled away
+                    write(self._texts(done, verdicts))
+                    settle()
+            write(self._texts(self._monitored(self.rate.flush()), verdicts))
+            settle()
         finally:
             offsets = self.close()
             for observer in self.observers:
                 for e in offsets:
                     observer.on_alarm(e)
-            write([alarm_json(e) for e in offsets], None)
+            write([alarm_json(e) for e in offsets])
 
     @staticmethod
     def _texts(done: list, verdicts: bool) -> list[str]:
@@ -322,7 +332,7 @@ class StreamMonitor:
             monitor.stop()
 
     def latency_summary(self) -> dict:
-        """Per-sample latency (line arrival to verdict written): {"n_samples", "n_errors",
+        """Per-line latency (arrival to verdicts written): {"n_samples" (input lines), "n_errors",
         "p50_ms", "p99_ms", "max_ms", "mean_ms", "samples_per_s"}; the rate is samples over the
         time from the stream's start to the last verdict (includes waiting for input)."""
         lat = np.asarray(self._latency_ns, dtype=float) * 1e-6
