@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from _io_bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
 from _io_helpers import smooth_trial
@@ -289,3 +290,28 @@ def test_monitor_runs_until_stopped_with_heartbeats_and_an_mcap_log(small_librar
     assert replay.exit_code == 0, replay.output
     assert [json.loads(v) for v in replay.stdout.splitlines()] == [
         r for r in rows if "heartbeat" not in r]
+
+
+def test_monitor_refuses_a_stream_at_twice_the_library_rate_unless_resampling(tmp_path):
+    from revertive.introspection import SkillLibrary
+
+    library = SkillLibrary(model="hmm", detector="f2", random_state=0,
+                           model_params={"n_states": 2, "n_iter": 10})
+    library.fit([smooth_trial(seed) for seed in range(3)]).save(tmp_path / "lib")  # 100 Hz
+    assert library.sample_rate_hz == pytest.approx(100.0)
+    rec = smooth_trial(8)
+    fast = [json.dumps({"t": float(rec.t[i]) / 2, "x": rec.X[i].tolist(), "skill": str(rec.skill[i])})
+            for i in range(len(rec))]
+    cmd = [sys.executable, "-c", "from revertive.cli import app; app()", "monitor",
+           str(tmp_path / "lib"), "--heartbeat", "0"]
+    refused = subprocess.run(cmd, input="\n".join(fast) + "\n", capture_output=True, text=True,
+                             timeout=120, check=False)
+    assert refused.returncode == 1 and refused.stdout == ""
+    assert "stream runs at 200 Hz" in refused.stderr and "trained at 100 Hz" in refused.stderr
+    assert "--resample" in refused.stderr
+    resampled = subprocess.run([*cmd, "--resample"], input="\n".join(fast) + "\n",
+                               capture_output=True, text=True, timeout=120, check=False)
+    assert resampled.returncode == 0, resampled.stderr
+    verdicts = [json.loads(v) for v in resampled.stdout.splitlines() if '"anomalous"' in v]
+    times = [v["t"] for v in verdicts]
+    assert len(verdicts) == len(rec) // 2 and times == pytest.approx(np.arange(len(verdicts)) * 0.01)
