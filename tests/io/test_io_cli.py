@@ -245,9 +245,15 @@ def test_train_in_the_goal_frame_reads_goals_from_the_trials(tmp_path):
     assert json.loads(res.stdout)["overall"]["n_nominal_executions"] == 6
 
 
-def test_monitor_runs_until_stopped_with_heartbeats_and_an_mcap_log(small_library, tmp_path):
+def test_monitor_runs_until_stopped_with_heartbeats_an_mcap_log_and_a_live_view(small_library,
+                                                                               tmp_path):
+    import contextlib
     import signal
     import socket
+
+    from _ws_client import WebSocketClient
+    from _ws_client import foxglove_message as _message
+    from _ws_client import foxglove_subscribe as _subscribe
 
     from revertive.io.mcap_log import read_log
 
@@ -256,22 +262,37 @@ def test_monitor_runs_until_stopped_with_heartbeats_and_an_mcap_log(small_librar
     log = tmp_path / "session.mcap"
     proc = subprocess.Popen(
         [sys.executable, "-c", "from revertive.cli import app; app()", "monitor", str(lib_dir),
-         "--udp", "0", "--idle-timeout", "0", "--heartbeat", "0.05", "--mcap", str(log)],
+         "--udp", "0", "--idle-timeout", "0", "--heartbeat", "0.05", "--mcap", str(log),
+         "--foxglove", "0"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
-    rows = []
+    rows, live = [], []
     try:
+        line = proc.stderr.readline()
+        assert line.startswith("live view on ws://127.0.0.1:"), line
+        view_port = int(line.rsplit(":", 1)[1])
         line = proc.stderr.readline()
         assert line.startswith("listening on udp 127.0.0.1:"), line
         port = int(line.rsplit(":", 1)[1])
+        client = WebSocketClient("127.0.0.1", view_port, "foxglove.sdk.v1")
+        subs = _subscribe(client, ["/introspection/verdict"])
+        client.sock.settimeout(0.05)
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
             for i in range(len(rec)):
                 sample = {"t": float(rec.t[i]), "x": rec.X[i].tolist(), "skill": str(rec.skill[i])}
                 sock.sendto(json.dumps(sample).encode(), ("127.0.0.1", port))
+                with contextlib.suppress(TimeoutError):
+                    live.append(_message(client))
             # idle now: the monitor keeps running and says so, three times
             while sum("heartbeat" in r for r in rows) < 3:
                 rows.append(json.loads(proc.stdout.readline()))
             assert proc.poll() is None
+        client.sock.settimeout(5)
+        with contextlib.suppress(TimeoutError):
+            last = [r for r in rows if "anomalous" in r][-1]["t"]
+            while live[-1:] == [] or live[-1][2]["t"] != last:
+                live.append(_message(client))
+        client.close()
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=60)
     finally:
@@ -285,6 +306,9 @@ def test_monitor_runs_until_stopped_with_heartbeats_and_an_mcap_log(small_librar
     assert 0 < len(verdicts) <= len(rec) and beats[-1]["n_samples"] == len(verdicts)
     logged = [m for topic, _, m in read_log(log) if topic == "/introspection/verdict"]
     assert [{k: m[k] for k in verdicts[0]} for m in logged] == verdicts
+
+    assert live and all(subs[sub] == "/introspection/verdict" for sub, _, _ in live)
+    assert [{k: m[k] for k in verdicts[0]} for _, _, m in live] == verdicts[-len(live):]
 
     replay = runner.invoke(app, ["monitor", str(lib_dir), "--replay", str(log)])
     assert replay.exit_code == 0, replay.output

@@ -429,6 +429,9 @@ def monitor(
         Path | None, typer.Option(help="Log the session to this MCAP file (opens in "
                                        "Foxglove; replay with --replay).")
     ] = None,
+    foxglove: Annotated[
+        str | None, typer.Option(help=LIVE_VIEW_HELP)
+    ] = None,
     debounce: Annotated[
         int | None,
         typer.Option(help="Consecutive samples over threshold to flag [default: the library's].")
@@ -452,10 +455,10 @@ def monitor(
     stream = None
     try:
         lib = SkillLibrary.load(library)
-        log = _session_log(mcap, library, lib)
+        sinks = [s for s in (_session_log(mcap, library, lib), live_view(foxglove)) if s]
         stream = StreamMonitor(lib.monitor(debounce=debounce, warmup=warmup),
                                sample_rate_hz=_library_rate(lib), resample=resample,
-                               observers=[log] if log is not None else [])
+                               observers=sinks)
         stream.warm_up(lib.skills, lib.monitor())
         _on_sigterm()
         try:
@@ -464,11 +467,27 @@ def monitor(
         except KeyboardInterrupt:
             typer.echo("stopped", err=True)
         finally:
-            if log is not None:
-                log.close()
+            for sink in sinks:
+                sink.close()
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     _print_latency(stream.latency_summary())
+
+
+LIVE_VIEW_HELP = ("Serve a live Foxglove view (WebSocket) on PORT, bound to 127.0.0.1 only, or on "
+                  "HOST:PORT to listen on another address; 0 picks a free port (printed).")
+
+
+def live_view(address: str | None):
+    """A `LiveView` on `address` ("PORT" or "HOST:PORT"), its URL printed on stderr; or None."""
+    if address is None:
+        return None
+    from revertive.io.live_view import LiveView, parse_address
+
+    host, port = parse_address(address)
+    view = LiveView(host, port)
+    typer.echo(f"live view on ws://{host}:{view.port}", err=True)
+    return view
 
 
 def _library_rate(lib) -> float | None:

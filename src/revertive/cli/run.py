@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from revertive.cli import app
+from revertive.cli.data import LIVE_VIEW_HELP, live_view
 
 
 @app.command()
@@ -30,6 +31,9 @@ def run(
     mcap: Annotated[Path | None, typer.Option(
         help="Log the episode to this MCAP file (samples, verdicts, alarms, task nodes; opens "
              "in Foxglove).")] = None,
+    foxglove: Annotated[str | None, typer.Option(
+        help="Live Foxglove view of the monitored samples while the episode runs. "
+             + LIVE_VIEW_HELP)] = None,
 ) -> None:
     """Run one episode and print its log."""
     from revertive.exceptions import RevertiveError
@@ -37,21 +41,27 @@ def run(
     from revertive.task.trial import run_trial
 
     observed: list[ObservedMonitor] = []
+    view = None
 
     def wrap(monitor):
-        observed.append(ObservedMonitor(monitor))
+        observed.append(ObservedMonitor(monitor, [view] if view is not None else []))
         return observed[-1]
 
     try:
+        view = live_view(foxglove)
         episode = run_trial(task, library=library, seed=seed, disturb=disturb or (), policy=policy,
                             model=model, recovery=not no_recovery,
                             monitor_params={"warmup": warmup, "debounce": debounce},
-                            monitor_reverts=revert_monitoring, wrap_monitor=wrap if mcap else None)
+                            monitor_reverts=revert_monitoring,
+                            wrap_monitor=wrap if mcap or view else None)
         if mcap is not None:
             _episode_log(mcap, episode, observed[0].verdicts)
     except (RevertiveError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+    finally:
+        if view is not None:
+            view.close()
     if as_json:
         typer.echo(episode.to_json(samples=samples))
         return

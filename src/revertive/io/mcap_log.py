@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,8 +31,8 @@ import numpy as np
 
 from revertive.exceptions import FileFormatError, ValidationError
 
-__all__ = ["CHANNELS", "McapLog", "ObservedMonitor", "read_log", "read_samples", "replay_lines",
-           "write_episode"]
+__all__ = ["CHANNELS", "McapLog", "ObservedMonitor", "SessionSink", "read_log", "read_samples",
+           "replay_lines", "write_episode"]
 
 _NUM = {"type": ["number", "null"]}
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"},
@@ -98,12 +98,91 @@ def _stamp(t: float) -> int:
     return max(0, round(t * 1e9)) if math.isfinite(t) else 0
 
 
-class McapLog:
-    """Writes one MCAP file: samples, verdicts, alarms and task-node changes as they come.
+class SessionSink:
+    """Where a session's messages go (the MCAP file, the live view): builds the messages of the
+    channels above from samples, verdicts, alarms and node changes; subclasses `_emit` them.
 
-    Also a `StreamObserver` (`on_sample`, `on_alarm`), so `StreamMonitor(observers=[log])`
-    logs a monitor session. Use as a context manager, or call `close()`: the file is complete
-    (summary and index written) only then.
+    Also a `StreamObserver` (`on_sample`, `on_alarm`), so `StreamMonitor(observers=[sink])`
+    sends a monitor session to it. Use as a context manager, or call `close()`.
+    """
+
+    def __init__(self) -> None:
+        self._node: tuple | None = None
+        self.closed = False
+
+    def _emit(self, topic: str, ns: int, data: bytes) -> None:
+        raise NotImplementedError
+
+    def _send(self, topic: str, t: float, message: dict) -> None:
+        ns = _stamp(t)
+        body = {"timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}, **message}
+        self._emit(topic, ns, json.dumps(_plain(body), allow_nan=False).encode())
+
+    # ----------------------------------------------------------------------------- messages
+    def sample(self, t: float, x: np.ndarray) -> None:
+        """One 13-D sample (pose + wrench) at time t."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (13,):
+            raise ValidationError(f"sample has shape {x.shape}, expected (13,)")
+        self._send("/robot/pose", t, {"frame_id": "world", "pose": {
+            "position": dict(zip("xyz", x[:3], strict=True)),
+            "orientation": dict(zip("xyzw", x[3:7], strict=True))}})
+        self._send("/robot/wrench", t, {"t": t, "frame_id": "world",
+                                        "force": dict(zip("xyz", x[7:10], strict=True)),
+                                        "torque": dict(zip("xyz", x[10:13], strict=True))})
+
+    def verdict(self, v: Any) -> None:
+        """One `Verdict` (also sent as the L(t) and threshold scalars)."""
+        self._send("/introspection/verdict", v.t, {
+            "t": v.t, "skill": v.skill, "anomalous": bool(v.anomalous), "metric": v.metric,
+            "threshold": v.threshold, "log_lik": v.log_lik, "reason": v.reason})
+        self._send("/introspection/log_lik", v.t, {"t": v.t, "skill": v.skill, "value": v.log_lik})
+        self._send("/introspection/threshold", v.t,
+                   {"t": v.t, "skill": v.skill, "value": v.threshold})
+
+    def alarm(self, event: Any) -> None:
+        """One `AlarmEvent`."""
+        d = event.to_dict()
+        self._send("/introspection/alarm", d["t"] if d["t"] is not None else math.nan, d)
+
+    def node(self, t: float, node: str | None, skill: str, event: str = "switch",
+             goal: Any = None) -> None:
+        """The running node / skill changed (or an executor event happened) at time t."""
+        self._node = (node, skill, None if goal is None else tuple(np.ravel(goal)))
+        self._send("/task/node", t, {"t": t, "node": node, "skill": skill, "event": event,
+                                     "goal": None if goal is None else np.ravel(goal)})
+
+    def monitored(self, t: float, x: np.ndarray, verdict: Any, goal: Any = None) -> None:
+        """A monitored sample and its verdict, with a node message first if the skill (or its
+        goal) changed."""
+        goal_key = None if goal is None else tuple(np.ravel(goal))
+        if self._node is None or self._node[1] != verdict.skill or (
+                goal_key is not None and goal_key != self._node[2]):
+            self.node(t, verdict.skill or None, verdict.skill, "switch", goal)
+        self.sample(t, x)
+        self.verdict(verdict)
+
+    # ------------------------------------------------------------------ StreamObserver hooks
+    def on_sample(self, sample: Any, verdict: Any) -> None:
+        self.monitored(verdict.t, sample.x, verdict, sample.goal)
+
+    def on_alarm(self, event: Any) -> None:
+        self.alarm(event)
+
+    # ----------------------------------------------------------------------------- closing
+    def close(self) -> None:
+        self.closed = True
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class McapLog(SessionSink):
+    """Writes one MCAP file: samples, verdicts, alarms and task-node changes as they come
+    (a `SessionSink`). The file is complete (summary and index written) only after `close()`.
 
     Parameters
     ----------
@@ -115,6 +194,7 @@ class McapLog:
     def __init__(self, path: str | Path, *, metadata: dict | None = None) -> None:
         from mcap.writer import Writer
 
+        super().__init__()
         self.path = Path(path)
         self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
         self._writer = Writer(self._file)
@@ -130,85 +210,30 @@ class McapLog:
             self._writer.add_metadata("revertive", {str(k): json.dumps(_plain(v))
                                                     for k, v in metadata.items()})
         self._sequence = 0
-        self._node: tuple | None = None
-        self.closed = False
 
-    def _write(self, topic: str, t: float, message: dict) -> None:
-        ns = _stamp(t)
-        body = {"timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}, **message}
+    def _emit(self, topic: str, ns: int, data: bytes) -> None:
         self._sequence += 1
         self._writer.add_message(self._channels[topic], log_time=ns, publish_time=ns,
-                                 sequence=self._sequence,
-                                 data=json.dumps(_plain(body), allow_nan=False).encode())
+                                 sequence=self._sequence, data=data)
 
-    # ----------------------------------------------------------------------------- writing
-    def sample(self, t: float, x: np.ndarray) -> None:
-        """One 13-D sample (pose + wrench) at time t."""
-        x = np.asarray(x, dtype=float)
-        if x.shape != (13,):
-            raise ValidationError(f"sample has shape {x.shape}, expected (13,)")
-        self._write("/robot/pose", t, {"frame_id": "world", "pose": {
-            "position": dict(zip("xyz", x[:3], strict=True)),
-            "orientation": dict(zip("xyzw", x[3:7], strict=True))}})
-        self._write("/robot/wrench", t, {"t": t, "frame_id": "world",
-                                         "force": dict(zip("xyz", x[7:10], strict=True)),
-                                         "torque": dict(zip("xyz", x[10:13], strict=True))})
-
-    def verdict(self, v: Any) -> None:
-        """One `Verdict` (also written as the L(t) and threshold scalars)."""
-        self._write("/introspection/verdict", v.t, {
-            "t": v.t, "skill": v.skill, "anomalous": bool(v.anomalous), "metric": v.metric,
-            "threshold": v.threshold, "log_lik": v.log_lik, "reason": v.reason})
-        self._write("/introspection/log_lik", v.t, {"t": v.t, "skill": v.skill, "value": v.log_lik})
-        self._write("/introspection/threshold", v.t,
-                    {"t": v.t, "skill": v.skill, "value": v.threshold})
-
-    def alarm(self, event: Any) -> None:
-        """One `AlarmEvent`."""
-        d = event.to_dict()
-        self._write("/introspection/alarm", d["t"] if d["t"] is not None else math.nan, d)
-
-    def node(self, t: float, node: str | None, skill: str, event: str = "switch",
-             goal: Any = None) -> None:
-        """The running node / skill changed (or an executor event happened) at time t."""
-        self._node = (node, skill, None if goal is None else tuple(np.ravel(goal)))
-        self._write("/task/node", t, {"t": t, "node": node, "skill": skill, "event": event,
-                                      "goal": None if goal is None else np.ravel(goal)})
-
-    # ------------------------------------------------------------------ StreamObserver hooks
-    def on_sample(self, sample: Any, verdict: Any) -> None:
-        goal = None if sample.goal is None else tuple(sample.goal)
-        if self._node is None or self._node[1] != verdict.skill or (
-                goal is not None and goal != self._node[2]):
-            self.node(verdict.t, verdict.skill or None, verdict.skill, "switch", sample.goal)
-        self.sample(verdict.t, sample.x)
-        self.verdict(verdict)
-
-    def on_alarm(self, event: Any) -> None:
-        self.alarm(event)
-
-    # ----------------------------------------------------------------------------- closing
     def close(self) -> None:
         if not self.closed:
             self.closed = True
             self._writer.finish()
             self._file.close()
 
-    def __enter__(self) -> McapLog:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
 
 class ObservedMonitor:
     """A `Monitor` that passes everything to `monitor` and keeps every verdict it returned, in
     order (`verdicts`): executor episodes are logged through it, without a hook in the executor.
+    Each monitored sample and its verdict also go to `sinks` as they happen (e.g. a live view).
     Everything else (`uses_goal`, `in`, the coverage distances) is the wrapped monitor's."""
 
-    def __init__(self, monitor: Any) -> None:
+    def __init__(self, monitor: Any, sinks: Sequence[SessionSink] = ()) -> None:
         self.monitor = monitor
+        self.sinks = list(sinks)
         self.verdicts: list = []
+        self._goal = None
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.monitor, name)
@@ -221,10 +246,14 @@ class ObservedMonitor:
             self.monitor.start(skill)
         else:
             self.monitor.start(skill, goal=goal)
+        self._goal = goal
 
     def update(self, obs: Any) -> Any:
         v = self.monitor.update(obs)
         self.verdicts.append(v)
+        for sink in self.sinks:
+            x = obs.as_array() if hasattr(obs, "as_array") else np.asarray(obs, dtype=float)
+            sink.monitored(v.t, x, v, self._goal)
         return v
 
     def stop(self) -> None:
