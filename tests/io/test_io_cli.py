@@ -245,6 +245,7 @@ def test_train_in_the_goal_frame_reads_goals_from_the_trials(tmp_path):
     assert json.loads(res.stdout)["overall"]["n_nominal_executions"] == 6
 
 
+@pytest.mark.slow  # a subprocess that starts, idles and is stopped (about 20 s on 2 busy cores)
 def test_monitor_runs_until_stopped_with_heartbeats_an_mcap_log_and_a_live_view(small_library,
                                                                                tmp_path):
     import contextlib
@@ -326,16 +327,13 @@ def test_monitor_refuses_a_stream_at_twice_the_library_rate_unless_resampling(tm
     rec = smooth_trial(8)
     fast = [json.dumps({"t": float(rec.t[i]) / 2, "x": rec.X[i].tolist(), "skill": str(rec.skill[i])})
             for i in range(len(rec))]
-    cmd = [sys.executable, "-c", "from revertive.cli import app; app()", "monitor",
-           str(tmp_path / "lib"), "--heartbeat", "0"]
-    refused = subprocess.run(cmd, input="\n".join(fast) + "\n", capture_output=True, text=True,
-                             timeout=120, check=False)
-    assert refused.returncode == 1 and refused.stdout == ""
+    cmd = ["monitor", str(tmp_path / "lib"), "--heartbeat", "0"]
+    refused = runner.invoke(app, cmd, input="\n".join(fast) + "\n")
+    assert refused.exit_code == 1 and refused.stdout == ""
     assert "stream runs at 200 Hz" in refused.stderr and "trained at 100 Hz" in refused.stderr
     assert "--resample" in refused.stderr
-    resampled = subprocess.run([*cmd, "--resample"], input="\n".join(fast) + "\n",
-                               capture_output=True, text=True, timeout=120, check=False)
-    assert resampled.returncode == 0, resampled.stderr
+    resampled = runner.invoke(app, [*cmd, "--resample"], input="\n".join(fast) + "\n")
+    assert resampled.exit_code == 0, resampled.output
     verdicts = [json.loads(v) for v in resampled.stdout.splitlines() if '"anomalous"' in v]
     times = [v["t"] for v in verdicts]
     assert len(verdicts) == len(rec) // 2 and times == pytest.approx(np.arange(len(verdicts)) * 0.01)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -388,14 +389,24 @@ def presets(
         typer.echo(f"  {'monitor_params':<21} {json.dumps(d['monitor_params'])}")
 
 
-def _on_sigterm() -> None:
-    """SIGTERM ends a long-running command like Ctrl-C, so its files are closed properly."""
+@contextlib.contextmanager
+def _sigterm_stops():
+    """Within: SIGTERM ends a long-running command like Ctrl-C, so its files are closed
+    properly (the previous handler is restored after; nothing changes off the main thread)."""
     import signal
+    import threading
 
     def stop(signum, frame):
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, stop)
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 @app.command()
@@ -460,10 +471,10 @@ def monitor(
                                sample_rate_hz=_library_rate(lib), resample=resample,
                                observers=sinks)
         stream.warm_up(lib.skills, lib.monitor())
-        _on_sigterm()
         try:
-            stream.run_jsonl(_monitor_input(udp, replay, idle_timeout, heartbeat), sys.stdout,
-                             on_error=on_error, verdicts=verdicts)
+            with _sigterm_stops():
+                stream.run_jsonl(_monitor_input(udp, replay, idle_timeout, heartbeat),
+                                 sys.stdout, on_error=on_error, verdicts=verdicts)
         except KeyboardInterrupt:
             typer.echo("stopped", err=True)
         finally:
