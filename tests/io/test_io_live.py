@@ -10,6 +10,7 @@ from _io_helpers import smooth_trial
 from _ws_client import WebSocketClient, foxglove_message, foxglove_subscribe
 
 from revertive.exceptions import ValidationError
+from revertive.introspection.alarms import AlarmTracker
 from revertive.io.live_view import LiveView, parse_address
 from revertive.io.stream import StreamMonitor, parse_sample, verdict_dict
 
@@ -35,7 +36,7 @@ def test_live_view_publishes_a_session_to_a_websocket_client(small_library):
         assert view.host == "127.0.0.1"
         client = WebSocketClient("127.0.0.1", view.port, "foxglove.sdk.v1")
         subs = foxglove_subscribe(client, ["/introspection/verdict", "/introspection/alarm"])
-        stream = StreamMonitor(library.monitor(), observers=[view])
+        stream = StreamMonitor(library.monitor(), alarms=AlarmTracker(), observers=[view])
         client.sock.settimeout(0.05)
         received, sent_verdicts, sent_alarms = [], [], []
         n_pushed = 0

@@ -10,6 +10,7 @@ import pytest
 from _io_helpers import smooth_trial
 
 from revertive.exceptions import FileFormatError
+from revertive.introspection.alarms import AlarmTracker
 from revertive.io.mcap_log import CHANNELS, McapLog, read_log, read_samples, replay_lines
 from revertive.io.stream import StreamMonitor
 
@@ -33,7 +34,7 @@ def test_monitor_session_log_reads_back_with_channels_schemas_and_verdicts(small
     path = tmp_path / "session.mcap"
     out = io.StringIO()
     with McapLog(path, metadata={"library": "small"}) as log:
-        StreamMonitor(library.monitor(), observers=[log]).run_jsonl(_session_lines(rec), out)
+        StreamMonitor(library.monitor(), alarms=AlarmTracker(), observers=[log]).run_jsonl(_session_lines(rec), out)
     rows = [json.loads(r) for r in out.getvalue().splitlines()]
     session = [r for r in rows if "anomalous" in r]
     alarms = [r for r in rows if "alarm" in r]
@@ -66,7 +67,8 @@ def test_monitor_session_log_reads_back_with_channels_schemas_and_verdicts(small
     np.testing.assert_array_equal(np.delete(np.array([s[1] for s in samples]), 30, 0),
                                   np.delete(rec.X, 30, 0))
     replayed = io.StringIO()  # the replay gives the session's verdicts
-    StreamMonitor(library.monitor()).run_jsonl(replay_lines(path), replayed)
+    StreamMonitor(library.monitor(), alarms=AlarmTracker()).run_jsonl(replay_lines(path),
+                                                             replayed)
     assert replayed.getvalue() == out.getvalue()
 
 

@@ -12,8 +12,9 @@ import pytest
 from _io_helpers import smooth_trial
 
 from revertive.exceptions import ValidationError
+from revertive.introspection.alarms import AlarmTracker
+from revertive.introspection.evaluation import evaluate_library
 from revertive.io import anomaly_event
-from revertive.io.evaluation import evaluate_library
 from revertive.io.stream import StreamMonitor, parse_sample, udp_lines
 
 
@@ -142,7 +143,7 @@ def test_stream_writes_alarm_onsets_and_offsets(small_library):
     rec = smooth_trial(14)
     rec.X[90:100] += 3.0  # a bump in the second skill
     out = io.StringIO()
-    StreamMonitor(library.monitor()).run_jsonl(_lines(rec), out)
+    StreamMonitor(library.monitor(), alarms=AlarmTracker()).run_jsonl(_lines(rec), out)
     rows = _rows(out)
     verdicts = [r for r in rows if "anomalous" in r]
     alarms = [r for r in rows if "alarm" in r]
@@ -154,7 +155,8 @@ def test_stream_writes_alarm_onsets_and_offsets(small_library):
     first = next(i for i, r in enumerate(rows) if r.get("alarm") == "onset")
     assert rows[first - 1]["anomalous"] and rows[first]["t"] == rows[first - 1]["t"]
     quiet = io.StringIO()  # alarms only
-    StreamMonitor(library.monitor()).run_jsonl(_lines(rec), quiet, verdicts=False)
+    StreamMonitor(library.monitor(), alarms=AlarmTracker()).run_jsonl(_lines(rec), quiet,
+                                                                      verdicts=False)
     assert _rows(quiet) == alarms
 
 

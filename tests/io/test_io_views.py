@@ -12,8 +12,8 @@ from _io_helpers import smooth_trial
 from typer.testing import CliRunner
 
 from revertive.cli import app
+from revertive.introspection.curves import library_curves
 from revertive.io import anomaly_event
-from revertive.io.curves import library_curves
 
 runner = CliRunner()
 

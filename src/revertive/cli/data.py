@@ -273,8 +273,8 @@ def evaluate(
 ) -> None:
     """False alarms on nominal trials; detections, misses and delays on labelled ones, per skill."""
     from revertive.introspection import SkillLibrary
+    from revertive.introspection.evaluation import evaluate_library, format_evaluation
     from revertive.io import Dataset
-    from revertive.io.evaluation import evaluate_library, format_evaluation
 
     try:
         lib = SkillLibrary.load(library)
@@ -293,7 +293,7 @@ def evaluate(
 def _evaluation_report(path: Path, result: dict, lib, library: Path, ds, names: list[str],
                        debounce: int | None, warmup: int | None) -> None:
     from revertive.cli.view import metric_names
-    from revertive.io.curves import library_curves, write_evaluation_report
+    from revertive.introspection.curves import library_curves, write_evaluation_report
 
     curves = library_curves(lib, ds, names, debounce=debounce, warmup=warmup)
     monitor = lib.monitor(debounce=debounce, warmup=warmup)
@@ -319,8 +319,8 @@ def crossval(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Leave-one-out over trials: train on all but one, evaluate on it, for every trial."""
+    from revertive.introspection.evaluation import evaluate_library, format_evaluation
     from revertive.io import Dataset
-    from revertive.io.evaluation import evaluate_library, format_evaluation
 
     try:
         ds = Dataset.open(dataset)
@@ -348,7 +348,7 @@ def crossval(
 def _crossval(ds, names, params: dict, seed: int, evaluate_library) -> dict:
     """`leave_one_out_evaluation` with a progress bar over the folds."""
     from revertive.introspection import SkillLibrary
-    from revertive.io.evaluation import _pooled
+    from revertive.introspection.evaluation import _pooled
 
     splits = ds.leave_one_out(names)
     folds, rows = [], []
@@ -461,6 +461,7 @@ def monitor(
     the end.
     """
     from revertive.introspection import SkillLibrary
+    from revertive.introspection.alarms import AlarmTracker
     from revertive.io.stream import StreamMonitor
 
     stream = None
@@ -469,7 +470,7 @@ def monitor(
         sinks = [s for s in (_session_log(mcap, library, lib), live_view(foxglove)) if s]
         stream = StreamMonitor(lib.monitor(debounce=debounce, warmup=warmup),
                                sample_rate_hz=_library_rate(lib), resample=resample,
-                               observers=sinks)
+                               alarms=AlarmTracker(), observers=sinks)
         stream.warm_up(lib.skills, lib.monitor())
         try:
             with _sigterm_stops():

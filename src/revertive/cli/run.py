@@ -37,8 +37,8 @@ def run(
 ) -> None:
     """Run one episode and print its log."""
     from revertive.exceptions import RevertiveError
+    from revertive.experiments.trial import run_trial
     from revertive.io.mcap_log import ObservedMonitor
-    from revertive.task.trial import run_trial
 
     observed: list[ObservedMonitor] = []
     view = None

@@ -25,8 +25,8 @@ def plot(
     """Draw L(t) and the detector's metric against its threshold, per skill and trial: one PNG
     per skill and an HTML page (curves.html) with all of them and a table of the executions."""
     from revertive.introspection import SkillLibrary
+    from revertive.introspection.curves import curves_html, library_curves
     from revertive.io import Dataset
-    from revertive.io.curves import curves_html, library_curves
 
     try:
         lib = SkillLibrary.load(library)

@@ -30,12 +30,12 @@ import numpy as np
 from revertive.exceptions import ValidationError
 from revertive.introspection import SkillLibrary, presets
 from revertive.introspection.presets import get_preset
-from revertive.introspection.verdict import Verdict
 from revertive.io import Dataset
 from revertive.recording import Recording
 from revertive.robot import Observation
 from revertive.skills.library import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
+from revertive.verdict import Verdict
 
 #: The campaigns' model, detector and monitor settings: the "campaign" preset
 #: (`revertive.introspection.presets`; the measurements behind each value are in docs/presets.md).

@@ -21,7 +21,8 @@ Output, one JSON object per line:
   line that could not be used (counted in `n_errors`; with `on_error="raise"` it stops the
   stream instead); `verdicts=False` leaves the verdict lines out;
 - `{"alarm": "onset" | "offset", "skill", "t", "reason", "peak_metric", ...}` after the verdict
-  that started or ended an alarm (`revertive.introspection.alarms.AlarmTracker`);
+  that started or ended an alarm, when the stream is given an alarm tracker
+  (`revertive.introspection.alarms.AlarmTracker`; `revertive monitor` always is);
 - `{"heartbeat": unix time, "n_samples", "skill", "alarm_active"}` whenever the input source
   reports that it has been idle for its heartbeat interval (`udp_lines`, `fd_lines`).
 
@@ -50,12 +51,11 @@ from typing import Any, Protocol, TextIO
 import numpy as np
 
 from revertive.exceptions import ValidationError
-from revertive.introspection.alarms import AlarmEvent, AlarmTracker
-from revertive.introspection.verdict import Monitor, Verdict
 from revertive.io.stream_rate import RateGuard, StreamRateError
 from revertive.robot import N_CHANNELS, Observation
+from revertive.verdict import Monitor, Verdict
 
-__all__ = ["IDLE_TICK", "StreamMonitor", "StreamObserver", "StreamRateError", "StreamSample",
+__all__ = ["IDLE_TICK", "AlarmEvents", "StreamMonitor", "StreamObserver", "StreamRateError", "StreamSample",
            "alarm_json", "fd_lines", "parse_sample", "udp_lines", "verdict_dict", "verdict_json"]
 
 _IDLE = "idle"
@@ -148,7 +148,28 @@ def verdict_json(v: Verdict) -> str:
     return json.dumps(verdict_dict(v))
 
 
-def alarm_json(e: AlarmEvent) -> str:
+class AlarmEvents(Protocol):
+    """What the stream needs of an alarm tracker (`revertive.introspection.alarms.AlarmTracker`,
+    passed in because io sits below introspection): events are objects with `to_dict()`."""
+
+    active: bool
+
+    def update(self, verdict: Verdict) -> list[Any]: ...
+
+    def close(self) -> list[Any]: ...
+
+
+class _NoAlarms:
+    active = False
+
+    def update(self, verdict: Verdict) -> list[Any]:
+        return []
+
+    def close(self) -> list[Any]:
+        return []
+
+
+def alarm_json(e: Any) -> str:
     """One alarm event as a JSON line: {"alarm": "onset" | "offset", ...its fields}."""
     d = e.to_dict()
     return json.dumps({"alarm": d.pop("kind"), **d})
@@ -160,7 +181,7 @@ class StreamObserver(Protocol):
 
     def on_sample(self, sample: StreamSample, verdict: Verdict) -> None: ...
 
-    def on_alarm(self, event: AlarmEvent) -> None: ...
+    def on_alarm(self, event: Any) -> None: ...
 
 
 class StreamMonitor:
@@ -176,17 +197,21 @@ class StreamMonitor:
         unless `resample`. None: no check.
     resample : bool
         Resample a stream at another rate onto `sample_rate_hz`.
+    alarms : AlarmEvents, optional
+        Turns verdicts into alarm onsets and offsets (an
+        `revertive.introspection.alarms.AlarmTracker`); None: no alarm events.
     observers : sequence of StreamObserver, optional
         Told every monitored sample, its verdict and every alarm event (e.g. an MCAP log,
         `revertive.io.mcap_log.McapLog`).
     """
 
     def __init__(self, monitor: Monitor, *, sample_rate_hz: float | None = None,
-                 resample: bool = False, observers: Sequence[StreamObserver] = ()) -> None:
+                 resample: bool = False, alarms: AlarmEvents | None = None,
+                 observers: Sequence[StreamObserver] = ()) -> None:
         self.monitor = monitor
         self.rate = RateGuard(sample_rate_hz, resample=resample)
         self.observers = list(observers)
-        self.alarms = AlarmTracker()
+        self.alarms = _NoAlarms() if alarms is None else alarms
         self.skill = ""
         self.goal: np.ndarray | None = None
         self.n_samples = 0
@@ -225,7 +250,7 @@ class StreamMonitor:
             raise ValidationError(f"skill {self.skill!r} is not monitored: {self._start_error}")
         return self.monitor.update(Observation(t, sample.x[:7], sample.x[7:]))
 
-    def push(self, sample: StreamSample) -> list[tuple[StreamSample, Verdict, list[AlarmEvent]]]:
+    def push(self, sample: StreamSample) -> list[tuple[StreamSample, Verdict, list[Any]]]:
         """One input sample through the rate check (and resampling) and the monitor: every
         sample monitored now, with its verdict and the alarm events it caused."""
         return self._monitored(self.rate.push(sample))
@@ -242,7 +267,7 @@ class StreamMonitor:
             out.append((s, v, events))
         return out
 
-    def close(self) -> list[AlarmEvent]:
+    def close(self) -> list[Any]:
         """Stop the running skill, if any; returns the offset of an alarm still open."""
         if self.skill and self._start_error is None:
             self.monitor.stop()

@@ -3,7 +3,7 @@ skill and execution, as PNG figures and a self-contained HTML page (what `revert
 `revertive evaluate --html` write).
 
 Every labelled execution of a skill the library knows is replayed through a fresh monitor, as
-`revertive.io.evaluation` does. Each execution gets two panels: L(t), the cumulative
+`revertive.introspection.evaluation` does. Each execution gets two panels: L(t), the cumulative
 log-likelihood under the skill's model, and the detector's metric with its threshold (for F1 the
 metric is L itself and the threshold the band's lower edge F1(t)), flagged samples in red and
 labelled anomaly onsets as dotted lines. Time is seconds since the execution's start.
