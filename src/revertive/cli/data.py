@@ -457,8 +457,8 @@ def monitor(
     """Stream samples (JSON lines: t, x or pose+wrench, skill, goal) in; verdicts, alarm onsets
     and offsets and heartbeats (JSON lines) out.
 
-    UDP input listens on 127.0.0.1 only. Per-sample latency (p50, p99) is printed to stderr at
-    the end.
+    UDP input listens on 127.0.0.1 only. Per-line latency (p50, p99) is printed to stderr at the
+    end. Format, alarms, rates and logs: docs/streaming.md.
     """
     from revertive.introspection import SkillLibrary
     from revertive.introspection.alarms import AlarmTracker
