@@ -19,8 +19,10 @@ def plot(
     trial: Annotated[
         list[str] | None, typer.Option(help="Plot these trials only (repeatable).")
     ] = None,
-    debounce: Annotated[int, typer.Option(help="Consecutive samples over threshold to flag.")] = 1,
-    warmup: Annotated[int, typer.Option(help="Samples after a skill starts that never flag.")] = 0,
+    debounce: Annotated[int | None, typer.Option(
+        help="Consecutive samples over threshold to flag (default: the library's).")] = None,
+    warmup: Annotated[int | None, typer.Option(
+        help="Samples after a skill starts that never flag (default: the library's).")] = None,
 ) -> None:
     """Draw L(t) and the detector's metric against its threshold, per skill and trial: one PNG
     per skill and an HTML page (curves.html) with all of them and a table of the executions."""

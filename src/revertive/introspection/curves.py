@@ -58,8 +58,9 @@ class ExecutionCurve:
 
 
 def library_curves(library: Any, dataset: Dataset, names: Sequence[str] | None = None, *,
-                   debounce: int = 1, warmup: int = 0) -> list[ExecutionCurve]:
-    """The curves of every execution of a skill the library knows, in the dataset's order."""
+                   debounce: int | None = None, warmup: int | None = None) -> list[ExecutionCurve]:
+    """The curves of every execution of a skill the library knows, in the dataset's order
+    (`debounce`, `warmup`: None takes the library's monitor settings)."""
     chosen = dataset.names if names is None else list(names)
     monitor = library.monitor(debounce=debounce, warmup=warmup)
     out = []
