@@ -135,3 +135,28 @@ def test_episode_log_holds_samples_verdicts_alarms_and_nodes(tmp_path):
     assert events == [(e["t"], e["type"]) for e in episode.events]  # in the executor's order
     stamps = [m["timestamp"]["sec"] * 10**9 + m["timestamp"]["nsec"] for _, _, m in read_log(path)]
     assert stamps == sorted(stamps)  # written in time order
+    try:
+        import jsonschema
+    except ImportError:  # the schema check is the test below's job
+        return
+    for topic, _, msg in read_log(path):
+        jsonschema.validate(msg, CHANNELS[topic][1])
+
+
+def test_every_logged_message_matches_its_channel_schema(small_library, tmp_path):
+    jsonschema = pytest.importorskip("jsonschema")
+    library, _, _ = small_library
+    rec = smooth_trial(19)
+    rec.X[90:100] += 3.0
+    path = tmp_path / "s.mcap"
+    with McapLog(path) as log:
+        StreamMonitor(library.monitor(), alarms=AlarmTracker(), observers=[log]).run_jsonl(
+            _session_lines(rec), io.StringIO())
+    seen = set()
+    for topic, schema_name, msg in read_log(path):
+        name, schema = CHANNELS[topic]
+        assert schema_name == name
+        jsonschema.validate(msg, schema)
+        assert set(msg) == set(schema["properties"])  # every field present, none unknown
+        seen.add(topic)
+    assert seen == set(CHANNELS)
