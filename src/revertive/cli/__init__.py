@@ -39,7 +39,7 @@ def version() -> None:
 
 
 # Modules that define commands with `@app.command()` on the app above.
-_COMMAND_MODULES = ("run", "data", "experiments", "view")
+_COMMAND_MODULES = ("run", "data", "experiments", "view", "ros")
 for _name in _COMMAND_MODULES:
     try:
         importlib.import_module(f"revertive.cli.{_name}")
