@@ -207,3 +207,18 @@ def test_degenerate_data_fits_without_errors(observation):
             m = StickyHDPHMM(observation=observation, n_max_states=5, random_state=0).fit(X)
             assert np.all(np.isfinite(m.elbo_history_))
             assert np.isfinite(m.score(X))
+
+
+def test_overlapping_states_kept_with_the_empirical_prior_weighted_4d():
+    """Development set 104 (issue 20): 5 states with one shared covariance and close means. With
+    nu0 = D + 2 the bound prefers 3 states (each extra full covariance costs more than the close
+    means repay); the default nu0 = 4 D for the empirical-Bayes prior keeps all 5."""
+    data = make_synthetic("overlapping", n_train=6, n_test=2, random_state=104)
+    truth = np.concatenate(data.test_states)
+    D = data.train[0].shape[1]
+    default = StickyHDPHMM(n_max_states=10, random_state=0).fit(data.train)
+    weak = StickyHDPHMM(n_max_states=10, nu0=D + 2.0, random_state=0).fit(data.train)
+    assert default.n_states_ == 5 and weak.n_states_ < 5
+    assert adjusted_rand_score(truth, default.predict(data.test)) > \
+        adjusted_rand_score(truth, weak.predict(data.test)) + 0.1
+    assert np.all(np.diff(default.elbo_history_) >= -1e-9 * abs(default.elbo_history_[-1]))
