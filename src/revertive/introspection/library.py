@@ -444,8 +444,8 @@ class SkillLibrary:
         try:
             est, curves = fit_skill_model(self.model, model_params, seed, seqs,
                                           cache_dir=self.cache_dir)
-        except ValidationError as exc:
-            raise ValidationError(f"skill {name!r}: {exc}") from None
+        except ValidationError as exc:  # the same class (a ParameterError stays one)
+            raise type(exc)(f"skill {name!r}: {exc}") from None
         if isinstance(det, EnvelopeDetector):
             det.fit(seqs)
             calibrate_envelope(det, seqs, self.target_false_alarm, self.threshold_confidence,

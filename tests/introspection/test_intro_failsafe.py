@@ -1,0 +1,144 @@
+"""Presets, calibration that fails safe, libraries that describe themselves, sensor hygiene."""
+
+from __future__ import annotations
+
+import json
+import logging
+
+import numpy as np
+import pytest
+
+from revertive.exceptions import ParameterError, ValidationError
+from revertive.hygiene import (
+    QuaternionContinuity,
+    WrenchTare,
+    continuous_quaternions,
+    tare_wrench,
+)
+from revertive.introspection import SkillLibrary
+from revertive.introspection.presets import PRESETS, get_preset
+from revertive.recording import Recording
+
+
+def test_campaign_preset_is_what_the_campaigns_use():
+    from revertive.experiments import pipeline
+
+    campaign = get_preset("campaign")
+    assert pipeline.DEFAULT_MODEL_PARAMS == {k: dict(v) for k, v in campaign.model_params.items()}
+    assert pipeline.DEFAULT_MONITOR_PARAMS == {"debounce": 10, "warmup": 5}
+    assert pipeline.DEFAULT_DETECTOR_PARAMS["f2"] == {"window": 5}
+    assert pipeline.DEFAULT_MODEL_PARAMS["shdp"]["n_max_states"] == 6
+
+
+def test_preset_parameters_can_be_overridden():
+    p = PRESETS["real-robot"].library_params(model="hmm", model_params={"n_states": 3},
+                                             cv_folds=None)
+    assert p["model"] == "hmm" and p["cv_folds"] == 5  # None: keep the preset's
+    assert p["model_params"]["n_states"] == 3 and p["model_params"]["covariance_type"] == "diag"
+    assert p["monitor_params"] == {"debounce": 10, "warmup": 5} and p["preset"] == "real-robot"
+    with pytest.raises(ValidationError, match="unknown preset 'fast'"):
+        get_preset("fast")
+    with pytest.raises(ValidationError, match=r"unknown library parameters \['debounse'\]"):
+        PRESETS["paper"].library_params(debounse=3)
+
+
+def test_too_few_executions_refused_three_warned(train_data, hmm_params, caplog):
+    two = {"skill_0": train_data["skill_0"][:2], "skill_1": train_data["skill_1"][:4]}
+    with pytest.raises(ValidationError,
+                       match="skill 'skill_0' has 2 executions; record at least 3"):
+        SkillLibrary(model="hmm", model_params=hmm_params).fit(two)
+    with caplog.at_level(logging.WARNING):
+        lib = SkillLibrary(model="hmm", model_params=hmm_params).fit(
+            {"skill_0": train_data["skill_0"][:3]})
+    assert "skill 'skill_0' has 3 executions; it trains" in caplog.text
+    cal = lib.calibration_["skill_0"]
+    assert cal["n_folds"] == 3 and cal["fold_train_sizes"] == [2, 2, 2]
+    assert len(cal["heldout_peaks"]) == 3
+    assert any("zero by construction" in w for w in cal["warnings"])
+    assert "zero by construction" in caplog.text
+
+
+def test_folds_of_one_execution_warned(train_data, hmm_params):
+    lib = SkillLibrary(model="hmm", detector="envelope", model_params=hmm_params, cv_folds=2,
+                       min_executions=2).fit({"skill_0": train_data["skill_0"][:2]})
+    assert any("2 of 2 calibration folds train on a single execution" in w
+               for w in lib.calibration_["skill_0"]["warnings"])
+
+
+def test_bad_model_parameter_is_not_retried(train_data, caplog):
+    with caplog.at_level(logging.WARNING), pytest.raises(ParameterError, match="n_states must be"):
+        SkillLibrary(model="hmm", model_params={"n_states": "foo"}).fit(train_data)
+    assert "retrying" not in caplog.text
+
+
+def _recordings(train_data, n=3):
+    recs = []
+    for i in range(n):
+        X = np.concatenate([train_data["skill_0"][i], train_data["skill_1"][i]])
+        skill = ["skill_0"] * len(train_data["skill_0"][i]) + ["skill_1"] * len(train_data["skill_1"][i])
+        recs.append(Recording(np.arange(len(X)) * 0.005, X, skill, metadata={"units": {"x": "m"}}))
+    return recs
+
+
+def test_manifest_describes_the_library(train_data, hmm_params, tmp_path):
+    recs = _recordings(train_data)
+    lib = SkillLibrary(model="hmm", model_params=hmm_params, tare_samples=5,
+                       monitor_params={"debounce": 4}).fit(
+        recs, trial_names=["a", "b", "c"], dataset="ds")
+    assert lib.sample_rate_hz == pytest.approx(200.0)
+    assert lib.trained_on(recs[1]) and not lib.trained_on(_recordings(train_data, 4)[3])
+    assert lib.monitor().debounce == 4 and lib.monitor(debounce=2).debounce == 2
+    lib.save(tmp_path / "lib")
+    manifest = json.loads((tmp_path / "lib" / "manifest.json").read_text())
+    training = manifest["training"]
+    assert training["dataset"] == "ds" and training["units"] == {"x": "m"}
+    assert [t["name"] for t in training["trials"]] == ["a", "b", "c"]
+    assert training["wrench_tare_samples"] == 5 and training["position_frame"] == "world"
+    assert manifest["params"]["tare_samples"] == 5
+    back = SkillLibrary.load(tmp_path / "lib")
+    assert back.sample_rate_hz == pytest.approx(200.0) and back.trained_on(recs[0])
+    assert back.monitor().debounce == 4
+
+
+def test_monitor_applies_the_training_hygiene(train_data, hmm_params):
+    """The online monitor sees each execution as training did: its verdicts on an execution
+    equal those of a library without hygiene fed the batch-prepared execution."""
+    data = {"skill_0": train_data["skill_0"]}
+    lib = SkillLibrary(model="hmm", model_params=hmm_params, tare_samples=4,
+                       sign_continuity=True).fit(data)
+    X = train_data["skill_0"][0].copy()
+    X[:, 7:10] += 3.0  # a bias the tare removes
+    online = [v.metric for v in lib.monitor().run("skill_0", X)]
+    plain = SkillLibrary(model="hmm", model_params=hmm_params)
+    plain.skills_, plain.models_ = lib.skills_, lib.models_
+    plain.detectors_, plain.calibration_ = lib.detectors_, lib.calibration_
+    batch = [v.metric for v in plain.monitor().run("skill_0", lib.prepare(X))]
+    np.testing.assert_allclose(online, batch, rtol=0, atol=1e-9, equal_nan=True)
+
+
+def test_quaternion_continuity_batch_and_online_agree():
+    rng = np.random.default_rng(0)
+    q = np.array([0.02, -0.99, 0.01, 0.1]) + 0.01 * rng.normal(size=(30, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    signs = np.where(rng.random(30) < 0.3, -1.0, 1.0)[:, None]
+    fixed, n = continuous_quaternions(q * signs)
+    np.testing.assert_allclose(fixed, -q)  # the largest component (-0.99) made positive
+    assert n == int(np.sum(signs > 0))
+    online = QuaternionContinuity()
+    X = np.zeros((30, 13))
+    X[:, 3:7] = q * signs
+    out = np.array([online.update(x) for x in X])
+    np.testing.assert_array_equal(out[:, 3:7], fixed)
+
+
+def test_wrench_tare_batch_and_online_agree():
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(20, 13)) + 5.0
+    batch = tare_wrench(X, 5)
+    tare = WrenchTare(5)
+    online = np.array([tare.update(x) for x in X])
+    np.testing.assert_allclose(online, batch, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(batch[5:, 7:], X[5:, 7:] - X[:5, 7:].mean(axis=0))
+    np.testing.assert_array_equal(batch[:, :7], X[:, :7])
+    with pytest.raises(ParameterError, match="tare_samples must be >= 1"):
+        WrenchTare(0)
