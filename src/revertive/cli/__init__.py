@@ -38,6 +38,17 @@ def version() -> None:
     typer.echo(__version__)
 
 
+def main() -> None:
+    """The `revertive` command: the app, with a missing optional extra reported in one line."""
+    from revertive._extras import MissingExtraError
+
+    try:
+        app()
+    except MissingExtraError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise SystemExit(1) from None
+
+
 # Modules that define commands with `@app.command()` on the app above.
 _COMMAND_MODULES = ("run", "data", "experiments")
 for _name in _COMMAND_MODULES:

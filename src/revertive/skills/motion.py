@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from revertive._extras import require
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
 
@@ -248,6 +249,7 @@ class DMPMotion(_MotionBase):
         self.generalization = generalization
 
     def _new_dmp(self, execution_time: float):
+        require("sim", {"movement_primitives": "movement_primitives"}, "CartesianDMPMotion")
         from movement_primitives.dmp import CartesianDMP
 
         return CartesianDMP(
