@@ -33,9 +33,15 @@ def _plan() -> CampaignPlan:
 
 
 def test_prepared_artefacts_are_reused(prepared, tmp_path):
+    calls = []
     again = prepare_task("pick_and_place", prepared.root.parent, models=("hmm",), n_demos=4, seed=3,
-                         revert_models=True)
+                         revert_models=True, progress=lambda *a: calls.append(a))
     assert again == prepared
+    # the progress hook (the demo's and reproduce's preparation bars) sees every stage finish
+    last = {stage: (done, total) for stage, done, total in calls}
+    assert last["pick_and_place: demonstrations"] == (4, 4)
+    assert last["pick_and_place: training runs"] == (12, 12)
+    assert last["pick_and_place: libraries"] == (1, 1)
     lib_manifest = json.loads((prepared.libraries["hmm"] / "manifest.json").read_text())
     names = {s["name"] for s in lib_manifest["skills"]}
     assert {"pre_pick", "pick", "pre_pick_again", "pre_place", "place"} <= names

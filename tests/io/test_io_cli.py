@@ -242,3 +242,24 @@ def test_train_in_the_goal_frame_reads_goals_from_the_trials(tmp_path):
     res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"), "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["overall"]["n_nominal_executions"] == 6
+
+
+def test_bad_model_parameter_is_one_clear_error(tmp_path, caplog):
+    ds = Dataset.create(tmp_path / "ds")
+    for seed in range(3):
+        ds.add(smooth_trial(seed), name=f"s{seed}")
+    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib"),
+                              "--model", "hmm", "--model-param", "n_states=foo"])
+    assert res.exit_code == 1
+    assert "n_states must be int, got 'foo' (str)" in res.output
+    assert "retrying" not in res.output and "retrying" not in caplog.text
+
+
+def test_presets_command_lists_the_presets():
+    res = runner.invoke(app, ["presets", "--json"])
+    assert res.exit_code == 0
+    presets = json.loads(res.stdout)
+    assert set(presets) == {"campaign", "real-robot", "paper"}
+    assert presets["campaign"]["monitor_params"] == {"debounce": 10, "warmup": 5}
+    res = runner.invoke(app, ["train", "--help"])
+    assert "real-robot" in res.output and "campaign" in res.output and "paper" in res.output

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -109,7 +110,16 @@ def _dataset(path: Path, task: str) -> Dataset:
     return Dataset.create(path, metadata={"task": task, "source": "revertive.sim"}, exist_ok=True)
 
 
-def record_demonstrations(task: str, out: Path, n: int, seed: int) -> list[Recording]:
+#: Called as progress(stage, done, total) while a task is prepared (a progress bar's hook).
+PrepareProgress = Callable[[str, int, int], None]
+
+
+def _noop(stage: str, done: int, total: int) -> None:
+    pass
+
+
+def record_demonstrations(task: str, out: Path, n: int, seed: int,
+                          progress: PrepareProgress = _noop) -> list[Recording]:
     """`n` successful expert demonstrations (failed ones are retried with the next seed, counted)."""
     from revertive.sim import make
 
@@ -121,12 +131,14 @@ def record_demonstrations(task: str, out: Path, n: int, seed: int) -> list[Recor
         name = f"demo_{attempt:03d}"  # named by seed index: a failed attempt leaves a gap
         if name in ds:
             recs.append(ds.load(name))
+            progress(f"{task}: demonstrations", len(recs), n)
             continue
         env = make(task, seed=_seed(seed, 0, attempt))
         rec = env.demonstrate()
         if env.success():
             ds.add(rec, name=name)
             recs.append(rec)
+            progress(f"{task}: demonstrations", len(recs), n)
     if len(recs) < n:
         raise RuntimeError(f"{task}: the scripted expert succeeded only {len(recs)} times in {3 * n}")
     return recs
@@ -175,7 +187,8 @@ _RUN_KINDS = (("nominal", 1), ("revert", 2), ("disturbed", 3), ("struck", 4))
 
 
 def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int, n_revert: int,
-                         seed: int, n_struck: int = 0) -> list[Recording]:
+                         seed: int, n_struck: int = 0, progress: PrepareProgress = _noop
+                         ) -> list[Recording]:
     """Executions of the learned skills and of revert motions, for training introspection.
 
     "nominal": undisturbed runs; "revert": a scripted flag in every node (no physical contact);
@@ -191,9 +204,12 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
     durations = {node.name: node.duration for node in graph}
     counts = {"nominal": n_nominal, "revert": n_revert, "disturbed": n_revert, "struck": n_struck}
     recs = []
+    total, done = sum(counts.values()), 0
     for kind, key0 in _RUN_KINDS:
         for i in range(counts[kind]):
             name = f"{kind}_{i:03d}"
+            done += 1
+            progress(f"{task}: training runs", done, total)
             if name in have:
                 recs.append(ds.load(name))
                 continue
@@ -278,11 +294,13 @@ def prepare_task(
     outlier_ratio: float | None = None,
     cv_folds: int | None = None,
     n_struck_runs: int = 0,
+    progress: PrepareProgress = _noop,
 ) -> PreparedTask:
     """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`.
 
     `revert_models`: also train models of the revert motions (for campaigns that monitor them).
-    `frame`: the libraries' position frame (`SkillLibrary`); "goal" by default, because a skill
+    `progress(stage, done, total)` is called as demonstrations, training runs and libraries are
+    made or found. `frame`: the libraries' position frame (`SkillLibrary`); "goal" by default, because a skill
     re-executed after a collision moved its object (or left the drawer half open) heads for a
     goal no nominal execution had.
     """
@@ -291,17 +309,18 @@ def prepare_task(
     if n_demos < 3:
         raise ValidationError(f"n_demos must be >= 3 (leave-one-out calibration), got {n_demos}")
     n_revert_runs = n_demos if n_revert_runs is None else n_revert_runs
-    demos = record_demonstrations(task, root / "demos", n_demos, seed)
+    demos = record_demonstrations(task, root / "demos", n_demos, seed, progress)
     motions_path = root / "motions.json"
     base = load_task(task)
     if not motions_path.is_file():
         MotionLibrary.from_recordings(demos, kinds={n.name: n.motion for n in base}).save(motions_path)
     graph = base.with_motions(MotionLibrary.load(motions_path))
     runs = record_training_runs(task, graph, root / "training", n_demos, n_revert_runs, seed,
-                                n_struck_runs)
+                                n_struck_runs, progress)
     libraries = {}
     params = {**DEFAULT_MODEL_PARAMS, **(model_params or {})}
-    for model in models:
+    for i_model, model in enumerate(models):
+        progress(f"{task}: libraries", i_model, len(models))
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification
         kind, det = ("hmm", "envelope") if model == "envelope" else (model, detector)
         path = root / "libraries" / (f"{kind}-{det}-{frame}" + ("-reverts" if revert_models else "")
@@ -321,6 +340,7 @@ def prepare_task(
             lib.fit(*training_sequences(runs, max_sequences_per_skill, reverts=revert_models))
             lib.save(path)
         libraries[model] = path
+    progress(f"{task}: libraries", len(models), len(models))
     prepared = PreparedTask(task, root, motions_path, libraries)
     (root / "prepared.json").write_text(json.dumps(prepared.to_dict(), indent=1))
     return prepared

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import platform
 import subprocess
 import sys
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from revertive.experiments.campaign import run_campaign, write_json_atomic
 from revertive.experiments.conditions import CampaignPlan
-from revertive.experiments.pipeline import prepare_task
+from revertive.experiments.pipeline import PreparedTask, prepare_task
 from revertive.experiments.report import write_report
 from revertive.experiments.trial import simulated_trial
 
@@ -61,16 +64,9 @@ def run_reproduction(
     prov = provenance(command, plan, n_demos)
     write_json_atomic(out / "campaign.json", prov)
     prepared = {}
-    for task in plan.tasks:
-        p = prepare_task(task, out / "artefacts", models=plan.models, n_demos=n_demos,
-                         seed=plan.seed, n_jobs=n_workers or -1,
-                         max_sequences_per_skill=plan.max_sequences_per_skill,
-                         cv_folds=plan.cv_folds,
-                         n_struck_runs=n_demos if plan.strike_training_runs and plan.strikes(task) else 0,
-                         revert_models=plan.monitor_reverts,
-                         threshold_confidence=plan.threshold_confidence,
-                         outlier_ratio=plan.outlier_ratio)
-        prepared[task] = p.to_dict()
+    with _preparation_bar(progress) as bar:
+        for task in plan.tasks:
+            prepared[task] = _prepare(task, out, plan, n_demos, n_workers, bar).to_dict()
     specs = [s for s in plan.specs() if s.task in prepared]
     prog = run_campaign(specs, simulated_trial, out, context={"prepared": prepared},
                         executor=executor, n_workers=n_workers, address=address, progress=progress)
@@ -78,6 +74,37 @@ def run_reproduction(
     summary["progress"] = {"total": prog.total, "skipped": prog.skipped, "done": prog.done,
                            "failed": prog.failed}
     return summary
+
+
+def _prepare(task: str, out: Path, plan: CampaignPlan, n_demos: int, n_workers: int | None,
+             progress) -> PreparedTask:
+    return prepare_task(task, out / "artefacts", models=plan.models, n_demos=n_demos,
+                        seed=plan.seed, n_jobs=n_workers or -1,
+                        max_sequences_per_skill=plan.max_sequences_per_skill,
+                        cv_folds=plan.cv_folds,
+                        n_struck_runs=n_demos if plan.strike_training_runs and plan.strikes(task) else 0,
+                        revert_models=plan.monitor_reverts,
+                        threshold_confidence=plan.threshold_confidence,
+                        outlier_ratio=plan.outlier_ratio, progress=progress)
+
+
+@contextlib.contextmanager
+def _preparation_bar(enabled: bool) -> Iterator:
+    """A rich bar per preparation stage (demonstrations, training runs, libraries) on stderr;
+    yields the `prepare_task` progress hook."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=Console(stderr=True), disable=not enabled) as bar:
+        stages: dict[str, Any] = {}
+
+        def hook(stage: str, done: int, total: int) -> None:
+            if stage not in stages:
+                stages[stage] = bar.add_task(stage, total=total)
+            bar.update(stages[stage], completed=done, total=total)
+
+        yield hook
 
 
 def demo_plan(seed: int = 0) -> CampaignPlan:
