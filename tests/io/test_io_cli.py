@@ -263,3 +263,36 @@ def test_presets_command_lists_the_presets():
     assert presets["campaign"]["monitor_params"] == {"debounce": 10, "warmup": 5}
     res = runner.invoke(app, ["train", "--help"])
     assert "real-robot" in res.output and "campaign" in res.output and "paper" in res.output
+
+
+def test_csv_anomaly_labels_are_scored_per_skill(tmp_path):
+    """import (plain CSV with an anomaly column) -> train (defaults) -> evaluate: the labelled
+    bump counts as a detection or a miss of its skill, never as a false alarm."""
+    from revertive.io import write_csv
+
+    src = tmp_path / "csv"
+    src.mkdir()
+    for seed in range(3):
+        write_csv(smooth_trial(seed), src / f"s{seed}.csv")
+    bumped = smooth_trial(9)
+    bumped.X[90:100] += 3.0  # inside "grasp" (samples 60-119)
+    write_csv(bumped, src / "bumped.csv")
+    lines = (src / "bumped.csv").read_text().splitlines()
+    lines = [lines[0] + ",anomaly"] + [
+        line + ("," + ("1" if 90 <= i < 100 else "0")) for i, line in enumerate(lines[1:])]
+    (src / "bumped.csv").write_text("\n".join(lines) + "\n")
+    res = runner.invoke(app, ["import", str(src), "--out", str(tmp_path / "ds")])
+    assert res.exit_code == 0, res.output
+    ds = Dataset.open(tmp_path / "ds")
+    assert ds.info("bumped").n_anomalies == 1 and len(ds["bumped"].channels) == 13
+    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib"),
+                              "--model", "hmm", "--model-param", "n_states=2",
+                              "--model-param", "n_iter=10"])
+    assert res.exit_code == 0 and "skipping 1 trials with anomaly labels" in res.output
+    res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"),
+                              "--trial", "bumped", "--json"])
+    assert res.exit_code == 0, res.output
+    per_skill = json.loads(res.stdout)["per_skill"]
+    assert per_skill["grasp"]["n_tp"] + per_skill["grasp"]["n_fn"] == 1
+    assert per_skill["reach"]["n_tp"] + per_skill["reach"]["n_fn"] == 0
+    assert per_skill["grasp"]["n_nominal_executions"] == 0  # a labelled trial: no false alarms
