@@ -362,7 +362,7 @@ def presets(
         typer.echo(f"{name}{' (default)' if name == DEFAULT_PRESET else ''}: {p.purpose}")
         typer.echo(f"  validated on: {p.validated_on}")
         for key in ("model", "detector", "target_false_alarm", "frame", "cv_folds",
-                    "threshold_confidence", "outlier_ratio", "tare_samples"):
+                    "threshold_confidence", "outlier_ratio", "tare_samples", "sign_continuity"):
             typer.echo(f"  {key:<21} {d[key]}")
         typer.echo(f"  {'model_params':<21} {json.dumps(d['model_params'].get(p.model, {}))}")
         typer.echo(f"  {'detector_params':<21} "

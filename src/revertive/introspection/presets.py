@@ -8,8 +8,8 @@ docs/presets.md says what each is for, what it was validated on and why each val
 - "campaign": the simulated campaigns' settings (`revertive.experiments.pipeline` reads them from
   here); positions in the goal frame, so it needs recordings that carry goals (the executor's).
 - "real-robot": the campaign's model, detector and monitor on recordings without goals (robot
-  bags, CSV files): positions as recorded, calibration on 5 interleaved folds. The command line's
-  default.
+  bags, CSV files): positions as recorded, calibration on 5 interleaved folds, quaternion signs
+  kept continuous in training and monitoring (`revertive.hygiene`). The command line's default.
 - "paper": the method as the paper states it: sHDP-HMM with its own defaults, F2, leave-one-out,
   no debounce.
 """
@@ -60,6 +60,7 @@ class Preset:
     threshold_confidence: float | None = None
     outlier_ratio: float | None = None
     tare_samples: int | None = None
+    sign_continuity: bool = False
     model_params: Mapping[str, dict] = field(default_factory=dict)
     detector_params: Mapping[str, dict] = field(default_factory=dict)
     monitor_params: Mapping[str, Any] = field(default_factory=dict)
@@ -95,7 +96,7 @@ class Preset:
 
 
 _LIBRARY_KEYS = ("model", "detector", "target_false_alarm", "frame", "cv_folds",
-                 "threshold_confidence", "outlier_ratio", "tare_samples")
+                 "threshold_confidence", "outlier_ratio", "tare_samples", "sign_continuity")
 
 PRESETS: dict[str, Preset] = {
     p.name: p
@@ -118,6 +119,7 @@ PRESETS: dict[str, Preset] = {
                          "(docs/presets.md); model, detector and monitor as in 'campaign'",
             frame="world",
             cv_folds=5,
+            sign_continuity=True,
             model_params=_CAMPAIGN_MODEL_PARAMS,
             detector_params=_CAMPAIGN_DETECTOR_PARAMS,
             monitor_params={"debounce": 10, "warmup": 5},
