@@ -301,14 +301,17 @@ def crossval(
 ) -> None:
     """Leave-one-out over trials: train on all but one, evaluate on it, for every trial."""
     from revertive.io import Dataset
-    from revertive.io.evaluation import evaluate_library, format_evaluation
+    from revertive.io.evaluation import format_evaluation, leave_one_out_evaluation
 
     try:
         ds = Dataset.open(dataset)
         params = _library_params(preset, model=value(model), detector=value(detector),
                                  target_false_alarm=target_false_alarm,
                                  model_params=_params(model_param, "model parameter"))
-        result = _crossval(ds, list(trial) if trial else None, params, seed, evaluate_library)
+        names = list(trial) if trial else None
+        with progress_bar("folds", len(ds.leave_one_out(names))) as advance:
+            result = leave_one_out_evaluation(ds, names, progress=advance, random_state=seed,
+                                              **params)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     if as_json:
@@ -324,27 +327,6 @@ def crossval(
         f"/{o['n_nominal_executions']} nominal executions "
         f"({'-' if rate is None else f'{rate:.2f}'} per minute of nominal execution)"
     )
-
-
-def _crossval(ds, names, params: dict, seed: int, evaluate_library) -> dict:
-    """`leave_one_out_evaluation` with a progress bar over the folds."""
-    from revertive.introspection import SkillLibrary
-    from revertive.io.evaluation import _pooled
-
-    splits = ds.leave_one_out(names)
-    folds, rows = [], []
-    with progress_bar("folds", len(splits)) as advance:
-        for split in splits:
-            train = [n for n in split.train if not ds.info(n).has_anomalies]
-            if not train:
-                raise RevertiveError(f"fold {split.test!r}: no nominal trial left to train on")
-            lib = SkillLibrary(**params, random_state=seed).fit([ds.load(n) for n in train],
-                                                                trial_names=train)
-            result = evaluate_library(lib, ds, [split.test])
-            folds.append({"test": split.test, "train": train, "result": result})
-            rows += result["trials"]
-            advance(split.test)
-    return {"folds": folds, "overall": _pooled(rows)}
 
 
 @app.command()

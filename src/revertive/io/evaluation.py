@@ -11,7 +11,7 @@ Executions of skills the library does not know are counted as unmonitored, never
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -126,10 +126,14 @@ def evaluate_library(
 
 
 def leave_one_out_evaluation(
-    dataset: Dataset, names: Sequence[str] | None = None, **library_params: Any
+    dataset: Dataset,
+    names: Sequence[str] | None = None,
+    progress: Callable[[str], None] | None = None,
+    **library_params: Any,
 ) -> dict:
     """For every trial: fit a `SkillLibrary(**library_params)` on the *nominal* trials among the
     others and evaluate it on that trial (trials with anomaly labels are never trained on).
+    `progress` is called with each test trial's name after its fold.
 
     Returns {"folds": [{"test", "train", "result"}], "overall": counts pooled over the folds}.
     """
@@ -140,10 +144,14 @@ def leave_one_out_evaluation(
         train = [n for n in split.train if not dataset.info(n).has_anomalies]
         if not train:
             raise ValidationError(f"fold {split.test!r}: no nominal trial left to train on")
-        library = SkillLibrary(**library_params).fit(dataset.samples_by_skill(train))
+        # Recordings, not arrays: they carry the goals a goal-frame library needs
+        library = SkillLibrary(**library_params).fit([dataset.load(n) for n in train],
+                                                     trial_names=train)
         result = evaluate_library(library, dataset, [split.test])
         folds.append({"test": split.test, "train": train, "result": result})
         rows += result["trials"]
+        if progress is not None:
+            progress(split.test)
     return {"folds": folds, "overall": _pooled(rows)}
 
 
