@@ -152,10 +152,10 @@ def train(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
     out: Annotated[Path, typer.Option("--out", help="Library folder to write.")],
     preset: Annotated[PresetName, typer.Option(help=_PRESET_HELP)] = PresetName.real_robot,
-    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model [default: the preset's].")] = None,
-    detector: Annotated[DetectorKind | None, typer.Option(help="Detector [default: the preset's].")] = None,
+    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model (default: the preset's).")] = None,
+    detector: Annotated[DetectorKind | None, typer.Option(help="Detector (default: the preset's).")] = None,
     target_false_alarm: Annotated[
-        float | None, typer.Option(help="Target false-alarm rate per execution [default: the preset's].")
+        float | None, typer.Option(help="Target false-alarm rate per execution (default: the preset's).")
     ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     trial: Annotated[
@@ -170,10 +170,10 @@ def train(
     ] = None,
     frame: Annotated[
         FrameKind | None,
-        typer.Option(help="Position frame; goal needs the executor's goal events [default: the preset's]."),
+        typer.Option(help="Position frame; goal needs the executor's goal events (default: the preset's)."),
     ] = None,
     cv_folds: Annotated[
-        int | None, typer.Option(help="Calibration folds [default: the preset's; 0: leave-one-out].")
+        int | None, typer.Option(help="Calibration folds (default: the preset's; 0: leave-one-out).")
     ] = None,
     threshold_confidence: Annotated[
         float | None, typer.Option(help="Tolerance-bound confidence of the thresholds.")
@@ -182,10 +182,10 @@ def train(
         int | None, typer.Option(help="Tare the wrench on each execution's first N samples.")
     ] = None,
     debounce: Annotated[
-        int | None, typer.Option(help="Monitors' debounce, recorded in the library [default: the preset's].")
+        int | None, typer.Option(help="Monitors' debounce, recorded in the library (default: the preset's).")
     ] = None,
     warmup: Annotated[
-        int | None, typer.Option(help="Monitors' warmup, recorded in the library [default: the preset's].")
+        int | None, typer.Option(help="Monitors' warmup, recorded in the library (default: the preset's).")
     ] = None,
     n_jobs: Annotated[int, typer.Option(help="Processes for the calibration refits.")] = 1,
 ) -> None:
@@ -259,10 +259,10 @@ def evaluate(
     tolerance: Annotated[float, typer.Option(help="Detection window after an onset (s).")] = 1.0,
     debounce: Annotated[
         int | None,
-        typer.Option(help="Consecutive samples over threshold to flag [default: the library's].")
+        typer.Option(help="Consecutive samples over threshold to flag (default: the library's).")
     ] = None,
     warmup: Annotated[
-        int | None, typer.Option(help="Samples after a skill starts that never flag [default: the library's].")
+        int | None, typer.Option(help="Samples after a skill starts that never flag (default: the library's).")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
@@ -287,10 +287,10 @@ def evaluate(
 def crossval(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
     preset: Annotated[PresetName, typer.Option(help=_PRESET_HELP)] = PresetName.real_robot,
-    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model [default: the preset's].")] = None,
-    detector: Annotated[DetectorKind | None, typer.Option(help="Detector [default: the preset's].")] = None,
+    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model (default: the preset's).")] = None,
+    detector: Annotated[DetectorKind | None, typer.Option(help="Detector (default: the preset's).")] = None,
     target_false_alarm: Annotated[
-        float | None, typer.Option(help="Target false-alarm rate per execution [default: the preset's].")
+        float | None, typer.Option(help="Target false-alarm rate per execution (default: the preset's).")
     ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     trial: Annotated[list[str] | None, typer.Option(help="Use these trials only.")] = None,
