@@ -147,6 +147,14 @@ def _versions() -> dict[str, str]:
     return out
 
 
+def _jsonable_params(model: Any) -> dict[str, Any] | None:
+    get = getattr(model, "get_params", None)
+    if get is None:
+        return None
+    return json.loads(json.dumps(get(), default=lambda v: v.tolist() if hasattr(v, "tolist")
+                                 else str(v)))
+
+
 def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: str | None,
                         library: Any) -> dict[str, Any]:
     """What a library was trained on, for its manifest: sample rate, channels and units, position
@@ -354,7 +362,7 @@ class SkillLibrary:
 
         Parameters
         ----------
-        data : {skill: [X_i of shape (n_i, 13), ...]} (at least 2 executions per skill), or a
+        data : {skill: [X_i of shape (n_i, 13), ...]} (at least `min_executions` per skill), or a
             list of `Recording`s whose labelled segments are grouped by skill.
         goals : {skill: [goal_i (7,), ...]}, optional
             With a mapping and frame="goal": each execution's goal (Recordings carry theirs).
@@ -545,6 +553,8 @@ class SkillLibrary:
             entries.append({
                 "name": name, "model_file": model_file, "detector_file": det_file,
                 "detector": det_meta, "calibration": self.calibration_[name],
+                # every hyperparameter of the fitted model, its own defaults included
+                "model_params": _jsonable_params(self.models_[name]),
             })
         manifest = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
                     "params": self.get_params(), "training": getattr(self, "training_", {}),
