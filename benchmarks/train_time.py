@@ -104,8 +104,9 @@ def main() -> None:
               f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, {os.cpu_count()} cores, "
               f"load average {os.getloadavg()[0]:.1f}")
         w_new, c_new = _line("revertive train (preset real-robot)", new)
-        w_old, c_old = _line("revertive train --preset paper (today's defaults)", old)
-        print(f"  ratio {w_old / w_new:.1f}x wall, {c_old / c_new:.1f}x CPU")
+        if old:  # --baseline-repeats 0 skips today's defaults (about 20 times slower)
+            w_old, c_old = _line("revertive train --preset paper (today's defaults)", old)
+            print(f"  ratio {w_old / w_new:.1f}x wall, {c_old / c_new:.1f}x CPU")
         if args.held_out:
             _held_out(runner, bags, tmp)
 

@@ -117,6 +117,7 @@ def test_train_evaluate_and_monitor_through_a_pipe(tmp_path):
     manifest = json.loads((tmp_path / "lib" / "manifest.json").read_text())
     assert manifest["params"]["preset"] == "real-robot"
     assert manifest["params"]["monitor_params"] == {"debounce": 10, "warmup": 5}
+    assert manifest["params"]["tare_samples"] == 10 and manifest["params"]["sign_continuity"]
     training = manifest["training"]
     assert [t["name"] for t in training["trials"]] == ["s0", "s1", "s2"]
     assert training["trials"][0]["sha256"] == ds.load("s0").content_hash()

@@ -179,7 +179,9 @@ def train(
         float | None, typer.Option(help="Tolerance-bound confidence of the thresholds.")
     ] = None,
     tare_samples: Annotated[
-        int | None, typer.Option(help="Tare the wrench on each execution's first N samples.")
+        int | None,
+        typer.Option(help="Tare the wrench on each execution's first N samples (default: the "
+                          "preset's; 0: no tare)."),
     ] = None,
     debounce: Annotated[
         int | None, typer.Option(help="Monitors' debounce, recorded in the library (default: the preset's).")
@@ -210,8 +212,9 @@ def train(
             model_params=_params(model_param, "model parameter"),
             detector_params=_params(detector_param, "detector parameter"),
         )
-        if params["cv_folds"] == 0:
-            params["cv_folds"] = None
+        for key in ("cv_folds", "tare_samples"):  # 0: leave-one-out, no tare
+            if params[key] == 0:
+                params[key] = None
         library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
         recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
         with progress_bar("training", len(ds.skills(names))) as advance:

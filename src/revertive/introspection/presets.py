@@ -9,7 +9,8 @@ docs/presets.md says what each is for, what it was validated on and why each val
   here); positions in the goal frame, so it needs recordings that carry goals (the executor's).
 - "real-robot": the campaign's model, detector and monitor on recordings without goals (robot
   bags, CSV files): positions as recorded, calibration on 5 interleaved folds, quaternion signs
-  kept continuous in training and monitoring (`revertive.hygiene`). The command line's default.
+  kept continuous and the wrench tared on each execution's first 10 samples, in training and
+  monitoring (`revertive.hygiene`). The command line's default.
 - "paper": the method as the paper states it: sHDP-HMM with its own defaults, F2, leave-one-out,
   no debounce.
 """
@@ -120,6 +121,7 @@ PRESETS: dict[str, Preset] = {
             frame="world",
             cv_folds=5,
             sign_continuity=True,
+            tare_samples=10,
             model_params=_CAMPAIGN_MODEL_PARAMS,
             detector_params=_CAMPAIGN_DETECTOR_PARAMS,
             monitor_params={"debounce": 10, "warmup": 5},
