@@ -12,8 +12,9 @@ Both runs go through the command line in this process (typer's runner): `reverti
 ratio.
 
 With `--held-out`, also: trained by the default preset on S04, S05 and two noisy copies of each,
-`revertive evaluate` on the untouched S06 (false alarms per skill). Two real sessions, so this is
-a first look, not the 10-recording target.
+`revertive evaluate` on the untouched S06 (false alarms per skill) and on S06 with a synthetic
+30 N, 0.5 s push added to fx in the middle of every skill (detections within 1 s). Two real
+sessions and injected pushes, so this is a first look, not the issue's targets.
 
     python benchmarks/train_time.py                  # 3 repeats of the preset, 1 of the baseline
     python benchmarks/train_time.py --repeats 1 --held-out
@@ -56,6 +57,23 @@ def _noisy(rec: Recording, seed: int) -> Recording:
     X[:, 3:7] /= np.linalg.norm(X[:, 3:7], axis=1, keepdims=True)
     return Recording(rec.t, X, rec.skill, [], {**rec.metadata, "augmented_from_seed": seed},
                      rec.channels)
+
+
+PUSH_N, PUSH_S = 30.0, 0.5
+
+
+def _pushed(rec: Recording) -> Recording:
+    """`rec` with a synthetic push (PUSH_N on fx for PUSH_S) in the middle of every skill, each
+    labelled as an anomaly: a real signal with a known, injected anomaly."""
+    from revertive.io import anomaly_event
+
+    X, events = rec.X.copy(), []
+    for _, a, b in rec.segments():
+        onset = rec.t[(a + b) // 2]
+        inside = (rec.t >= onset) & (rec.t < onset + PUSH_S)
+        X[inside, 7] += PUSH_N
+        events.append(anomaly_event(float(onset), float(onset + PUSH_S), "push"))
+    return Recording(rec.t, X, rec.skill, events, dict(rec.metadata), rec.channels)
 
 
 def _dataset(path: Path, recs: dict[str, Recording]) -> Path:
@@ -117,7 +135,7 @@ def _held_out(runner: CliRunner, bags: dict[str, Recording], tmp: Path) -> None:
         train[f"{BAGS[k % 2]}_noisy{k}"] = _noisy(bags[BAGS[k % 2]], seed=200 + k)
     data = _dataset(tmp / "train", train)
     _train(runner, data, tmp / "lib")
-    test = _dataset(tmp / "test", {"S06": bags["S06"]})
+    test = _dataset(tmp / "test", {"S06": bags["S06"], "S06_pushed": _pushed(bags["S06"])})
     res = runner.invoke(app, ["evaluate", str(tmp / "lib"), str(test), "--json"])
     if res.exit_code != 0:
         sys.exit(f"evaluate failed: {res.output}")
@@ -128,6 +146,13 @@ def _held_out(runner: CliRunner, bags: dict[str, Recording], tmp: Path) -> None:
     o = result["overall"]
     print(f"  all: {o['n_false_alarms']} false alarms in {o['n_executions_with_false_alarm']}/"
           f"{o['n_nominal_executions']} executions")
+    print(f"S06_pushed (a {PUSH_N:g} N push of {PUSH_S:g} s added to fx in the middle of each "
+          "skill): detections within 1 s")
+    for skill, s in result["per_skill"].items():
+        delay = "-" if s["median_delay"] is None else f"{s['median_delay']:.3f} s"
+        print(f"  {skill:<16} detected {s['n_tp']}, missed {s['n_fn']}, other flags "
+              f"{s['n_fp']}, median delay {delay}")
+    print(f"  all: {o['n_tp']} of {o['n_tp'] + o['n_fn']} detected")
 
 
 if __name__ == "__main__":
