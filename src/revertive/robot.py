@@ -29,6 +29,32 @@ def per_channel(position: float, orientation: float, force: float,
         float(torque),) * 3
 
 
+def xyzw_to_wxyz(q: npt.ArrayLike) -> np.ndarray:
+    """Quaternions (..., 4) from our order (x, y, z, w) to scalar-first (w, x, y, z)."""
+    return np.asarray(q)[..., [3, 0, 1, 2]]
+
+
+def wxyz_to_xyzw(q: npt.ArrayLike) -> np.ndarray:
+    """Quaternions (..., 4) from scalar-first (w, x, y, z) to our order (x, y, z, w)."""
+    return np.asarray(q)[..., [1, 2, 3, 0]]
+
+
+def quaternion_slerp(q0: npt.ArrayLike, q1: npt.ArrayLike, s: npt.ArrayLike) -> np.ndarray:
+    """Spherical interpolation between quaternions (x, y, z, w) at fractions `s` in [0, 1], the
+    short way round (scipy's `Slerp`).
+
+    Returns unit quaternions, shape (len(s), 4) for array `s`, (4,) for a scalar.
+    """
+    # Imported here: scipy.spatial costs about a second, and most users of this module never slerp.
+    from scipy.spatial.transform import Rotation, Slerp
+
+    s_arr = np.atleast_1d(np.asarray(s, dtype=float))
+    if s_arr.size and not (np.all(s_arr >= 0.0) and np.all(s_arr <= 1.0)):
+        raise ValidationError(f"slerp fractions must lie in [0, 1], got {s_arr.min()} .. {s_arr.max()}")
+    out = Slerp([0.0, 1.0], Rotation.from_quat([q0, q1]))(s_arr).as_quat()
+    return out if np.ndim(s) else out[0]
+
+
 def goal_position(goal: npt.ArrayLike) -> np.ndarray:
     """The position (3,) of a goal pose (7,), checked finite."""
     g = np.asarray(goal, dtype=float).reshape(-1)
@@ -46,11 +72,17 @@ def to_goal_frame(X: npt.ArrayLike, goal: npt.ArrayLike) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Observation:
-    """One synchronized sample: time (s since reset), pose (7,) and wrench (6,)."""
+    """One synchronized sample: time (s since reset), pose (7,) and wrench (6,).
+
+    `reflex_active`: the robot stopped itself because its estimated external force or torque
+    passed its collision thresholds (a Panda's collision reflex), and it ignores motion commands
+    until told to recover (`SupportsReflexRecovery`). Not part of the 13-D sample.
+    """
 
     t: float
     pose: np.ndarray
     wrench: np.ndarray
+    reflex_active: bool = False
 
     def __post_init__(self) -> None:
         pose = np.asarray(self.pose, dtype=float).reshape(-1)
@@ -62,6 +94,7 @@ class Observation:
         object.__setattr__(self, "pose", pose)
         object.__setattr__(self, "wrench", wrench)
         object.__setattr__(self, "t", float(self.t))
+        object.__setattr__(self, "reflex_active", bool(self.reflex_active))
 
     def as_array(self) -> np.ndarray:
         """The 13-D sample (pose then wrench), the layout every model is trained on."""
@@ -108,9 +141,9 @@ class Robot(Protocol):
     returns at once. `stop()` holds the current pose. `perceive()` returns the poses (7,) of the
     objects of interest by name (the goals that skills re-read when re-executed).
 
-    Optional extras the executor uses when present: `set_active_node(name)`, `success()` (the
-    robot's own task check), `reachable(pose) -> bool` (a goal outside the workspace ends the
-    episode as "goal_unreachable" instead of a futile execution).
+    Optional capabilities the executor uses when a robot has them, each declared by its own
+    protocol below: `SupportsActiveNode`, `SupportsSuccessCheck`, `SupportsReachability`,
+    `SupportsReflexRecovery`.
     """
 
     def reset(self, rng: np.random.Generator) -> Observation: ...
@@ -124,3 +157,33 @@ class Robot(Protocol):
     def time(self) -> float: ...
 
     def perceive(self) -> dict[str, np.ndarray]: ...
+
+
+@runtime_checkable
+class SupportsActiveNode(Protocol):
+    """A robot told which task node runs (None: none; a simulator times disturbances by it)."""
+
+    def set_active_node(self, name: str | None) -> None: ...
+
+
+@runtime_checkable
+class SupportsSuccessCheck(Protocol):
+    """A robot with its own check of the task's end state (None: it cannot tell)."""
+
+    def success(self) -> bool | None: ...
+
+
+@runtime_checkable
+class SupportsReachability(Protocol):
+    """A robot that knows its workspace: a goal outside it ends the episode as
+    "goal_unreachable" instead of a futile execution."""
+
+    def reachable(self, pose: np.ndarray) -> bool: ...
+
+
+@runtime_checkable
+class SupportsReflexRecovery(Protocol):
+    """A robot with a collision reflex (see `Observation.reflex_active`) that can be told to
+    recover from it: afterwards it accepts motion commands again, holding the pose it stopped at."""
+
+    def recover_from_reflex(self) -> None: ...

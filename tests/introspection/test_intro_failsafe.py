@@ -59,9 +59,11 @@ def test_too_few_executions_refused_three_warned(train_data, hmm_params, caplog)
 
 
 def test_folds_of_one_execution_warned(train_data, hmm_params):
-    lib = SkillLibrary(model="hmm", detector="envelope", model_params=hmm_params, cv_folds=2,
-                       min_executions=2).fit({"skill_0": train_data["skill_0"][:2]})
-    assert any("2 of 2 calibration folds train on a single execution" in w
+    # 3 executions in 2 interleaved folds: one fold holds out 2 and trains on 1
+    lib = SkillLibrary(model="hmm", detector="f2", model_params=hmm_params, cv_folds=2).fit(
+        {"skill_0": train_data["skill_0"][:3]})
+    assert lib.calibration_["skill_0"]["fold_train_sizes"] == [1, 2]
+    assert any("1 of 2 calibration folds train on a single execution" in w
                for w in lib.calibration_["skill_0"]["warnings"])
 
 

@@ -271,8 +271,8 @@ def evaluate(
 ) -> None:
     """False alarms on nominal trials; detections, misses and delays on labelled ones, per skill."""
     from revertive.introspection import SkillLibrary
+    from revertive.introspection.evaluation import evaluate_library, format_evaluation
     from revertive.io import Dataset
-    from revertive.io.evaluation import evaluate_library, format_evaluation
 
     try:
         lib = SkillLibrary.load(library)
@@ -303,8 +303,8 @@ def crossval(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Leave-one-out over trials: train on all but one, evaluate on it, for every trial."""
+    from revertive.introspection.evaluation import format_evaluation, leave_one_out_evaluation
     from revertive.io import Dataset
-    from revertive.io.evaluation import format_evaluation, leave_one_out_evaluation
 
     try:
         ds = Dataset.open(dataset)
