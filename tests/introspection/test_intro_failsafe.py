@@ -97,6 +97,7 @@ def test_manifest_describes_the_library(train_data, hmm_params, tmp_path):
     assert [t["name"] for t in training["trials"]] == ["a", "b", "c"]
     assert training["wrench_tare_samples"] == 5 and training["position_frame"] == "world"
     assert manifest["params"]["tare_samples"] == 5
+    assert manifest["monitor"] == {"debounce": 4, "max_dropouts": 5, "warmup": 0, "coverage": None}
     assert manifest["skills"][0]["model_params"]["n_states"] == hmm_params["n_states"]
     back = SkillLibrary.load(tmp_path / "lib")
     assert back.sample_rate_hz == pytest.approx(200.0) and back.trained_on(recs[0])

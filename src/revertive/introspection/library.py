@@ -556,8 +556,10 @@ class SkillLibrary:
                 # every hyperparameter of the fitted model, its own defaults included
                 "model_params": _jsonable_params(self.models_[name]),
             })
+        mon = self.monitor()  # the settings its monitors start with, defaults included
         manifest = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
                     "params": self.get_params(), "training": getattr(self, "training_", {}),
+                    "monitor": {k: getattr(mon, k) for k in _MONITOR_KEYS},
                     "skills": entries}
         tmp = root / "manifest.json.tmp"
         tmp.write_text(json.dumps(manifest, indent=1))
