@@ -297,3 +297,14 @@ def test_csv_anomaly_labels_are_scored_per_skill(tmp_path):
     assert per_skill["grasp"]["n_tp"] + per_skill["grasp"]["n_fn"] == 1
     assert per_skill["reach"]["n_tp"] + per_skill["reach"]["n_fn"] == 0
     assert per_skill["grasp"]["n_nominal_executions"] == 0  # a labelled trial: no false alarms
+
+
+def test_train_on_two_executions_per_skill_is_refused(tmp_path):
+    ds = Dataset.create(tmp_path / "ds")
+    for seed in range(2):
+        ds.add(smooth_trial(seed), name=f"s{seed}")
+    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib")])
+    assert res.exit_code == 1
+    assert "skill 'reach' has 2 executions; skill 'grasp' has 2 executions" in res.output
+    assert "record at least 3 executions of each skill" in res.output
+    assert not (tmp_path / "lib").exists()
