@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from _io_bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
 from _io_helpers import smooth_trial
@@ -308,3 +309,97 @@ def test_train_on_two_executions_per_skill_is_refused(tmp_path):
     assert "skill 'reach' has 2 executions; skill 'grasp' has 2 executions" in res.output
     assert "record at least 3 executions of each skill" in res.output
     assert not (tmp_path / "lib").exists()
+
+
+@pytest.mark.slow  # a subprocess that starts, idles and is stopped (about 20 s on 2 busy cores)
+def test_monitor_runs_until_stopped_with_heartbeats_an_mcap_log_and_a_live_view(small_library,
+                                                                               tmp_path):
+    import contextlib
+    import signal
+    import socket
+
+    from _ws_client import WebSocketClient
+    from _ws_client import foxglove_message as _message
+    from _ws_client import foxglove_subscribe as _subscribe
+
+    from revertive.io.mcap_log import read_log
+
+    _, lib_dir, _ = small_library
+    rec = smooth_trial(7)
+    log = tmp_path / "session.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from revertive.cli import app; app()", "monitor", str(lib_dir),
+         "--udp", "0", "--idle-timeout", "0", "--heartbeat", "0.05", "--mcap", str(log),
+         "--foxglove", "0"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    rows, live = [], []
+    try:
+        line = proc.stderr.readline()
+        assert line.startswith("live view on ws://127.0.0.1:"), line
+        view_port = int(line.rsplit(":", 1)[1])
+        line = proc.stderr.readline()
+        assert line.startswith("listening on udp 127.0.0.1:"), line
+        port = int(line.rsplit(":", 1)[1])
+        client = WebSocketClient("127.0.0.1", view_port, "foxglove.sdk.v1")
+        subs = _subscribe(client, ["/introspection/verdict"])
+        client.sock.settimeout(0.05)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            for i in range(len(rec)):
+                sample = {"t": float(rec.t[i]), "x": rec.X[i].tolist(), "skill": str(rec.skill[i])}
+                sock.sendto(json.dumps(sample).encode(), ("127.0.0.1", port))
+                with contextlib.suppress(TimeoutError):
+                    live.append(_message(client))
+            # idle now: the monitor keeps running and says so, three times
+            while sum("heartbeat" in r for r in rows) < 3:
+                rows.append(json.loads(proc.stdout.readline()))
+            assert proc.poll() is None
+        client.sock.settimeout(5)
+        with contextlib.suppress(TimeoutError):
+            last = [r for r in rows if "anomalous" in r][-1]["t"]
+            while live[-1:] == [] or live[-1][2]["t"] != last:
+                live.append(_message(client))
+        client.close()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "stopped" in err
+    rows += [json.loads(v) for v in out.splitlines()]
+    verdicts = [r for r in rows if "anomalous" in r]
+    beats = [r for r in rows if "heartbeat" in r]
+    assert 0 < len(verdicts) <= len(rec) and beats[-1]["n_samples"] == len(verdicts)
+    logged = [m for topic, _, m in read_log(log) if topic == "/introspection/verdict"]
+    assert [{k: m[k] for k in verdicts[0]} for m in logged] == verdicts
+
+    assert live and all(subs[sub] == "/introspection/verdict" for sub, _, _ in live)
+    assert [{k: m[k] for k in verdicts[0]} for _, _, m in live] == verdicts[-len(live):]
+
+    replay = runner.invoke(app, ["monitor", str(lib_dir), "--replay", str(log)])
+    assert replay.exit_code == 0, replay.output
+    assert [json.loads(v) for v in replay.stdout.splitlines()] == [
+        r for r in rows if "heartbeat" not in r]
+
+
+def test_monitor_refuses_a_stream_at_twice_the_library_rate_unless_resampling(tmp_path):
+    from revertive.introspection import SkillLibrary
+
+    library = SkillLibrary(model="hmm", detector="f2", random_state=0,
+                           model_params={"n_states": 2, "n_iter": 10})
+    library.fit([smooth_trial(seed) for seed in range(3)]).save(tmp_path / "lib")  # 100 Hz
+    assert library.sample_rate_hz == pytest.approx(100.0)
+    rec = smooth_trial(8)
+    fast = [json.dumps({"t": float(rec.t[i]) / 2, "x": rec.X[i].tolist(), "skill": str(rec.skill[i])})
+            for i in range(len(rec))]
+    cmd = ["monitor", str(tmp_path / "lib"), "--heartbeat", "0"]
+    refused = runner.invoke(app, cmd, input="\n".join(fast) + "\n")
+    assert refused.exit_code == 1 and refused.stdout == ""
+    assert "stream runs at 200 Hz" in refused.stderr and "trained at 100 Hz" in refused.stderr
+    assert "--resample" in refused.stderr
+    resampled = runner.invoke(app, [*cmd, "--resample"], input="\n".join(fast) + "\n")
+    assert resampled.exit_code == 0, resampled.output
+    verdicts = [json.loads(v) for v in resampled.stdout.splitlines() if '"anomalous"' in v]
+    times = [v["t"] for v in verdicts]
+    assert len(verdicts) == len(rec) // 2 and times == pytest.approx(np.arange(len(verdicts)) * 0.01)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -268,6 +269,10 @@ def evaluate(
         int | None, typer.Option(help="Samples after a skill starts that never flag (default: the library's).")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+    html: Annotated[
+        Path | None, typer.Option(help="Also write an HTML report here (tables and the curves "
+                                       "of every execution; PNGs in <name>_figures/).")
+    ] = None,
 ) -> None:
     """False alarms on nominal trials; detections, misses and delays on labelled ones, per skill."""
     from revertive.introspection import SkillLibrary
@@ -281,9 +286,23 @@ def evaluate(
         _check_against_training(lib, ds, names)
         result = evaluate_library(lib, ds, names, tolerance=tolerance, debounce=debounce,
                                   warmup=warmup)
+        if html is not None:
+            _evaluation_report(html, result, lib, library, ds, names, debounce, warmup)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     typer.echo(json.dumps(result, indent=1) if as_json else format_evaluation(result))
+
+
+def _evaluation_report(path: Path, result: dict, lib, library: Path, ds, names: list[str],
+                       debounce: int | None, warmup: int | None) -> None:
+    from revertive.cli.view import metric_names
+    from revertive.introspection.curves import library_curves, write_evaluation_report
+
+    curves = library_curves(lib, ds, names, debounce=debounce, warmup=warmup)
+    monitor = lib.monitor(debounce=debounce, warmup=warmup)
+    write_evaluation_report(result, curves, path, metric_names=metric_names(lib),
+                            provenance={"library": str(library), "dataset": str(ds.path),
+                                        "debounce": monitor.debounce, "warmup": monitor.warmup})
 
 
 @app.command()
@@ -355,15 +374,60 @@ def presets(
         typer.echo(f"  {'monitor_params':<21} {json.dumps(d['monitor_params'])}")
 
 
+@contextlib.contextmanager
+def _sigterm_stops():
+    """Within: SIGTERM ends a long-running command like Ctrl-C, so its files are closed
+    properly (the previous handler is restored after; nothing changes off the main thread)."""
+    import signal
+    import threading
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 @app.command()
 def monitor(
     library: Annotated[Path, typer.Argument(help="Library folder (from `revertive train`).")],
     udp: Annotated[
         int | None, typer.Option(help="Read datagrams on 127.0.0.1:PORT instead of stdin.")
     ] = None,
+    replay: Annotated[
+        Path | None, typer.Option(help="Replay the samples of an MCAP log (from --mcap) "
+                                       "instead of reading stdin.")
+    ] = None,
     idle_timeout: Annotated[
-        float, typer.Option(help="With --udp: stop after this many idle s.")
-    ] = 2.0,
+        float | None, typer.Option(help="Stop after this many s without input; 0: run until "
+                                        "stopped (Ctrl-C, SIGTERM). Default: 2 with --udp, "
+                                        "none on stdin (it ends at end of input).")
+    ] = None,
+    heartbeat: Annotated[
+        float, typer.Option(help="Write a heartbeat line after every this many s without "
+                                 "input; 0: none.")
+    ] = 1.0,
+    resample: Annotated[
+        bool, typer.Option(help="Resample a stream at another rate than the library's onto "
+                                "the library's (else such a stream is refused).")
+    ] = False,
+    verdicts: Annotated[
+        bool, typer.Option(help="Write a verdict line per sample (--no-verdicts: alarm, "
+                                "error and heartbeat lines only).")
+    ] = True,
+    mcap: Annotated[
+        Path | None, typer.Option(help="Log the session to this MCAP file (opens in "
+                                       "Foxglove; replay with --replay).")
+    ] = None,
+    foxglove: Annotated[
+        str | None, typer.Option(help=LIVE_VIEW_HELP)
+    ] = None,
     debounce: Annotated[
         int | None,
         typer.Option(help="Consecutive samples over threshold to flag [default: the library's].")
@@ -375,36 +439,100 @@ def monitor(
         str, typer.Option(help="Bad input line: report (an error line) | raise.")
     ] = "report",
 ) -> None:
-    """Stream samples (JSON lines: t, x or pose+wrench, skill) in, verdicts (JSON lines) out.
+    """Stream samples (JSON lines: t, x or pose+wrench, skill, goal) in; verdicts, alarm onsets
+    and offsets and heartbeats (JSON lines) out.
 
-    Per-sample latency (p50, p99) is printed to stderr at the end.
+    UDP input listens on 127.0.0.1 only. Per-line latency (p50, p99) is printed to stderr at the
+    end. Format, alarms, rates and logs: docs/streaming.md.
     """
     from revertive.introspection import SkillLibrary
-    from revertive.io.stream import StreamMonitor, udp_lines
+    from revertive.introspection.alarms import AlarmTracker
+    from revertive.io.stream import StreamMonitor
 
+    stream = None
     try:
         lib = SkillLibrary.load(library)
-        stream = StreamMonitor(lib.monitor(debounce=debounce, warmup=warmup))
+        sinks = [s for s in (_session_log(mcap, library, lib), live_view(foxglove)) if s]
+        stream = StreamMonitor(lib.monitor(debounce=debounce, warmup=warmup),
+                               sample_rate_hz=_library_rate(lib), resample=resample,
+                               alarms=AlarmTracker(), observers=sinks)
         stream.warm_up(lib.skills, lib.monitor())
-        if udp is not None:
-            lines = udp_lines(
-                udp,
-                idle_timeout=idle_timeout,
-                ready=lambda addr: typer.echo(f"listening on udp {addr[0]}:{addr[1]}", err=True),
-            )
-        else:
-            lines = sys.stdin
-        stream.run_jsonl(lines, sys.stdout, on_error=on_error)
+        try:
+            with _sigterm_stops():
+                stream.run_jsonl(_monitor_input(udp, replay, idle_timeout, heartbeat),
+                                 sys.stdout, on_error=on_error, verdicts=verdicts)
+        except KeyboardInterrupt:
+            typer.echo("stopped", err=True)
+        finally:
+            for sink in sinks:
+                sink.close()
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
-    s = stream.latency_summary()
-    if s["n_samples"]:
-        rate = s["samples_per_s"]
-        typer.echo(
-            f"{s['n_samples']} samples, {s['n_errors']} errors, latency p50 "
-            f"{s['p50_ms']:.3f} ms, p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.3f} ms, "
-            f"{'-' if rate is None else f'{rate:.0f}'} samples/s",
-            err=True,
+    _print_latency(stream.latency_summary())
+
+
+LIVE_VIEW_HELP = ("Serve a live Foxglove view (WebSocket) on PORT, bound to 127.0.0.1 only, or on "
+                  "HOST:PORT to listen on another address; 0 picks a free port (printed).")
+
+
+def live_view(address: str | None):
+    """A `LiveView` on `address` ("PORT" or "HOST:PORT"), its URL printed on stderr; or None."""
+    if address is None:
+        return None
+    from revertive.io.live_view import LiveView, parse_address
+
+    host, port = parse_address(address)
+    view = LiveView(host, port)
+    typer.echo(f"live view on ws://{host}:{view.port}", err=True)
+    return view
+
+
+def _library_rate(lib) -> float | None:
+    """The library's sample rate (Hz) as it records it; None for a library that records none."""
+    rate = getattr(lib, "sample_rate_hz", None)
+    return None if rate is None else float(rate)
+
+
+def _session_log(path: Path | None, library: Path, lib):
+    if path is None:
+        return None
+    from revertive import __version__
+    from revertive.io.mcap_log import McapLog
+
+    return McapLog(path, metadata={"source": "revertive monitor", "library": str(library),
+                                   "skills": list(lib.skills), "revertive": __version__})
+
+
+def _monitor_input(udp: int | None, replay: Path | None, idle_timeout: float | None,
+                   heartbeat: float):
+    from revertive.io.stream import fd_lines, udp_lines
+
+    if udp is not None and replay is not None:
+        raise RevertiveError("--udp and --replay are two inputs: give one")
+    if replay is not None:
+        from revertive.io.mcap_log import replay_lines
+
+        return replay_lines(replay)
+    if udp is not None:
+        return udp_lines(
+            udp, idle_timeout=2.0 if idle_timeout is None else idle_timeout, heartbeat=heartbeat,
+            ready=lambda addr: typer.echo(f"listening on udp {addr[0]}:{addr[1]}", err=True),
         )
-    else:
+    try:
+        fd = sys.stdin.fileno()
+    except (AttributeError, OSError, ValueError):  # a stdin without a descriptor (tests)
+        return sys.stdin
+    return fd_lines(fd, idle_timeout=idle_timeout, heartbeat=heartbeat)
+
+
+def _print_latency(s: dict) -> None:
+    if not s["n_samples"]:
         typer.echo("no samples received", err=True)
+        return
+    rate = s["samples_per_s"]
+    typer.echo(
+        f"{s['n_samples']} samples, {s['n_errors']} errors, latency p50 "
+        f"{s['p50_ms']:.3f} ms, p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.3f} ms, "
+        f"{'-' if rate is None else f'{rate:.0f}'} samples/s",
+        err=True,
+    )

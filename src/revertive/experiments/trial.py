@@ -202,6 +202,7 @@ def run_trial(
     max_recoveries: int = 20,
     monitor_params: dict | None = None,
     monitor_reverts: bool = True,
+    wrap_monitor=None,
     cache: str | Path | None = None,
 ) -> Episode:
     """Run one episode of `task` in the simulator and return its `Episode`.
@@ -223,6 +224,9 @@ def run_trial(
         Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts).
     monitor_reverts : bool
         Introspect the revert motions too (see `Executor`).
+    wrap_monitor : callable, optional
+        Called with the monitor; the executor gets what it returns (e.g. an
+        `revertive.io.mcap_log.ObservedMonitor` that keeps the verdicts for an episode log).
     """
     from revertive.sim import HumanCollision, ToolCollision
 
@@ -236,6 +240,8 @@ def run_trial(
     library_path, motions_path = _trial_artefacts(task, base, root, library, model, detector, n_demos)
     graph = base.with_motions(MotionLibrary.load(motions_path))
     monitor = SkillLibrary.load(library_path).monitor(**(monitor_params or {}))
+    if wrap_monitor is not None:
+        monitor = wrap_monitor(monitor)
     policy_path = root / task / "learned_policy.json"
     if policy == "learned":
         chosen = LearnedRevertPolicy.load(policy_path) if policy_path.is_file() else LearnedRevertPolicy()

@@ -21,7 +21,7 @@ import math
 from dataclasses import asdict, dataclass
 from enum import StrEnum
 
-from revertive.introspection.verdict import Verdict
+from revertive.verdict import Verdict
 
 __all__ = ["AlarmEvent", "AlarmKind", "AlarmTracker"]
 
