@@ -45,7 +45,10 @@ def learned_task(tmp_path_factory):
 def test_revertive_ros_robot_recovers_a_pushed_episode_on_the_served_simulator(
         test_node, learned_task, tmp_path):
     """`revertive sim serve --ros` with a push in pre_place; `revertive ros robot` runs the
-    episode over ROS: the push is detected, reverted and the task succeeds."""
+    episode over ROS: the push is detected, reverted and the task succeeds. Lock-step: on the
+    wall clock, a machine short of CPU delays the executor's commands and the skills' signals
+    leave what the library was trained on (seen here: repeated false alarms in pre_pick at a
+    load average of 19 on 2 cores)."""
     import json
 
     from std_msgs.msg import Bool, String
@@ -59,14 +62,15 @@ def test_revertive_ros_robot_recovers_a_pushed_episode_on_the_served_simulator(
     log = open(tmp_path / "sim.log", "w")  # noqa: SIM115
     server = subprocess.Popen(
         [*revertive_command(), "sim", "serve", "--ros", TASK, "--seed", str(SEED),
-         "--disturb", f"{DISTURBED}:human", "__name:=revertive_sim"],
+         "--disturb", f"{DISTURBED}:human", "--lockstep", "__name:=revertive_sim"],
         stdout=log, stderr=subprocess.STDOUT)
     try:
         wait_for(lambda: subscribed(topics.pose_target, "/revertive_sim"), 120,
                  "the served simulator", server)
         done = subprocess.run(
             [*revertive_command(), "ros", "robot", TASK, "--library", str(folder / "library"),
-             "--motions", str(folder / "motions.json"), "--seed", str(SEED), "--json"],
+             "--motions", str(folder / "motions.json"), "--seed", str(SEED), "--lockstep",
+             "--json"],
             capture_output=True, text=True, timeout=240)
         assert done.returncode == 0, done.stderr[-2000:]
         ep = json.loads(done.stdout)

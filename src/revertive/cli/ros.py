@@ -74,18 +74,21 @@ def robot(
     policy: Annotated[str, typer.Option(help="Recovery policy: revert or retry.")] = "revert",
     seed: Annotated[int, typer.Option(help="Seed of the policy's choices.")] = 0,
     timeout: Annotated[float, typer.Option(help="s without a sample before giving up.")] = 5.0,
+    lockstep: Annotated[
+        bool, typer.Option(help="Step the served simulator in lock-step with the executor.")
+    ] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the episode as JSON.")] = False,
 ) -> None:
     """Run one episode of TASK through the executor on a robot over ROS topics (RosRobot;
     topic names in revertive.ros.rospy_robot.RobotTopics), e.g. `revertive sim serve --ros`."""
     import numpy as np
 
+    from revertive.experiments.trial import cache_dir
     from revertive.introspection import SkillLibrary
     from revertive.ros.rospy_env import import_rospy
     from revertive.ros.rospy_robot import RosRobot
     from revertive.skills import MotionLibrary
     from revertive.task import Executor, RetryPolicy, RevertPolicy, load_task
-    from revertive.task.trial import cache_dir
 
     try:
         if policy not in ("revert", "retry"):
@@ -99,7 +102,7 @@ def robot(
         rospy = import_rospy()
         rospy.init_node("revertive_executor", argv=["revertive", *ctx.args],
                         disable_signals=True)
-        ros_robot = RosRobot(timeout=timeout)
+        ros_robot = RosRobot(timeout=timeout, lockstep=lockstep)
         chosen = RevertPolicy() if policy == "revert" else RetryPolicy()
         episode = Executor().run(graph, ros_robot, monitor, chosen, np.random.default_rng(seed))
     except (RevertiveError, OSError) as exc:
@@ -129,6 +132,10 @@ def sim_serve(
     duration: Annotated[
         float | None, typer.Option(help="Stop after this many simulated seconds (default: never).")
     ] = None,
+    lockstep: Annotated[
+        bool, typer.Option(help="Step only when the client's tick says its commands are in "
+                                "(at most real time); else run on the wall clock.")
+    ] = False,
 ) -> None:
     """Run the simulator in real time as a robot on ROS topics (see revertive.ros.rospy_robot)."""
     if not ros:
@@ -136,11 +143,11 @@ def sim_serve(
         raise typer.Exit(code=2)
     import numpy as np
 
+    from revertive.experiments.trial import parse_disturbance
     from revertive.ros.rospy_env import import_rospy
     from revertive.ros.rospy_robot import RobotServer
     from revertive.sim import HumanCollision, ToolCollision, make
     from revertive.task.graph import load_task
-    from revertive.task.trial import parse_disturbance
 
     try:
         nodes = [n.name for n in load_task(task)]
@@ -151,7 +158,7 @@ def sim_serve(
         first = env.reset(np.random.default_rng(seed))  # as `revertive run` seeds its trial
         rospy = import_rospy()
         rospy.init_node("revertive_sim", argv=["revertive", *ctx.args])
-        server = RobotServer(env)
+        server = RobotServer(env, lockstep=lockstep)
         rospy.loginfo("revertive sim: %s seed %d, disturbances %s", task, seed, chosen)
         server.serve(first, duration)
         rospy.loginfo("revertive sim: %d samples, %d late", server.n_samples, server.n_late)

@@ -16,6 +16,14 @@ Topics (`RobotTopics`, every name configurable; defaults under /revertive_robot)
   served simulator answers on `ground_truth` (std_msgs/String, latched) too: the JSON list of
   the disturbances it fired (`SimEnv.disturbance_log`), for scoring.
 
+Lock-step (`lockstep=True` on both ends): `RosRobot.observe()` first publishes on `tick`
+(std_msgs/UInt64) the number of commands it has sent so far, and the server steps only once a
+tick has come and that many commands have arrived (ticks and commands travel on different
+connections, so the count, not the arrival order, says when a step's commands are in). The
+simulation then runs as it does in process, at most as fast as real time; without lock-step it
+runs on the wall clock and the executor's commands take effect when they arrive, late when the
+machine is short of CPU.
+
 `RosRobot.observe()` blocks until the next pair arrives and returns samples in order, none
 skipped. A robot cannot be reset by software: `reset(rng)` returns the next sample (the served
 simulator was reset with its trial's seed when it started).
@@ -58,6 +66,7 @@ class RobotTopics:
     success: str = "/revertive_robot/success"
     check_success: str = "/revertive_robot/check_success"
     ground_truth: str = "/revertive_robot/ground_truth"
+    tick: str = "/revertive_robot/tick"
 
 
 def _pose_of(p: Any) -> np.ndarray:
@@ -80,14 +89,17 @@ class RosRobot:
         Seconds `observe()` waits for a sample before raising `RobotTimeout`.
     """
 
-    def __init__(self, topics: RobotTopics | None = None, timeout: float = 5.0) -> None:
+    def __init__(self, topics: RobotTopics | None = None, timeout: float = 5.0,
+                 lockstep: bool = False) -> None:
         self.rospy = rospy = import_rospy()
         from geometry_msgs.msg import PoseStamped, WrenchStamped
-        from std_msgs.msg import Bool, Empty, Float64, Float64MultiArray, String
+        from std_msgs.msg import Bool, Empty, Float64, Float64MultiArray, String, UInt64
         from tf2_msgs.msg import TFMessage
 
         self.topics = t = topics or RobotTopics()
         self.timeout = timeout
+        self.lockstep = lockstep
+        self._n_sent = 0
         self._samples: queue.Queue[Observation] = queue.Queue()
         self._halves: dict[int, dict[str, np.ndarray]] = {}
         self._lock = threading.Lock()
@@ -115,6 +127,7 @@ class RosRobot:
         self._target, self._grip = pub(t.pose_target, PoseStamped), pub(t.gripper_command, String)
         self._stiff, self._node = pub(t.stiffness, Float64), pub(t.active_node, String)
         self._check = pub(t.check_success, Empty)
+        self._tick, self._uint = pub(t.tick, UInt64), UInt64
 
     # ----------------------------------------------------------------- subscriptions
     def _half(self, msg: Any, kind: str) -> None:
@@ -145,7 +158,7 @@ class RosRobot:
     def wait_for_connection(self, timeout: float = 30.0) -> None:
         """Block until the robot's end of every command topic is connected."""
         deadline = time.monotonic() + timeout
-        pubs = (self._target, self._grip, self._node)
+        pubs = (self._target, self._grip, self._node) + ((self._tick,) if self.lockstep else ())
         while not all(p.get_num_connections() > 0 for p in pubs):
             if time.monotonic() > deadline:
                 raise RobotTimeout(f"no robot subscribes to {self.topics.pose_target} and the "
@@ -162,6 +175,8 @@ class RosRobot:
         return obs
 
     def observe(self) -> Observation:
+        if self.lockstep:
+            self._tick.publish(self._uint(self._n_sent))
         try:
             obs = self._samples.get(timeout=self.timeout)
         except queue.Empty:
@@ -178,10 +193,13 @@ class RosRobot:
             msg.header.stamp = self.rospy.Time.now()
             _set_pose(msg.pose, target.pose)
             self._target.publish(msg)
+            self._n_sent += 1
         if target.gripper is not None:
             self._grip.publish(self._msg["String"](target.gripper))
+            self._n_sent += 1
         if target.stiffness is not None:
             self._stiff.publish(self._msg["Float64"](float(target.stiffness)))
+            self._n_sent += 1
 
     def stop(self) -> None:
         """Hold the last measured pose."""
@@ -203,6 +221,7 @@ class RosRobot:
 
     def set_active_node(self, name: str | None) -> None:
         self._node.publish(self._msg["String"](name or ""))
+        self._n_sent += 1
 
     def success(self) -> bool | None:
         """The robot's own task check, or None when it does not answer within `timeout`."""
@@ -217,7 +236,7 @@ class RosRobot:
     def close(self) -> None:
         for s in self._subs:
             s.unregister()
-        for p in (self._target, self._grip, self._stiff, self._node, self._check):
+        for p in (self._target, self._grip, self._stiff, self._node, self._check, self._tick):
             p.unregister()
 
 
@@ -231,12 +250,16 @@ class RobotServer:
     fast as it can until it has caught up). Call after `rospy.init_node`.
     """
 
-    def __init__(self, robot: Any, topics: RobotTopics | None = None, base_frame: str = "world"
-                 ) -> None:
+    def __init__(self, robot: Any, topics: RobotTopics | None = None, base_frame: str = "world",
+                 lockstep: bool = False) -> None:
         self.rospy = rospy = import_rospy()
         from geometry_msgs.msg import PoseStamped, WrenchStamped
-        from std_msgs.msg import Bool, Empty, Float64, Float64MultiArray, String
+        from std_msgs.msg import Bool, Empty, Float64, Float64MultiArray, String, UInt64
         from tf2_msgs.msg import TFMessage
+
+        self.lockstep = lockstep
+        self._n_received = 0
+        self._ticks: queue.Queue[int] = queue.Queue()
 
         self.robot, self.topics, self.base_frame = robot, topics or RobotTopics(), base_frame
         t = self.topics
@@ -262,7 +285,9 @@ class RobotServer:
                       sub(t.gripper_command, String, inbox("gripper"), tcp_nodelay=True),
                       sub(t.stiffness, Float64, inbox("stiffness"), tcp_nodelay=True),
                       sub(t.active_node, String, inbox("node"), tcp_nodelay=True),
-                      sub(t.check_success, Empty, inbox("success"), tcp_nodelay=True)]
+                      sub(t.check_success, Empty, inbox("success"), tcp_nodelay=True),
+                      sub(t.tick, UInt64, lambda m: self._ticks.put(int(m.data)),
+                          tcp_nodelay=True, queue_size=1000)]
 
     def _apply(self) -> None:
         while True:
@@ -270,6 +295,7 @@ class RobotServer:
                 kind, msg = self._inbox.get_nowait()
             except queue.Empty:
                 return
+            self._n_received += kind != "success"
             if kind == "pose":
                 self.robot.command(Command(pose=_pose_of(msg.pose)))
             elif kind == "gripper":
@@ -317,6 +343,21 @@ class RobotServer:
         self._wrench.publish(wrench)
         self._pose.publish(pose)
 
+    def _wait_for_tick(self) -> bool:
+        """Lock-step: True once a tick has come and every command it counts was applied."""
+        try:
+            n_sent = self._ticks.get(timeout=0.1)
+        except queue.Empty:
+            return False
+        deadline = time.monotonic() + 5.0
+        while self._n_received < n_sent and time.monotonic() < deadline:
+            time.sleep(0.0005)
+            self._apply()
+        if self._n_received < n_sent:
+            self.rospy.logwarn("lock-step: %d commands announced, %d arrived in 5 s",
+                               n_sent, self._n_received)
+        return True
+
     def serve(self, first: Observation, duration: float | None = None) -> None:
         """Publish `first` (the sample after the robot's reset), then run until shutdown or
         `duration` simulated seconds."""
@@ -324,6 +365,8 @@ class RobotServer:
         t0_wall, t0 = time.monotonic(), first.t
         while not self.rospy.is_shutdown():
             self._apply()
+            if self.lockstep and not self._wait_for_tick():
+                continue
             obs = self.robot.observe()
             self.n_samples += 1
             self._publish(obs)
@@ -332,5 +375,7 @@ class RobotServer:
             ahead = (obs.t - t0) - (time.monotonic() - t0_wall)
             if ahead > 0:
                 time.sleep(ahead)
+            elif ahead < -0.01 and self.lockstep:  # it waited for the client: a new time origin
+                t0_wall, t0 = time.monotonic(), obs.t
             elif ahead < -0.01:
                 self.n_late += 1
