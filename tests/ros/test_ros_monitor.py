@@ -199,18 +199,18 @@ def test_bad_inputs_are_counted_in_diagnostics_and_the_node_keeps_running(
         levels = _levels(diags, "/bad")
         return levels[-1][2] if levels else {}
 
+    # 99 good, one with a NaN, one repeated (stamp backwards), one String: 102 read, 99 samples
     wanted = {
         f"{TOPIC}: non-finite channel value": "1",
         f"{TOPIC}: stamp earlier than the previous message's": "1",
         f"{TOPIC}: wrong message type": "1",
+        f"{TOPIC}: received": "102",
+        "samples": "99",
     }
-    try:
-        wait_for(lambda: all(counts().get(k) == v for k, v in wanted.items()), 10, "the counts")
+    try:  # the diagnostics of a loaded machine may lag behind the verdicts
+        wait_for(lambda: all(counts().get(k) == v for k, v in wanted.items()), 20, "the counts")
     except AssertionError as exc:
         raise AssertionError(f"{exc}: {wanted} not in {counts()}") from None
-    c = counts()
-    # 99 good, one with a NaN, one repeated (stamp backwards), one String: 102 read, 99 samples
-    assert c[f"{TOPIC}: received"] == "102" and c["samples"] == "99"
     assert any(lv == 1 and "dropped since last report" in m for lv, m, _ in _levels(diags, "/bad"))
     assert len(verdicts.items) == 99
     assert json.loads(verdicts.items[-1].data)["stamp_ns"] == (
