@@ -149,8 +149,10 @@ def write_pulse_bag(src: Path, dst: Path, start_ns: int, stop_ns: int, onset_ns:
 
 
 def play(bag: Path, *args: str) -> subprocess.Popen:
-    """`rosbag play` in its own process group (the script runs the player as a child)."""
-    return subprocess.Popen(["rosbag", "play", "--wait-for-subscribers", "-q", *args, str(bag)],
+    """`rosbag play` in its own process group (the script runs the player as a child), with an
+    outgoing queue long enough that a slow subscriber on a loaded machine loses nothing."""
+    return subprocess.Popen(["rosbag", "play", "--wait-for-subscribers", "-q", "--queue", "100000",
+                             *args, str(bag)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
                             start_new_session=True)
 
