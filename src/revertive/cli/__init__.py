@@ -17,8 +17,17 @@ app = typer.Typer(
 
 
 @app.callback()
-def _main() -> None:
+def _main(
+    verbose: int = typer.Option(0, "--verbose", "-v", count=True,
+                                help="More log output (-v: info, -vv: debug)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q",
+                               help="Errors only: no warnings, no progress bars."),
+) -> None:
     """revertive: robot introspection and revertive recovery."""
+    import logging
+
+    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s: %(message)s", force=True)
 
 
 @app.command()
@@ -30,7 +39,7 @@ def version() -> None:
 
 
 # Modules that define commands with `@app.command()` on the app above.
-_COMMAND_MODULES = ("run", "data", "experiments", "ros")
+_COMMAND_MODULES = ("run", "data", "experiments", "view", "ros")
 for _name in _COMMAND_MODULES:
     try:
         importlib.import_module(f"revertive.cli.{_name}")
