@@ -169,3 +169,17 @@ def test_health_ok_while_samples_arrive_warn_on_a_stall_error_when_nothing_arriv
         h.sample(last + 2000 * ms + i * 50 * ms, 0)
     level, why = h.status(last + 2000 * ms + 39 * 50 * ms + ms)
     assert level == DiagnosticLevel.WARN and "slow" in why
+
+
+def test_without_rospy_the_error_names_the_debian_packages(monkeypatch, tmp_path):
+    import sys
+
+    from revertive.ros import rospy_env
+
+    monkeypatch.setitem(sys.modules, "rospy", None)  # makes `import rospy` fail
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    monkeypatch.setattr(rospy_env, "DEBIAN_DIST_PACKAGES", str(tmp_path))
+    with pytest.raises(rospy_env.RosUnavailableError, match="python3-rospy") as info:
+        rospy_env.import_rospy()
+    assert "apt-get install ros-core" in str(info.value)
+    assert str(tmp_path) in sys.path  # it looked in the Debian folder
