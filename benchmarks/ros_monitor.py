@@ -4,7 +4,7 @@
 
 Needs ROS 1 (Debian's packages, see the `ros` extra) and the Baxter bags (REVERTIVE_SHARED or
 ../shared). A private `rosmaster` starts on a free loopback port; a library (HMMs, F2) is trained
-on S04 and S05; for each rate, `revertive ros monitor` runs as its own process while this process
+on the three bags; for each rate, `revertive ros monitor` runs as its own process while this process
 publishes S06's `/tag_multimodal` messages in a loop at the rate, each stamped with the wall
 clock just before it is sent, and subscribes to `/revertive/verdict`. Latency is the verdict's
 arrival here minus its sample's stamp (two hops: input to node, verdict back). The node's CPU
@@ -51,7 +51,7 @@ def _train(folder: Path, bags: Path) -> Path:
     from revertive.io.rosbag import read_bag
 
     out = folder / "library"
-    recs = [read_bag(bags / f"{s}.bag", "baxter_tag_multimodal")[0] for s in ("S04", "S05")]
+    recs = [read_bag(bags / f"{s}.bag", "baxter_tag_multimodal")[0] for s in ("S04", "S05", "S06")]
     SkillLibrary(model="hmm", detector="f2", random_state=0,
                  model_params={"n_states": 3, "n_iter": 10}).fit(recs).save(out)
     return out

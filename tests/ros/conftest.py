@@ -1,5 +1,5 @@
 """A live ROS 1 core for the session (rosmaster on a free loopback port), a rospy node in the test
-process, the Baxter bags and a library trained on two of them.
+process, the Baxter bags and a library trained on them.
 
 The tests skip only when rospy itself cannot be imported (Debian's python3-rospy missing); any
 other missing piece (rosmaster, rosbag) is a failure, so they really run wherever ROS is there.
@@ -82,11 +82,13 @@ def baxter_dir() -> Path:
 
 @pytest.fixture(scope="session")
 def baxter_library(baxter_dir, tmp_path_factory):
-    """(library, folder): small HMMs with F2 thresholds, trained on S04 and S05."""
+    """(library, folder): small HMMs with F2 thresholds, trained on all three bags (calibration
+    needs three executions per skill; the tests compare the node with the offline monitor of the
+    same library, and inject their anomalies)."""
     from revertive.introspection import SkillLibrary
     from revertive.io.rosbag import read_bag
 
-    recs = [read_bag(baxter_dir / f"{s}.bag", "baxter_tag_multimodal")[0] for s in ("S04", "S05")]
+    recs = [read_bag(baxter_dir / f"{s}.bag", "baxter_tag_multimodal")[0] for s in ("S04", "S05", "S06")]
     library = SkillLibrary(model="hmm", detector="f2", random_state=0,
                            model_params={"n_states": 3, "n_iter": 10}).fit(recs)
     folder = tmp_path_factory.mktemp("baxter") / "library"

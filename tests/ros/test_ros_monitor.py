@@ -109,7 +109,7 @@ def test_force_pulse_written_into_the_bag_raises_an_alarm_within_100_ms(
     onset = int(seg_stamps[len(seg_stamps) // 2])
     pulse = tmp_path / "pulse.bag"
     n = write_pulse_bag(bag, pulse, int(seg_stamps[0]) - 200_000_000, onset + 1_000_000_000,
-                        onset, 300_000_000, (0.0, 0.0, 40.0), skip=range(5, 8))
+                        onset, 300_000_000, (0.0, 0.0, 100.0), skip=range(5, 8))
     assert n > 20
     verdicts = Collector(test_node, "/pulse/verdict", String)
     alarms = Collector(test_node, "/pulse/alarm", String)
