@@ -18,6 +18,7 @@ class Event(StrEnum):
     NODE_START = "node_start"
     NODE_DONE = "node_done"
     ANOMALY = "anomaly"
+    ANOMALY_IGNORED = "anomaly_ignored"  # a flag under a policy that does not act on flags
     SKILL_FAILED = "skill_failed"
     REVERT_START = "revert_start"
     REVERT_LEG = "revert_leg"
@@ -34,6 +35,7 @@ class Event(StrEnum):
     PRECONDITION_FAILED = "precondition_failed"
     RECOVERY_FAILED = "recovery_failed"
     ANOMALY_STOPPED = "anomaly_stopped"
+    REFLEX_STOP = "reflex_stop"  # the robot's collision reflex ended the episode
     TIMEOUT = "timeout"
     END = "end"
 

@@ -37,6 +37,7 @@ from enum import Enum
 import numpy as np
 
 from revertive._validation import check_random_state, check_scalar
+from revertive.events import Event
 from revertive.exceptions import ValidationError
 from revertive.introspection.verdict import Monitor, Verdict
 from revertive.robot import (
@@ -334,7 +335,7 @@ class _MonitorSession:
 
     def unavailable(self, name: str, node: str | None, t: float, why: str) -> None:
         self.active = False
-        self.ep.log(t, "introspection_unavailable", node, skill=name, error=why)
+        self.ep.log(t, Event.INTROSPECTION_UNAVAILABLE, node, skill=name, error=why)
 
     def stop(self) -> None:
         if self.monitor is not None and self.active:
@@ -348,7 +349,7 @@ class _MonitorSession:
         if verdict.reason == "outside_coverage" and not self.gated:
             # the monitor does not judge this execution: its start is unlike every training one
             self.gated = True
-            self.ep.log(obs.t, "introspection_unavailable", node, skill=label, error="outside_coverage",
+            self.ep.log(obs.t, Event.INTROSPECTION_UNAVAILABLE, node, skill=label, error="outside_coverage",
                         start_distance=float(getattr(self.monitor, "start_distance", float("nan"))),
                         goal_distance=float(getattr(self.monitor, "goal_distance", float("nan"))))
         return verdict
@@ -405,7 +406,7 @@ class _Run:
 
     def _step(self, obs: Observation, t0: float) -> Episode | None:
         if obs.t - t0 > self.ex.max_duration:
-            self.ep.log(obs.t, "timeout", self.node, budget=self.ex.max_duration)
+            self.ep.log(obs.t, Event.TIMEOUT, self.node, budget=self.ex.max_duration)
             return self._finish(obs.t, "timeout", f"time budget of {self.ex.max_duration} s exceeded "
                                 f"in {self.label!r}")
         if obs.reflex_active:
@@ -457,13 +458,13 @@ class _Run:
         self.skill.initialise(goal)
         self.history.last_goal[name] = goal
         self._set_active(name)
-        self.ep.log(t, "node_start", name, goal=goal)
+        self.ep.log(t, Event.NODE_START, name, goal=goal)
         self.monitor.start(name, name, t, goal)
         return None
 
     def _node_done(self, obs: Observation) -> Episode | None:
         done = self.node
-        self.ep.log(obs.t, "node_done", done)
+        self.ep.log(obs.t, Event.NODE_DONE, done)
         self.in_a_row.pop(done, None)
         for r in self.reverts:
             if r.outcome == "pending" and r.node == done:
@@ -493,7 +494,7 @@ class _Run:
         return self.settle.node if self.phase is Phase.SETTLE else self.node
 
     def _record_anomaly(self, obs: Observation, verdict: Verdict | None, failure: str | None,
-                        event: str = "anomaly") -> None:
+                        event: Event = Event.ANOMALY) -> None:
         """Log an anomaly: a verdict, a skill failure (`failure`: its message) or a reflex (neither)."""
         t, node, label, during_revert = obs.t, self._current_node(), self.label, self.phase is Phase.LEG
         if verdict is not None:
@@ -503,16 +504,16 @@ class _Run:
                         reason=verdict.reason)
         elif failure is not None:
             record = AnomalyRecord(t, node, label, "skill_failed", during_revert, message=failure)
-            self.ep.log(t, "skill_failed", node, skill=label, message=failure)
+            self.ep.log(t, Event.SKILL_FAILED, node, skill=label, message=failure)
         else:
             record = AnomalyRecord(t, node, label, "reflex", during_revert)
-            self.ep.log(t, "anomaly", node, skill=label, reason="reflex")
+            self.ep.log(t, Event.ANOMALY, node, skill=label, reason="reflex")
         self.anomalies.append(record)
 
     def _ignore(self, obs: Observation, verdict: Verdict) -> None:
         """A flag under a policy that does not act on flags: recorded once per run of flags."""
         if not self.monitor.flagged:
-            self._record_anomaly(obs, verdict, None, event="anomaly_ignored")
+            self._record_anomaly(obs, verdict, None, event=Event.ANOMALY_IGNORED)
         self.monitor.flagged = True
 
     def _reflex(self, obs: Observation) -> Episode | None:
@@ -524,7 +525,7 @@ class _Run:
             self._record_anomaly(obs, None, None)
             why = (f"policy {self.ep.policy!r} does not recover" if ignores
                    else "the robot cannot be told to recover (no recover_from_reflex)")
-            self.ep.log(obs.t, "reflex_stop", node, skill=label)
+            self.ep.log(obs.t, Event.REFLEX_STOP, node, skill=label)
             return self._finish(obs.t, "reflex_stop", f"the collision reflex stopped the robot in {label!r} "
                                 f"at t={obs.t:.3f} s and {why}")
         self.robot.recover_from_reflex()
@@ -543,14 +544,14 @@ class _Run:
             if r.outcome == "pending":
                 r.outcome, r.t_interrupted = "interrupted", t
         if not self.ex.recovery or self.policy.response is not Response.RECOVER:
-            self.ep.log(t, "anomaly_stopped", node)
+            self.ep.log(t, Event.ANOMALY_STOPPED, node)
             why = "recovery disabled" if not self.ex.recovery else f"policy {self.ep.policy!r}"
             return self._finish(t, "anomaly_stopped", f"anomaly in {label!r} at t={t:.3f} s with {why}")
         self.recoveries_at[node] = self.recoveries_at.get(node, 0) + 1
         self.in_a_row[node] = self.in_a_row.get(node, 0) + 1
         reason = self._bound_exceeded(node)
         if reason:
-            self.ep.log(t, "recovery_failed", node, reason=reason)
+            self.ep.log(t, Event.RECOVERY_FAILED, node, reason=reason)
             return self._finish(t, "recovery_failed", reason)
         self.phase, self.hold = Phase.HOLD, _Hold(t + self.ex.hold_after_anomaly, node, label, t)
         self.label, self.skill = "", None
@@ -635,14 +636,14 @@ class _Run:
         self._set_active(None)
         if motion.kind is LegKind.STAND_UP:
             self.monitor.active = False  # a motion no nominal model covers; its samples are unlabelled
-            self.ep.log(t, "stand_up_start" if first else "stand_up_leg", self.node, pose=leg.pose,
+            self.ep.log(t, Event.STAND_UP_START if first else Event.STAND_UP_LEG, self.node, pose=leg.pose,
                         duration=duration, **info)
             return
         if self.ex.monitor_reverts:
             self.monitor.start(leg.label, self.node, t, leg.pose)
         else:
             self.monitor.unavailable(leg.label, self.node, t, "monitor_reverts=False")
-        self.ep.log(t, "revert_start" if first else "revert_leg", self.node, skill=leg.label, target=self.node,
+        self.ep.log(t, Event.REVERT_START if first else Event.REVERT_LEG, self.node, skill=leg.label, target=self.node,
                     revert_pose=leg.pose, pose_of=leg.pose_of, duration=duration, **info)
 
     def _leg_done(self, obs: Observation) -> Episode | None:
@@ -659,9 +660,9 @@ class _Run:
 
     def _end_recovery(self, t: float) -> Episode | None:
         if self.motion.kind is LegKind.STAND_UP:
-            self.ep.log(t, "stand_up_done", self.node, grasped=not self.motion.leg.after_miss)
+            self.ep.log(t, Event.STAND_UP_DONE, self.node, grasped=not self.motion.leg.after_miss)
         else:
-            self.ep.log(t, "revert_done", self.node, skill=self.label)
+            self.ep.log(t, Event.REVERT_DONE, self.node, skill=self.label)
             if self._extend_revert(t):
                 return None
         return self._start_node(self.node, t)
@@ -688,7 +689,7 @@ class _Run:
         stable_if = self.task[self.node].stable_if
         why = (f"{stable_if.describe()} no longer holds" if stable_if is not None
                else f"policy {self.ep.policy!r} chose {further!r} on arrival")
-        self.ep.log(t, "revert_extended", self.node, target=further, reason=why)
+        self.ep.log(t, Event.REVERT_EXTENDED, self.node, target=further, reason=why)
         pending = [r for r in self.reverts if r.outcome == "pending"]
         if pending:
             pending[-1].target, pending[-1].extended_from = further, self.node
@@ -729,7 +730,7 @@ class _Run:
             s.ref, s.t_ref = now[:3].copy(), t  # still moving: wait another window
             return None
         if timed_out:
-            self.ep.log(t, "settle_timeout", s.node, frame=s.frame, waited=self.ex.settle_timeout)
+            self.ep.log(t, Event.SETTLE_TIMEOUT, s.node, frame=s.frame, waited=self.ex.settle_timeout)
         if now is not None:  # it may have rolled off the table while the hand waited
             end = self._unreachable(s.node, t, now, f"{s.frame!r}, to be stood up,")
             if end is not None:
@@ -750,7 +751,7 @@ class _Run:
         try:
             legs = plan.legs(world, back)  # ... then back to where the node starts
         except (KeyError, ValidationError) as exc:
-            self.ep.log(t, "stand_up_unavailable", name, frame=frame, error=str(exc))
+            self.ep.log(t, Event.STAND_UP_UNAVAILABLE, name, frame=frame, error=str(exc))
             return False
         self.stand_ups += 1
         self.node = name
@@ -763,7 +764,7 @@ class _Run:
         leg = self.motion.leg
         if not leg.check_grasp or gripper_holds(self._world()) is not False:
             return False
-        self.ep.log(obs.t, "stand_up_missed", self.node, attempt=self.stand_ups)
+        self.ep.log(obs.t, Event.STAND_UP_MISSED, self.node, attempt=self.stand_ups)
         lift = obs.pose.copy()
         lift[2] = max(lift[2], leg.lift_to)
         # the node restarts after the lift: its precondition fails again and the next attempt
@@ -775,7 +776,7 @@ class _Run:
     def _precondition_failed(self, name: str, t: float) -> Episode:
         # e.g. the object lies on its side: re-running the node cannot work, a person must help
         requires = self.task[name].requires
-        self.ep.log(t, "precondition_failed", name, requires=requires.to_dict())
+        self.ep.log(t, Event.PRECONDITION_FAILED, name, requires=requires.to_dict())
         return self._finish(t, "precondition_failed", f"{name!r} requires {requires.describe()}, "
                             "which does not hold in the perceived world")
 
@@ -795,7 +796,7 @@ class _Run:
         if not isinstance(self.robot, SupportsReachability) or self.robot.reachable(pose):
             return None
         # e.g. the object was knocked off the table: no re-execution can reach it
-        self.ep.log(t, "goal_unreachable", name, goal=pose)
+        self.ep.log(t, Event.GOAL_UNREACHABLE, name, goal=pose)
         return self._finish(t, "goal_unreachable",
                             f"{what} at {np.round(pose[:3], 3).tolist()} is outside the workspace")
 
@@ -813,7 +814,7 @@ class _Run:
         self.ep.reverts = [r.to_dict() for r in self.reverts]
         self.ep.outcome, self.ep.reason = outcome, reason
         self.ep.success = outcome == "success"
-        self.ep.log(t, "end", None, outcome=outcome, reason=reason)
+        self.ep.log(t, Event.END, None, outcome=outcome, reason=reason)
         return self.ep
 
 
