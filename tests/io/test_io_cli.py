@@ -118,6 +118,7 @@ def test_train_evaluate_and_monitor_through_a_pipe(tmp_path):
     manifest = json.loads((tmp_path / "lib" / "manifest.json").read_text())
     assert manifest["params"]["preset"] == "real-robot"
     assert manifest["params"]["monitor_params"] == {"debounce": 10, "warmup": 5}
+    assert manifest["params"]["tare_samples"] == 10 and manifest["params"]["sign_continuity"]
     training = manifest["training"]
     assert [t["name"] for t in training["trials"]] == ["s0", "s1", "s2"]
     assert training["trials"][0]["sha256"] == ds.load("s0").content_hash()
@@ -243,6 +244,71 @@ def test_train_in_the_goal_frame_reads_goals_from_the_trials(tmp_path):
     res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"), "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["overall"]["n_nominal_executions"] == 6
+
+
+def test_bad_model_parameter_is_one_clear_error(tmp_path, caplog):
+    ds = Dataset.create(tmp_path / "ds")
+    for seed in range(3):
+        ds.add(smooth_trial(seed), name=f"s{seed}")
+    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib"),
+                              "--model", "hmm", "--model-param", "n_states=foo"])
+    assert res.exit_code == 1
+    assert "n_states must be int, got 'foo' (str)" in res.output
+    assert "retrying" not in res.output and "retrying" not in caplog.text
+
+
+def test_presets_command_lists_the_presets():
+    res = runner.invoke(app, ["presets", "--json"])
+    assert res.exit_code == 0
+    presets = json.loads(res.stdout)
+    assert set(presets) == {"campaign", "real-robot", "paper"}
+    assert presets["campaign"]["monitor_params"] == {"debounce": 10, "warmup": 5}
+    res = runner.invoke(app, ["train", "--help"])
+    assert "real-robot" in res.output and "campaign" in res.output and "paper" in res.output
+
+
+def test_csv_anomaly_labels_are_scored_per_skill(tmp_path):
+    """import (plain CSV with an anomaly column) -> train (defaults) -> evaluate: the labelled
+    bump counts as a detection or a miss of its skill, never as a false alarm."""
+    from revertive.io import write_csv
+
+    src = tmp_path / "csv"
+    src.mkdir()
+    for seed in range(3):
+        write_csv(smooth_trial(seed), src / f"s{seed}.csv")
+    bumped = smooth_trial(9)
+    bumped.X[90:100] += 3.0  # inside "grasp" (samples 60-119)
+    write_csv(bumped, src / "bumped.csv")
+    lines = (src / "bumped.csv").read_text().splitlines()
+    lines = [lines[0] + ",anomaly"] + [
+        line + ("," + ("1" if 90 <= i < 100 else "0")) for i, line in enumerate(lines[1:])]
+    (src / "bumped.csv").write_text("\n".join(lines) + "\n")
+    res = runner.invoke(app, ["import", str(src), "--out", str(tmp_path / "ds")])
+    assert res.exit_code == 0, res.output
+    ds = Dataset.open(tmp_path / "ds")
+    assert ds.info("bumped").n_anomalies == 1 and len(ds["bumped"].channels) == 13
+    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib"),
+                              "--model", "hmm", "--model-param", "n_states=2",
+                              "--model-param", "n_iter=10"])
+    assert res.exit_code == 0 and "skipping 1 trials with anomaly labels" in res.output
+    res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"),
+                              "--trial", "bumped", "--json"])
+    assert res.exit_code == 0, res.output
+    per_skill = json.loads(res.stdout)["per_skill"]
+    assert per_skill["grasp"]["n_tp"] + per_skill["grasp"]["n_fn"] == 1
+    assert per_skill["reach"]["n_tp"] + per_skill["reach"]["n_fn"] == 0
+    assert per_skill["grasp"]["n_nominal_executions"] == 0  # a labelled trial: no false alarms
+
+
+def test_train_on_two_executions_per_skill_is_refused(tmp_path):
+    ds = Dataset.create(tmp_path / "ds")
+    for seed in range(2):
+        ds.add(smooth_trial(seed), name=f"s{seed}")
+    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib")])
+    assert res.exit_code == 1
+    assert "skill 'reach' has 2 executions; skill 'grasp' has 2 executions" in res.output
+    assert "record at least 3 executions of each skill" in res.output
+    assert not (tmp_path / "lib").exists()
 
 
 @pytest.mark.slow  # a subprocess that starts, idles and is stopped (about 20 s on 2 busy cores)

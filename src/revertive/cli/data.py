@@ -153,10 +153,10 @@ def train(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
     out: Annotated[Path, typer.Option("--out", help="Library folder to write.")],
     preset: Annotated[PresetName, typer.Option(help=_PRESET_HELP)] = PresetName.real_robot,
-    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model [default: the preset's].")] = None,
-    detector: Annotated[DetectorKind | None, typer.Option(help="Detector [default: the preset's].")] = None,
+    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model (default: the preset's).")] = None,
+    detector: Annotated[DetectorKind | None, typer.Option(help="Detector (default: the preset's).")] = None,
     target_false_alarm: Annotated[
-        float | None, typer.Option(help="Target false-alarm rate per execution [default: the preset's].")
+        float | None, typer.Option(help="Target false-alarm rate per execution (default: the preset's).")
     ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     trial: Annotated[
@@ -171,22 +171,24 @@ def train(
     ] = None,
     frame: Annotated[
         FrameKind | None,
-        typer.Option(help="Position frame; goal needs the executor's goal events [default: the preset's]."),
+        typer.Option(help="Position frame; goal needs the executor's goal events (default: the preset's)."),
     ] = None,
     cv_folds: Annotated[
-        int | None, typer.Option(help="Calibration folds [default: the preset's; 0: leave-one-out].")
+        int | None, typer.Option(help="Calibration folds (default: the preset's; 0: leave-one-out).")
     ] = None,
     threshold_confidence: Annotated[
         float | None, typer.Option(help="Tolerance-bound confidence of the thresholds.")
     ] = None,
     tare_samples: Annotated[
-        int | None, typer.Option(help="Tare the wrench on each execution's first N samples.")
+        int | None,
+        typer.Option(help="Tare the wrench on each execution's first N samples (default: the "
+                          "preset's; 0: no tare)."),
     ] = None,
     debounce: Annotated[
-        int | None, typer.Option(help="Monitors' debounce, recorded in the library [default: the preset's].")
+        int | None, typer.Option(help="Monitors' debounce, recorded in the library (default: the preset's).")
     ] = None,
     warmup: Annotated[
-        int | None, typer.Option(help="Monitors' warmup, recorded in the library [default: the preset's].")
+        int | None, typer.Option(help="Monitors' warmup, recorded in the library (default: the preset's).")
     ] = None,
     n_jobs: Annotated[int, typer.Option(help="Processes for the calibration refits.")] = 1,
 ) -> None:
@@ -211,8 +213,9 @@ def train(
             model_params=_params(model_param, "model parameter"),
             detector_params=_params(detector_param, "detector parameter"),
         )
-        if params["cv_folds"] == 0:
-            params["cv_folds"] = None
+        for key in ("cv_folds", "tare_samples"):  # 0: leave-one-out, no tare
+            if params[key] == 0:
+                params[key] = None
         library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
         recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
         with progress_bar("training", len(ds.skills(names))) as advance:
@@ -260,10 +263,10 @@ def evaluate(
     tolerance: Annotated[float, typer.Option(help="Detection window after an onset (s).")] = 1.0,
     debounce: Annotated[
         int | None,
-        typer.Option(help="Consecutive samples over threshold to flag [default: the library's].")
+        typer.Option(help="Consecutive samples over threshold to flag (default: the library's).")
     ] = None,
     warmup: Annotated[
-        int | None, typer.Option(help="Samples after a skill starts that never flag [default: the library's].")
+        int | None, typer.Option(help="Samples after a skill starts that never flag (default: the library's).")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
     html: Annotated[
@@ -306,10 +309,10 @@ def _evaluation_report(path: Path, result: dict, lib, library: Path, ds, names: 
 def crossval(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
     preset: Annotated[PresetName, typer.Option(help=_PRESET_HELP)] = PresetName.real_robot,
-    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model [default: the preset's].")] = None,
-    detector: Annotated[DetectorKind | None, typer.Option(help="Detector [default: the preset's].")] = None,
+    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model (default: the preset's).")] = None,
+    detector: Annotated[DetectorKind | None, typer.Option(help="Detector (default: the preset's).")] = None,
     target_false_alarm: Annotated[
-        float | None, typer.Option(help="Target false-alarm rate per execution [default: the preset's].")
+        float | None, typer.Option(help="Target false-alarm rate per execution (default: the preset's).")
     ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     trial: Annotated[list[str] | None, typer.Option(help="Use these trials only.")] = None,
@@ -319,7 +322,7 @@ def crossval(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Leave-one-out over trials: train on all but one, evaluate on it, for every trial."""
-    from revertive.introspection.evaluation import evaluate_library, format_evaluation
+    from revertive.introspection.evaluation import format_evaluation, leave_one_out_evaluation
     from revertive.io import Dataset
 
     try:
@@ -327,7 +330,10 @@ def crossval(
         params = _library_params(preset, model=value(model), detector=value(detector),
                                  target_false_alarm=target_false_alarm,
                                  model_params=_params(model_param, "model parameter"))
-        result = _crossval(ds, list(trial) if trial else None, params, seed, evaluate_library)
+        names = list(trial) if trial else None
+        with progress_bar("folds", len(ds.leave_one_out(names))) as advance:
+            result = leave_one_out_evaluation(ds, names, progress=advance, random_state=seed,
+                                              **params)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     if as_json:
@@ -345,27 +351,6 @@ def crossval(
     )
 
 
-def _crossval(ds, names, params: dict, seed: int, evaluate_library) -> dict:
-    """`leave_one_out_evaluation` with a progress bar over the folds."""
-    from revertive.introspection import SkillLibrary
-    from revertive.introspection.evaluation import _pooled
-
-    splits = ds.leave_one_out(names)
-    folds, rows = [], []
-    with progress_bar("folds", len(splits)) as advance:
-        for split in splits:
-            train = [n for n in split.train if not ds.info(n).has_anomalies]
-            if not train:
-                raise RevertiveError(f"fold {split.test!r}: no nominal trial left to train on")
-            lib = SkillLibrary(**params, random_state=seed).fit([ds.load(n) for n in train],
-                                                                trial_names=train)
-            result = evaluate_library(lib, ds, [split.test])
-            folds.append({"test": split.test, "train": train, "result": result})
-            rows += result["trials"]
-            advance(split.test)
-    return {"folds": folds, "overall": _pooled(rows)}
-
-
 @app.command()
 def presets(
     as_json: Annotated[bool, typer.Option("--json", help="Print the presets as JSON.")] = False,
@@ -381,7 +366,7 @@ def presets(
         typer.echo(f"{name}{' (default)' if name == DEFAULT_PRESET else ''}: {p.purpose}")
         typer.echo(f"  validated on: {p.validated_on}")
         for key in ("model", "detector", "target_false_alarm", "frame", "cv_folds",
-                    "threshold_confidence", "outlier_ratio", "tare_samples"):
+                    "threshold_confidence", "outlier_ratio", "tare_samples", "sign_continuity"):
             typer.echo(f"  {key:<21} {d[key]}")
         typer.echo(f"  {'model_params':<21} {json.dumps(d['model_params'].get(p.model, {}))}")
         typer.echo(f"  {'detector_params':<21} "
