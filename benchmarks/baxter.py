@@ -42,6 +42,7 @@ MODEL_PARAMS = {
     # out singular (stale repeated poses, unit quaternions) and diagonal ones can lose a state
     "hmm": {"n_states": 5, "covariance_type": "tied", "n_iter": 50},
     "shdp": {"n_max_states": 10, "n_laps": 30},
+    "shdp-ar": {"n_max_states": 10, "n_laps": 30, "observation": "autoregressive"},
 }
 BAGS = ("S04.bag", "S05.bag", "S06.bag")
 TOLERANCE = 20  # samples after an injected pulse's onset in which a flag counts as detection
@@ -96,7 +97,8 @@ def run(models: list[str], step: int = 1, seed: int = 0, cache: str | None = Non
                 train = {s: [trials[i][s] for i in range(3) if i != test] for s in skills}
                 # two executions per skill: below the library's minimum of 3, allowed here to
                 # measure leave-one-trial-out on the only three bags there are
-                lib = SkillLibrary(model=model, detector=detector, random_state=seed,
+                lib = SkillLibrary(model=model.split("-")[0], detector=detector,
+                                   random_state=seed,
                                    model_params=MODEL_PARAMS[model], cache_dir=cache,
                                    min_executions=2).fit(train)
                 monitor = lib.monitor()
@@ -134,7 +136,8 @@ def run(models: list[str], step: int = 1, seed: int = 0, cache: str | None = Non
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="HMM only, every 2nd sample")
-    ap.add_argument("--models", default=None, help="comma-separated: hmm, shdp")
+    ap.add_argument("--models", default=None,
+                    help="comma-separated: hmm, shdp, shdp-ar (autoregressive sHDP-HMM)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--step", type=int, default=None,
                     help="keep every step-th sample (default 1, --quick 2)")
