@@ -430,10 +430,10 @@ def monitor(
     ] = None,
     debounce: Annotated[
         int | None,
-        typer.Option(help="Consecutive samples over threshold to flag [default: the library's].")
+        typer.Option(help="Consecutive samples over threshold to flag (default: the library's).")
     ] = None,
     warmup: Annotated[
-        int | None, typer.Option(help="Samples after a skill starts that never flag [default: the library's].")
+        int | None, typer.Option(help="Samples after a skill starts that never flag (default: the library's).")
     ] = None,
     on_error: Annotated[
         str, typer.Option(help="Bad input line: report (an error line) | raise.")
