@@ -110,13 +110,14 @@ def fit_libraries(data: dict, models: list[str], seed: int, jobs: int, cache: st
             libs[(model, detector)] = SkillLibrary(
                 model=model, detector=detector, random_state=seed,
                 model_params=params[model], n_jobs=jobs, cache_dir=cache,
+                min_executions=2,  # --n-train 2 measures below the library's minimum of 3
             ).fit(data["train"])
             print(f"  fitted {model}/{detector} in {time.perf_counter() - t0:.1f} s",
                   file=sys.stderr, flush=True)
     # the envelope row is model-free (its model only serves identification)
     libs[("-", "envelope")] = SkillLibrary(
         model="hmm", detector="envelope", random_state=seed, model_params=params["hmm"],
-        detector_params=envelope_params, cache_dir=cache,
+        detector_params=envelope_params, cache_dir=cache, min_executions=2,
     ).fit(data["train"])
     return libs
 
