@@ -54,7 +54,7 @@ _READ_ERRORS = (
 )
 
 
-def _norm_type(msgtype: str) -> str:
+def norm_type(msgtype: str) -> str:
     """'pkg/Type' and 'pkg/msg/Type' name the same type."""
     parts = msgtype.split("/")
     return f"{parts[0]}/msg/{parts[-1]}" if len(parts) == 2 else msgtype
@@ -70,7 +70,7 @@ _INDEXED = re.compile(r"^(\w+)\[(\d+)\]$")
 _KEYED = re.compile(r"^(\w+)\[(\w+)=([^\]]+)\]$")
 
 
-def _getter(msg: object, path: str, topic: str, source: str):
+def field_getter(msg: object, path: str, topic: str, source: str):
     """Check `path` on a first message and return a fast accessor for it.
 
     A path is dotted field names. `name[i]` takes element i of an array field
@@ -145,9 +145,12 @@ def _keyed_getter(steps: list[tuple[str, object]]):
     return get
 
 
-def _stamp_ns(value: object, topic: str, field: str, source: str) -> int:
+def stamp_ns(value: object, topic: str, field: str, source: str) -> int:
+    """Nanoseconds of a stamp: ROS 2 / rosbags (`sec`, `nanosec`), ROS 1 (`secs`, `nsecs`) or s."""
     if hasattr(value, "sec") and hasattr(value, "nanosec"):
         return int(value.sec) * 1_000_000_000 + int(value.nanosec)
+    if hasattr(value, "secs") and hasattr(value, "nsecs"):
+        return int(value.secs) * 1_000_000_000 + int(value.nsecs)
     if isinstance(value, (int, float, np.integer, np.floating)):
         return int(round(float(value) * 1e9))
     raise ValidationError(
@@ -184,11 +187,11 @@ def _read_topic(reader: AnyReader, conns: list, tm: TopicMapping, source: str) -
                     f"a {conn.msgtype}: {exc}"
                 ) from None
             if getters is None:
-                getters = [_getter(msg, f, tm.topic, source) for f in fields]
+                getters = [field_getter(msg, f, tm.topic, source) for f in fields]
                 if tm.time != "bag":
-                    time_get = _getter(msg, tm.time, tm.topic, source)
+                    time_get = field_getter(msg, tm.time, tm.topic, source)
                 if tm.skill:
-                    label_get = _getter(msg, tm.skill.field, tm.topic, source)
+                    label_get = field_getter(msg, tm.skill.field, tm.topic, source)
             if i >= n_indexed:
                 raise FileFormatError(
                     f"{source}: topic {tm.topic}: more messages than the bag's "
@@ -203,7 +206,7 @@ def _read_topic(reader: AnyReader, conns: list, tm: TopicMapping, source: str) -
                 stamps[i] = (
                     bag_ns
                     if time_get is None
-                    else _stamp_ns(time_get(msg), tm.topic, tm.time, source)
+                    else stamp_ns(time_get(msg), tm.topic, tm.time, source)
                 )
                 if label_get is not None:
                     path = tm.skill.field
@@ -330,7 +333,7 @@ def read_bag(
             conns = present[tm.topic]
             if tm.msgtype is not None:
                 wrong = [
-                    c.msgtype for c in conns if _norm_type(c.msgtype) != _norm_type(tm.msgtype)
+                    c.msgtype for c in conns if norm_type(c.msgtype) != norm_type(tm.msgtype)
                 ]
                 if wrong:
                     raise ValidationError(

@@ -39,9 +39,9 @@ from revertive.exceptions import ValidationError
 from revertive.io._assemble import field_group
 from revertive.io.mapping import Mapping, TopicMapping
 from revertive.io.report import ImportPolicy
-from revertive.io.rosbag import _getter, _norm_type, _stamp_ns
+from revertive.io.rosbag import field_getter, norm_type, stamp_ns
 
-__all__ = ["Sample", "SampleAssembler", "as_message", "stamp_ns"]
+__all__ = ["Sample", "SampleAssembler", "as_message"]
 
 
 def as_message(value: Any) -> Any:
@@ -51,13 +51,6 @@ def as_message(value: Any) -> Any:
     if isinstance(value, list):
         return [as_message(v) for v in value]
     return value
-
-
-def stamp_ns(value: Any, topic: str, path: str) -> int:
-    """Nanoseconds of a stamp: ROS 1 (`secs`, `nsecs`), ROS 2 / rosbags (`sec`, `nanosec`) or s."""
-    if hasattr(value, "secs") and hasattr(value, "nsecs"):
-        return int(value.secs) * 1_000_000_000 + int(value.nsecs)
-    return _stamp_ns(value, topic, path, "live")
 
 
 @dataclass(frozen=True)
@@ -159,17 +152,17 @@ class SampleAssembler:
               ) -> tuple[int, np.ndarray, str] | None:
         tm = st.mapping
         if msgtype is not None and tm.msgtype is not None and (
-                _norm_type(msgtype) != _norm_type(tm.msgtype)):
+                norm_type(msgtype) != norm_type(tm.msgtype)):
             self.count(tm.topic, "wrong message type",
                        f"message type {msgtype}, the mapping expects {tm.msgtype}")
             return None
         if st.getters is None or msgtype != st.msgtype:
             try:
                 paths = list(tm.channels.values())
-                st.getters = [_getter(msg, p, tm.topic, "live") for p in paths]
-                st.getters.append(None if tm.time == "bag" else _getter(msg, tm.time, tm.topic,
+                st.getters = [field_getter(msg, p, tm.topic, "live") for p in paths]
+                st.getters.append(None if tm.time == "bag" else field_getter(msg, tm.time, tm.topic,
                                                                          "live"))
-                st.getters.append(_getter(msg, tm.skill.field, tm.topic, "live")
+                st.getters.append(field_getter(msg, tm.skill.field, tm.topic, "live")
                                   if tm.skill else None)
                 st.msgtype = msgtype
             except ValidationError as exc:
@@ -179,7 +172,8 @@ class SampleAssembler:
         *value_get, time_get, label_get = st.getters
         try:
             values = np.array([float(g(msg)) for g in value_get])
-            stamp = receive_ns if time_get is None else stamp_ns(time_get(msg), tm.topic, tm.time)
+            stamp = receive_ns if time_get is None else stamp_ns(time_get(msg), tm.topic, tm.time,
+                                                                    "live")
             raw = label_get(msg) if label_get is not None else None
         except (AttributeError, IndexError, TypeError, ValueError, ValidationError) as exc:
             self.count(tm.topic, "mapped field unreadable", f"{type(exc).__name__}: {exc}")
