@@ -11,6 +11,10 @@ SIM_MODULES = {"mujoco": "mujoco", "gymnasium_robotics": "gymnasium-robotics",
                "movement_primitives": "movement_primitives"}
 
 
+#: The live Foxglove view: `pip install 'revertive[live]'` (the `dev` extra includes it).
+LIVE_MODULES = {"foxglove": "foxglove-sdk"}
+
+
 class MissingExtraError(RevertiveError, ImportError):
     """A feature needs packages of an extra that is not installed."""
 

@@ -50,6 +50,11 @@ def _first_sign(q: np.ndarray) -> float:
     return -1.0 if q[int(np.argmax(np.abs(q)))] < 0 else 1.0
 
 
+def _continuity_sign(q: np.ndarray, last: np.ndarray | None) -> float:
+    """The sign that puts q in the hemisphere of `last` (the canonical sign when there is none)."""
+    return _first_sign(q) if last is None else (-1.0 if float(q @ last) < 0 else 1.0)
+
+
 def continuous_quaternions(Q: np.ndarray, previous: np.ndarray | None = None
                            ) -> tuple[np.ndarray, int]:
     """Quaternions (n, 4) with signs chosen for continuity, and how many samples were flipped.
@@ -67,8 +72,7 @@ def continuous_quaternions(Q: np.ndarray, previous: np.ndarray | None = None
         q = Q[i]
         if not np.all(np.isfinite(q)):
             continue
-        sign = _first_sign(q) if last is None else (-1.0 if float(q @ last) < 0 else 1.0)
-        if sign < 0:
+        if _continuity_sign(q, last) < 0:
             Q[i] = -q
             n_flipped += 1
         last = Q[i]
@@ -91,8 +95,7 @@ class QuaternionContinuity:
         q = x[QUATERNION]
         if not np.all(np.isfinite(q)):
             return x
-        sign = _first_sign(q) if self._last is None else (-1.0 if float(q @ self._last) < 0 else 1.0)
-        if sign < 0:
+        if _continuity_sign(q, self._last) < 0:
             x = x.copy()
             x[QUATERNION] = -q
             self.n_flipped += 1

@@ -14,8 +14,6 @@ from revertive.introspection.alarms import AlarmTracker
 from revertive.io.live_view import LiveView, parse_address
 from revertive.io.stream import StreamMonitor, parse_sample, verdict_dict
 
-pytest.importorskip("foxglove")
-
 
 def test_parse_address():
     assert parse_address("8765") == ("127.0.0.1", 8765)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 
+import jsonschema
 import numpy as np
 import pytest
 from _io_helpers import smooth_trial
@@ -135,16 +136,11 @@ def test_episode_log_holds_samples_verdicts_alarms_and_nodes(tmp_path):
     assert events == [(e["t"], e["type"]) for e in episode.events]  # in the executor's order
     stamps = [m["timestamp"]["sec"] * 10**9 + m["timestamp"]["nsec"] for _, _, m in read_log(path)]
     assert stamps == sorted(stamps)  # written in time order
-    try:
-        import jsonschema
-    except ImportError:  # the schema check is the test below's job
-        return
     for topic, _, msg in read_log(path):
         jsonschema.validate(msg, CHANNELS[topic][1])
 
 
 def test_every_logged_message_matches_its_channel_schema(small_library, tmp_path):
-    jsonschema = pytest.importorskip("jsonschema")
     library, _, _ = small_library
     rec = smooth_trial(19)
     rec.X[90:100] += 3.0

@@ -55,3 +55,19 @@ def test_simulator_without_the_extra_names_it():
     """)
     assert proc.returncode == 0, proc.stderr
     assert "needs mujoco, not installed: pip install 'revertive[sim]'" in proc.stdout
+
+
+def test_live_view_without_the_extra_names_it():
+    proc = _run("""
+        import importlib.util
+        real = importlib.util.find_spec  # as if foxglove-sdk were not installed
+        importlib.util.find_spec = lambda name, *a: None if name == "foxglove" else real(name, *a)
+        from revertive._extras import MissingExtraError
+        from revertive.io.live_view import LiveView
+        try:
+            LiveView(port=0)
+        except MissingExtraError as exc:
+            print("error:", exc)
+    """)
+    assert proc.returncode == 0, proc.stderr
+    assert "needs foxglove-sdk, not installed: pip install 'revertive[live]'" in proc.stdout

@@ -1,5 +1,5 @@
 """A live Foxglove view: the channels of `revertive.io.mcap_log` published on a Foxglove
-WebSocket server (the `foxglove-sdk` package) while a session or an episode runs.
+WebSocket server (the `foxglove-sdk` package, the `live` extra) while a session or an episode runs.
 
 Open Foxglove, "Open connection", `ws://HOST:PORT`. The server listens on 127.0.0.1 unless
 another address is given (it is not meant as a network service; anyone who can reach the port
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 
+from revertive._extras import LIVE_MODULES, require
 from revertive.exceptions import ValidationError
 from revertive.io.mcap_log import CHANNELS, SessionSink
 
@@ -44,6 +45,7 @@ class LiveView(SessionSink):
 
     def __init__(self, host: str = LOCALHOST, port: int = 8765, *,
                  name: str = "revertive") -> None:
+        require("live", LIVE_MODULES, "the live view (--foxglove)")
         import foxglove
 
         super().__init__()

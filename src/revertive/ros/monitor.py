@@ -17,6 +17,7 @@ after the start). The expected rate is `expected_hz` when given, else the median
 from __future__ import annotations
 
 import json
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -29,6 +30,7 @@ from revertive.introspection.alarms import AlarmEvent, AlarmTracker
 from revertive.io.mapping import Mapping
 from revertive.io.report import ImportPolicy
 from revertive.io.stream import StreamMonitor, StreamSample
+from revertive.io.stream_rate import measured_rate
 from revertive.robot import N_CHANNELS
 from revertive.ros.assembly import SampleAssembler, finite_or_none
 from revertive.verdict import Verdict
@@ -99,8 +101,8 @@ class StreamHealth:
         if self._rate is None:
             self._stamps.append(stamp)
             if len(self._stamps) > N_RATE_SAMPLES:
-                dt = np.median(np.diff(self._stamps)) * 1e-9
-                self._rate = float(1.0 / dt) if dt > 0 else None
+                rate = measured_rate((np.asarray(self._stamps) - self._stamps[0]) * 1e-9)
+                self._rate = rate if math.isfinite(rate) else None
                 self._stamps = [] if self._rate is None else self._stamps
 
     @property
