@@ -176,10 +176,6 @@ def test_load_errors_name_the_file(tmp_path, library):
 
 @pytest.mark.slow
 def test_shdp_library_fits_monitors_and_round_trips(tmp_path, train_data, generator):
-    from revertive.models import StickyHDPHMM
-
-    if StickyHDPHMM is None:
-        pytest.skip("StickyHDPHMM not available")
     data = {s: train_data[s] for s in list(train_data)[:2]}
     lib = SkillLibrary(model="shdp", detector="f2", model_params={"n_max_states": 6,
                                                                   "n_laps": 15}).fit(data)

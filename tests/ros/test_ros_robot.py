@@ -17,7 +17,7 @@ TASK, SEED, DISTURBED = "pick_and_place", 4, "pre_place"
 def learned_task(tmp_path_factory):
     """A folder with skills learned from three expert demonstrations (motions.json) and a
     library (HMMs, F2, goal frame) trained on four nominal in-process executions of them."""
-    sim = pytest.importorskip("revertive.sim")
+    import revertive.sim as sim  # the dev extra installs the simulator: no skip
     from revertive.introspection import SkillLibrary
     from revertive.skills import MotionLibrary
     from revertive.task import Executor, load_task

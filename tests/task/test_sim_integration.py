@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 from _task_helpers import ScriptedMonitor
 
+import revertive.sim as sim  # the dev extra installs the simulator: no skip
 from revertive.skills import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
 from revertive.task.policies import make_policy
-
-sim = pytest.importorskip("revertive.sim")
 
 
 @lru_cache(maxsize=2)
