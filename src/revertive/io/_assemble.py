@@ -271,6 +271,81 @@ def clean_topic(
     return _labels(cols, policy, source, report)
 
 
+def _align_on_clock(topics: list[TopicColumns], clock: TopicColumns, labels: dict,
+                    skill_topic: str | None, report: ImportReport):
+    """(grid, channel blocks, skill labels) on the clock topic's stamps, every other topic held
+    (its latest message at or before each stamp); the dropped messages counted in `report`."""
+    grid = clock.stamps_ns
+    keep = np.ones(grid.size, dtype=bool)
+    index: dict[str, np.ndarray] = {}
+    for c in topics:
+        if c is clock:
+            continue
+        idx = np.searchsorted(c.stamps_ns, grid, side="right") - 1
+        before = idx < 0
+        report.drop(
+            clock.topic,
+            f"before the first message of {c.topic}",
+            int(np.count_nonzero(before & keep)),
+        )
+        keep &= ~before
+        index[c.topic] = idx
+    grid = grid[keep]
+    parts, label_out = [], None
+    for c in topics:
+        if c is clock:
+            vals, used = c.values[keep], int(keep.sum())
+            lab = labels[c.topic][keep]
+        else:
+            idx = index[c.topic][keep]
+            vals, lab = c.values[idx], labels[c.topic][idx]
+            used = int(np.unique(idx).size)
+            after = int(np.count_nonzero(c.stamps_ns > grid[-1])) if grid.size else 0
+            report.drop(c.topic, f"after the last {clock.topic} sample", after)
+            report.drop(
+                c.topic,
+                f"superseded before the next {clock.topic} sample (hold rule)",
+                c.stamps_ns.size - used - after,
+            )
+        report.messages_used[c.topic] = used
+        parts.append(vals)
+        if c.topic == skill_topic:
+            label_out = lab
+    return grid, parts, label_out
+
+
+def _align_resampled(topics: list[TopicColumns], labels: dict, skill_topic: str | None,
+                     policy: ImportPolicy, source: str, report: ImportReport):
+    """(grid, channel blocks, skill labels) on a `policy.resample_hz` grid over the topics' common
+    span: channels linear, the skill held."""
+    step = int(round(1e9 / policy.resample_hz))
+    start = max(int(c.stamps_ns[0]) for c in topics)
+    stop = min(int(c.stamps_ns[-1]) for c in topics)
+    if stop < start:
+        raise ValidationError(
+            f"{source}: the topics' time spans do not overlap; cannot resample"
+        )
+    grid = np.arange(start, stop + 1, step, dtype=np.int64)
+    parts, label_out = [], None
+    for c in topics:
+        rel = (c.stamps_ns - start).astype(np.float64)
+        g = (grid - start).astype(np.float64)
+        parts.append(
+            np.column_stack(
+                [np.interp(g, rel, c.values[:, j]) for j in range(c.values.shape[1])]
+            )
+        )
+        report.messages_used[c.topic] = int(c.stamps_ns.size)
+        if c.topic == skill_topic:
+            idx = np.searchsorted(c.stamps_ns, grid, side="right") - 1
+            label_out = labels[c.topic][np.maximum(idx, 0)]
+    report.notes.append(
+        f"resampled to {policy.resample_hz} Hz: {grid.size} samples on "
+        f"[{start}, {stop}] ns (channels linear, skill held)"
+    )
+    return grid, parts, label_out
+
+
 def assemble(
     topics: list[TopicColumns],
     mapping: Mapping,
@@ -285,68 +360,10 @@ def assemble(
     clock = by_topic[mapping.clock] if mapping.clock in by_topic else topics[0]
     skill_topic = next((c.topic for c in topics if c.skill is not None), None)
     if policy.resample_hz is None:
-        grid = clock.stamps_ns
-        keep = np.ones(grid.size, dtype=bool)
-        index: dict[str, np.ndarray] = {}
-        for c in topics:
-            if c is clock:
-                continue
-            idx = np.searchsorted(c.stamps_ns, grid, side="right") - 1
-            before = idx < 0
-            report.drop(
-                clock.topic,
-                f"before the first message of {c.topic}",
-                int(np.count_nonzero(before & keep)),
-            )
-            keep &= ~before
-            index[c.topic] = idx
-        grid = grid[keep]
-        parts, label_out = [], None
-        for c in topics:
-            if c is clock:
-                vals, used = c.values[keep], int(keep.sum())
-                lab = labels[c.topic][keep]
-            else:
-                idx = index[c.topic][keep]
-                vals, lab = c.values[idx], labels[c.topic][idx]
-                used = int(np.unique(idx).size)
-                after = int(np.count_nonzero(c.stamps_ns > grid[-1])) if grid.size else 0
-                report.drop(c.topic, f"after the last {clock.topic} sample", after)
-                report.drop(
-                    c.topic,
-                    f"superseded before the next {clock.topic} sample (hold rule)",
-                    c.stamps_ns.size - used - after,
-                )
-            report.messages_used[c.topic] = used
-            parts.append(vals)
-            if c.topic == skill_topic:
-                label_out = lab
+        grid, parts, label_out = _align_on_clock(topics, clock, labels, skill_topic, report)
     else:
-        step = int(round(1e9 / policy.resample_hz))
-        start = max(int(c.stamps_ns[0]) for c in topics)
-        stop = min(int(c.stamps_ns[-1]) for c in topics)
-        if stop < start:
-            raise ValidationError(
-                f"{source}: the topics' time spans do not overlap; cannot resample"
-            )
-        grid = np.arange(start, stop + 1, step, dtype=np.int64)
-        parts, label_out = [], None
-        for c in topics:
-            rel = (c.stamps_ns - start).astype(np.float64)
-            g = (grid - start).astype(np.float64)
-            parts.append(
-                np.column_stack(
-                    [np.interp(g, rel, c.values[:, j]) for j in range(c.values.shape[1])]
-                )
-            )
-            report.messages_used[c.topic] = int(c.stamps_ns.size)
-            if c.topic == skill_topic:
-                idx = np.searchsorted(c.stamps_ns, grid, side="right") - 1
-                label_out = labels[c.topic][np.maximum(idx, 0)]
-        report.notes.append(
-            f"resampled to {policy.resample_hz} Hz: {grid.size} samples on "
-            f"[{start}, {stop}] ns (channels linear, skill held)"
-        )
+        grid, parts, label_out = _align_resampled(topics, labels, skill_topic, policy, source,
+                                                  report)
     if grid.size == 0:
         raise ValidationError(f"{source}: no samples left after alignment")
     X = np.concatenate(parts, axis=1)
