@@ -39,29 +39,37 @@ def _pooled(rows: list[dict]) -> dict:
     }
 
 
-def evaluate_library(
-    library: Any,
-    dataset: Dataset,
-    names: Sequence[str] | None = None,
-    *,
-    tolerance: float = 1.0,
-    debounce: int = 1,
-    warmup: int = 0,
-) -> dict:
-    """False alarms on nominal trials and detection on labelled anomalous ones, per skill.
+def _summary(rows: list[dict], tolerance: float) -> dict:
+    """`_pooled` plus detection scores of the labelled executions among `rows`."""
+    from revertive.introspection.metrics import score_detections
 
-    Returns a JSON-ready dict: "per_skill" {skill: {n_executions, n_nominal_executions,
-    n_false_alarms, n_executions_with_false_alarm, nominal_seconds, false_alarms_per_minute,
-    n_tp, n_fp, n_fn, precision, recall, f, median_delay}}, "overall" (the same, pooled),
-    "unmonitored" {skill: executions}, "trials" (per execution: trial, skill, start, stop,
-    n_flags, first_flag_t, onsets).
-    """
-    from revertive.introspection.metrics import flag_times, score_detections
+    labelled = [r for r in rows if not r["nominal"]]
+    out = _pooled(rows)
+    if labelled:
+        rep = score_detections([(r["onsets"], r["flags"]) for r in labelled], tolerance)
+        m = rep.micro
+        out.update(
+            n_tp=m.n_tp,
+            n_fp=m.n_fp,
+            n_fn=m.n_fn,
+            precision=m.precision,
+            recall=m.recall,
+            f=m.f,
+            median_delay=None if np.isnan(m.median_delay) else m.median_delay,
+        )
+    else:
+        out.update(
+            n_tp=0, n_fp=0, n_fn=0, precision=None, recall=None, f=None, median_delay=None
+        )
+    return out
 
-    if tolerance <= 0:
-        raise ValidationError(f"tolerance must be > 0 seconds, got {tolerance!r}")
-    chosen = dataset.names if names is None else list(names)
-    monitor = library.monitor(debounce=debounce, warmup=warmup)
+
+def _replay(library: Any, monitor: Any, dataset: Dataset, chosen: list[str]
+            ) -> tuple[list[dict], dict[str, int]]:
+    """Every execution of `chosen` replayed through `monitor`: one row each (flags, onsets), and
+    the executions of skills the library does not know, counted per skill."""
+    from revertive.introspection.metrics import flag_times
+
     executions, unmonitored = [], {}
     for name in chosen:
         rec = dataset.load(name)
@@ -88,37 +96,41 @@ def evaluate_library(
                     "onsets": onsets,
                 }
             )
+    return executions, unmonitored
+
+
+def evaluate_library(
+    library: Any,
+    dataset: Dataset,
+    names: Sequence[str] | None = None,
+    *,
+    tolerance: float = 1.0,
+    debounce: int = 1,
+    warmup: int = 0,
+) -> dict:
+    """False alarms on nominal trials and detection on labelled anomalous ones, per skill.
+
+    Returns a JSON-ready dict: "per_skill" {skill: {n_executions, n_nominal_executions,
+    n_false_alarms, n_executions_with_false_alarm, nominal_seconds, false_alarms_per_minute,
+    n_tp, n_fp, n_fn, precision, recall, f, median_delay}}, "overall" (the same, pooled),
+    "unmonitored" {skill: executions}, "trials" (per execution: trial, skill, start, stop,
+    n_flags, first_flag_t, onsets).
+    """
+    if tolerance <= 0:
+        raise ValidationError(f"tolerance must be > 0 seconds, got {tolerance!r}")
+    chosen = dataset.names if names is None else list(names)
+    monitor = library.monitor(debounce=debounce, warmup=warmup)
+    executions, unmonitored = _replay(library, monitor, dataset, chosen)
     if not executions:
         raise ValidationError(
             f"no execution of a skill the library knows ({list(library)}) in "
             f"trials {chosen}; skills there: {dataset.skills(chosen)}"
         )
-
-    def summarize(rows: list[dict]) -> dict:
-        labelled = [r for r in rows if not r["nominal"]]
-        out = _pooled(rows)
-        if labelled:
-            rep = score_detections([(r["onsets"], r["flags"]) for r in labelled], tolerance)
-            m = rep.micro
-            out.update(
-                n_tp=m.n_tp,
-                n_fp=m.n_fp,
-                n_fn=m.n_fn,
-                precision=m.precision,
-                recall=m.recall,
-                f=m.f,
-                median_delay=None if np.isnan(m.median_delay) else m.median_delay,
-            )
-        else:
-            out.update(
-                n_tp=0, n_fp=0, n_fn=0, precision=None, recall=None, f=None, median_delay=None
-            )
-        return out
-
     skills = list(dict.fromkeys(r["skill"] for r in executions))
     return {
-        "per_skill": {s: summarize([r for r in executions if r["skill"] == s]) for s in skills},
-        "overall": summarize(executions),
+        "per_skill": {s: _summary([r for r in executions if r["skill"] == s], tolerance)
+                      for s in skills},
+        "overall": _summary(executions, tolerance),
         "unmonitored": unmonitored,
         "trials": executions,
         "tolerance": tolerance,
