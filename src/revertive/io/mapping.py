@@ -105,6 +105,54 @@ class AnomalyTopic:
         return out
 
 
+def _topic_from_dict(t: object, i: int, source: str) -> TopicMapping:
+    """The `i`-th [[topics]] table, checked; errors name the file, the table and the key."""
+    where = f"{source}: topics[{i}]"
+    if not isinstance(t, dict):
+        raise ValidationError(f"{where} is not a table")
+    bad = set(t) - _TOPIC_KEYS
+    if bad:
+        raise ValidationError(
+            f"{where}: unknown keys {sorted(bad)}; allowed: {sorted(_TOPIC_KEYS)}"
+        )
+    if not isinstance(t.get("topic"), str) or not t["topic"]:
+        raise ValidationError(f"{where}: 'topic' (a topic name) is required")
+    chans = t.get("channels", {})
+    if not isinstance(chans, dict) or not all(
+        isinstance(v, str) and v for v in chans.values()
+    ):
+        raise ValidationError(
+            f"{where} ({t['topic']}): 'channels' must map channel names "
+            "to dotted field paths"
+        )
+    skill = None
+    if "skill" in t:
+        s = t["skill"]
+        if not isinstance(s, dict) or not isinstance(s.get("field"), str):
+            raise ValidationError(f"{where} ({t['topic']}): 'skill' needs a 'field' path")
+        labels = s.get("labels")
+        if labels is not None and not (
+            isinstance(labels, dict) and all(isinstance(v, str) for v in labels.values())
+        ):
+            raise ValidationError(
+                f"{where} ({t['topic']}): skill.labels must map raw "
+                "values to skill names (strings)"
+            )
+        skill = SkillField(s["field"], dict(labels) if labels is not None else None)
+    time = t.get("time", "header.stamp")
+    if not isinstance(time, str) or not time:
+        raise ValidationError(
+            f"{where} ({t['topic']}): 'time' must be a field path or 'bag'"
+        )
+    return TopicMapping(
+        topic=t["topic"],
+        channels=dict(chans),
+        msgtype=t.get("msgtype"),
+        time=time,
+        skill=skill,
+    )
+
+
 @dataclass(frozen=True)
 class Mapping:
     """A parsed mapping file (see the module docstring)."""
@@ -148,54 +196,7 @@ class Mapping:
         topics_raw = raw.get("topics")
         if not isinstance(topics_raw, list) or not topics_raw:
             raise ValidationError(f"{source}: needs at least one [[topics]] table")
-        topics = []
-        for i, t in enumerate(topics_raw):
-            where = f"{source}: topics[{i}]"
-            if not isinstance(t, dict):
-                raise ValidationError(f"{where} is not a table")
-            bad = set(t) - _TOPIC_KEYS
-            if bad:
-                raise ValidationError(
-                    f"{where}: unknown keys {sorted(bad)}; allowed: {sorted(_TOPIC_KEYS)}"
-                )
-            if not isinstance(t.get("topic"), str) or not t["topic"]:
-                raise ValidationError(f"{where}: 'topic' (a topic name) is required")
-            chans = t.get("channels", {})
-            if not isinstance(chans, dict) or not all(
-                isinstance(v, str) and v for v in chans.values()
-            ):
-                raise ValidationError(
-                    f"{where} ({t['topic']}): 'channels' must map channel names "
-                    "to dotted field paths"
-                )
-            skill = None
-            if "skill" in t:
-                s = t["skill"]
-                if not isinstance(s, dict) or not isinstance(s.get("field"), str):
-                    raise ValidationError(f"{where} ({t['topic']}): 'skill' needs a 'field' path")
-                labels = s.get("labels")
-                if labels is not None and not (
-                    isinstance(labels, dict) and all(isinstance(v, str) for v in labels.values())
-                ):
-                    raise ValidationError(
-                        f"{where} ({t['topic']}): skill.labels must map raw "
-                        "values to skill names (strings)"
-                    )
-                skill = SkillField(s["field"], dict(labels) if labels is not None else None)
-            time = t.get("time", "header.stamp")
-            if not isinstance(time, str) or not time:
-                raise ValidationError(
-                    f"{where} ({t['topic']}): 'time' must be a field path or 'bag'"
-                )
-            topics.append(
-                TopicMapping(
-                    topic=t["topic"],
-                    channels=dict(chans),
-                    msgtype=t.get("msgtype"),
-                    time=time,
-                    skill=skill,
-                )
-            )
+        topics = [_topic_from_dict(t, i, source) for i, t in enumerate(topics_raw)]
         names = [t.topic for t in topics]
         if len(set(names)) != len(names):
             raise ValidationError(f"{source}: a topic is listed twice in {names}")
