@@ -273,6 +273,25 @@ def _anomaly_events(labels: TopicColumns, spec: AnomalyTopic, t0_ns: int) -> lis
     return flag_events(stamps, labels.values[order, 0], t0_ns, spec.kind)
 
 
+def _topic_connections(present: dict[str, list], tm: TopicMapping, mapping: Mapping,
+                       source: str) -> list:
+    """The bag's connections of mapped topic `tm`; an error when it is absent or of another type."""
+    if tm.topic not in present:
+        raise ValidationError(
+            f"{source}: topic {tm.topic} (mapping {mapping.name}) is not in the bag; "
+            f"topics present: {sorted(present)}"
+        )
+    conns = present[tm.topic]
+    if tm.msgtype is not None:
+        wrong = [c.msgtype for c in conns if norm_type(c.msgtype) != norm_type(tm.msgtype)]
+        if wrong:
+            raise ValidationError(
+                f"{source}: topic {tm.topic} has message type {wrong[0]}, "
+                f"the mapping {mapping.name} expects {tm.msgtype}"
+            )
+    return conns
+
+
 def read_bag(
     path: str | os.PathLike,
     mapping: Mapping | str | os.PathLike,
@@ -325,21 +344,7 @@ def read_bag(
             present.setdefault(c.topic, []).append(c)
         columns = []
         for tm in mapping.topics:
-            if tm.topic not in present:
-                raise ValidationError(
-                    f"{source}: topic {tm.topic} (mapping {mapping.name}) is not in the bag; "
-                    f"topics present: {sorted(present)}"
-                )
-            conns = present[tm.topic]
-            if tm.msgtype is not None:
-                wrong = [
-                    c.msgtype for c in conns if norm_type(c.msgtype) != norm_type(tm.msgtype)
-                ]
-                if wrong:
-                    raise ValidationError(
-                        f"{source}: topic {tm.topic} has message type {wrong[0]}, "
-                        f"the mapping {mapping.name} expects {tm.msgtype}"
-                    )
+            conns = _topic_connections(present, tm, mapping, source)
             columns.append(_read_topic(reader, conns, tm, source))
         labels = _read_anomaly_topic(reader, present, mapping, source)
     finally:
