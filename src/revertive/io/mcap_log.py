@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from revertive.exceptions import FileFormatError, ValidationError
+from revertive.io.stream import finite_or_none
 
 __all__ = ["CHANNELS", "McapLog", "ObservedMonitor", "SessionSink", "read_log", "read_samples",
            "replay_lines", "write_episode"]
@@ -74,11 +75,6 @@ CHANNELS: dict[str, tuple[str, dict]] = {
 }
 
 
-def _num(v: Any) -> float | None:
-    v = float(v)
-    return v if math.isfinite(v) else None
-
-
 def _plain(v: Any) -> Any:
     if isinstance(v, np.ndarray):
         v = v.tolist()
@@ -87,7 +83,7 @@ def _plain(v: Any) -> Any:
     if isinstance(v, dict):
         return {str(k): _plain(x) for k, x in v.items()}
     if isinstance(v, (float, np.floating)):
-        return _num(v)
+        return finite_or_none(float(v))
     if isinstance(v, (np.integer, np.bool_)):
         return v.item()
     return v

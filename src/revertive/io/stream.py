@@ -126,7 +126,8 @@ def parse_sample(line: str) -> StreamSample:
     return StreamSample(None if t is None else float(t), x, skill, goal)
 
 
-def _num(v: float) -> float | None:
+def finite_or_none(v: float | None) -> float | None:
+    """JSON-ready number: NaN and infinities (and None) as None."""
     return None if v is None or not math.isfinite(v) else float(v)
 
 
@@ -136,9 +137,9 @@ def verdict_dict(v: Verdict) -> dict:
         "t": v.t,
         "skill": v.skill,
         "anomalous": bool(v.anomalous),
-        "metric": _num(v.metric),
-        "threshold": _num(v.threshold),
-        "log_lik": _num(v.log_lik),
+        "metric": finite_or_none(v.metric),
+        "threshold": finite_or_none(v.threshold),
+        "log_lik": finite_or_none(v.log_lik),
         "reason": v.reason,
     }
 

@@ -28,7 +28,6 @@ Nothing here imports ROS: messages are any objects with attribute access (rospy/
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Any
@@ -221,8 +220,3 @@ class SampleAssembler:
                         self.count(topic, f"stale {g or topic} (kept)")
         st.last_stamp, st.last_values, st.last_label = stamp, values, label
         return True
-
-
-def finite_or_none(v: float) -> float | None:
-    """JSON-ready number: NaN and infinities as None."""
-    return None if v is None or not math.isfinite(v) else float(v)

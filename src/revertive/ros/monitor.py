@@ -30,9 +30,10 @@ from revertive.introspection.alarms import AlarmEvent, AlarmTracker
 from revertive.io.mapping import Mapping
 from revertive.io.report import ImportPolicy
 from revertive.io.stream import StreamMonitor, StreamSample
+from revertive.io.stream import verdict_dict as stream_verdict_dict
 from revertive.io.stream_rate import measured_rate
 from revertive.robot import N_CHANNELS
-from revertive.ros.assembly import SampleAssembler, finite_or_none
+from revertive.ros.assembly import SampleAssembler
 from revertive.verdict import Verdict
 
 __all__ = ["DiagnosticLevel", "MonitorCore", "MonitorOutput", "StreamHealth", "verdict_dict"]
@@ -49,9 +50,8 @@ class DiagnosticLevel:
 
 def verdict_dict(v: Verdict, stamp_ns: int) -> dict:
     """The JSON object published on `verdict` (NaN as null; `stamp_ns`: the sample's stamp)."""
-    return {"t": v.t, "stamp_ns": int(stamp_ns), "skill": v.skill, "anomalous": bool(v.anomalous),
-            "metric": finite_or_none(v.metric), "threshold": finite_or_none(v.threshold),
-            "log_lik": finite_or_none(v.log_lik), "reason": v.reason}
+    fields = stream_verdict_dict(v)
+    return {"t": fields.pop("t"), "stamp_ns": int(stamp_ns), **fields}
 
 
 @dataclass
