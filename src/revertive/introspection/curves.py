@@ -21,8 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from revertive.exceptions import ValidationError
-from revertive.io.dataset import Dataset, anomaly_labels
+from revertive.io.dataset import Dataset
 
 __all__ = ["ExecutionCurve", "curves_html", "library_curves", "plot_skill_curves",
            "write_evaluation_report"]
@@ -61,27 +60,20 @@ def library_curves(library: Any, dataset: Dataset, names: Sequence[str] | None =
                    debounce: int | None = None, warmup: int | None = None) -> list[ExecutionCurve]:
     """The curves of every execution of a skill the library knows, in the dataset's order
     (`debounce`, `warmup`: None takes the library's monitor settings)."""
+    from revertive.introspection.evaluation import replay_executions
+
     chosen = dataset.names if names is None else list(names)
     monitor = library.monitor(debounce=debounce, warmup=warmup)
     out = []
-    for name in chosen:
-        rec = dataset.load(name)
-        onsets = [float(e.get("onset", e["t"])) for e in anomaly_labels(rec)]
-        for (skill, a, b), goal in zip(rec.segments(), rec.segment_goals(), strict=True):
-            if skill not in library:
-                continue
-            verdicts = monitor.run(skill, rec.X[a:b], goal if monitor.uses_goal else None)
-            t0, t1 = float(rec.t[a]), float(rec.t[b - 1])
-            out.append(ExecutionCurve(
-                name, skill, t0, np.asarray(rec.t[a:b], dtype=float) - t0,
-                np.array([v.log_lik for v in verdicts], dtype=float),
-                np.array([v.metric for v in verdicts], dtype=float),
-                np.array([v.threshold for v in verdicts], dtype=float),
-                np.array([v.anomalous for v in verdicts], dtype=bool),
-                tuple(o - t0 for o in onsets if t0 <= o <= t1)))
-    if not out:
-        raise ValidationError(f"no execution of a skill the library knows ({list(library)}) in "
-                              f"trials {chosen}; skills there: {dataset.skills(chosen)}")
+    for ex in replay_executions(library, dataset, chosen, monitor):
+        t0 = float(ex.t[0])
+        out.append(ExecutionCurve(
+            ex.trial, ex.skill, t0, ex.t - t0,
+            np.array([v.log_lik for v in ex.verdicts], dtype=float),
+            np.array([v.metric for v in ex.verdicts], dtype=float),
+            np.array([v.threshold for v in ex.verdicts], dtype=float),
+            np.array([v.anomalous for v in ex.verdicts], dtype=bool),
+            tuple(o - t0 for o in ex.onsets)))
     return out
 
 

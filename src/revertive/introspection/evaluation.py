@@ -11,8 +11,8 @@ Executions of skills the library does not know are counted as unmonitored, never
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -64,6 +64,44 @@ def _summary(rows: list[dict], tolerance: float) -> dict:
     return out
 
 
+class ReplayedExecution(NamedTuple):
+    """One execution replayed through a monitor: its trial, skill, times (n,), verdicts, the
+    labelled anomaly onsets inside it, and whether its trial has no anomaly labels at all."""
+
+    trial: str
+    skill: str
+    t: np.ndarray
+    verdicts: list
+    onsets: list[float]
+    nominal_trial: bool
+
+
+def replay_executions(library: Any, dataset: Dataset, names: Sequence[str], monitor: Any,
+                      unmonitored: dict[str, int] | None = None) -> Iterator[ReplayedExecution]:
+    """Every execution in trials `names` of a skill the library knows, replayed through
+    `monitor`, in the dataset's order. The executions of other skills are counted per skill in
+    `unmonitored`; no execution at all is an error (raised once the trials are exhausted)."""
+    n_replayed = 0
+    for name in names:
+        rec = dataset.load(name)
+        onsets = [_onset(e) for e in anomaly_labels(rec)]
+        for (skill, a, b), goal in zip(rec.segments(), rec.segment_goals(), strict=True):
+            if skill not in library:
+                if unmonitored is not None:
+                    unmonitored[skill] = unmonitored.get(skill, 0) + 1
+                continue
+            verdicts = monitor.run(skill, rec.X[a:b], goal if monitor.uses_goal else None)
+            t = np.asarray(rec.t[a:b], dtype=float)
+            n_replayed += 1
+            yield ReplayedExecution(name, skill, t, verdicts,
+                                    [o for o in onsets if t[0] <= o <= t[-1]], not onsets)
+    if not n_replayed:
+        raise ValidationError(
+            f"no execution of a skill the library knows ({list(library)}) in "
+            f"trials {list(names)}; skills there: {dataset.skills(list(names))}"
+        )
+
+
 def _replay(library: Any, monitor: Any, dataset: Dataset, chosen: list[str]
             ) -> tuple[list[dict], dict[str, int]]:
     """Every execution of `chosen` replayed through `monitor`: one row each (flags, onsets), and
@@ -71,31 +109,22 @@ def _replay(library: Any, monitor: Any, dataset: Dataset, chosen: list[str]
     from revertive.introspection.metrics import flag_times
 
     executions, unmonitored = [], {}
-    for name in chosen:
-        rec = dataset.load(name)
-        anomalies = anomaly_labels(rec)
-        for (skill, a, b), goal in zip(rec.segments(), rec.segment_goals(), strict=True):
-            if skill not in library:
-                unmonitored[skill] = unmonitored.get(skill, 0) + 1
-                continue
-            verdicts = monitor.run(skill, rec.X[a:b], goal if monitor.uses_goal else None)
-            flags = flag_times([v.anomalous for v in verdicts], rec.t[a:b])
-            t0, t1 = float(rec.t[a]), float(rec.t[b - 1])
-            onsets = [_onset(e) for e in anomalies if t0 <= _onset(e) <= t1]
-            executions.append(
-                {
-                    "trial": name,
-                    "skill": skill,
-                    "start": t0,
-                    "stop": t1,
-                    "nominal": not anomalies,
-                    "n_samples": b - a,
-                    "n_flags": int(len(flags)),
-                    "first_flag_t": float(flags[0]) if len(flags) else None,
-                    "flags": [float(f) for f in flags],
-                    "onsets": onsets,
-                }
-            )
+    for ex in replay_executions(library, dataset, chosen, monitor, unmonitored):
+        flags = flag_times([v.anomalous for v in ex.verdicts], ex.t)
+        executions.append(
+            {
+                "trial": ex.trial,
+                "skill": ex.skill,
+                "start": float(ex.t[0]),
+                "stop": float(ex.t[-1]),
+                "nominal": ex.nominal_trial,
+                "n_samples": int(ex.t.size),
+                "n_flags": int(len(flags)),
+                "first_flag_t": float(flags[0]) if len(flags) else None,
+                "flags": [float(f) for f in flags],
+                "onsets": ex.onsets,
+            }
+        )
     return executions, unmonitored
 
 
@@ -121,11 +150,6 @@ def evaluate_library(
     chosen = dataset.names if names is None else list(names)
     monitor = library.monitor(debounce=debounce, warmup=warmup)
     executions, unmonitored = _replay(library, monitor, dataset, chosen)
-    if not executions:
-        raise ValidationError(
-            f"no execution of a skill the library knows ({list(library)}) in "
-            f"trials {chosen}; skills there: {dataset.skills(chosen)}"
-        )
     skills = list(dict.fromkeys(r["skill"] for r in executions))
     return {
         "per_skill": {s: _summary([r for r in executions if r["skill"] == s], tolerance)
