@@ -384,43 +384,8 @@ class SkillLibrary:
         model_params = dict(self.model_params or {})
         models, detectors, calibration = {}, {}, {}
         for name, raw in groups.items():
-            try:
-                seqs = check_sequences(raw, n_features=N_CHANNELS, min_length=2,
-                                       name=f"skill {name!r}")
-            except ValidationError as exc:
-                raise ValidationError(f"skill {name!r}: {exc}") from None
-            seqs = [self.prepare(X, g, f"skill {name!r}, execution {i}")
-                    for i, (X, g) in enumerate(zip(seqs, goal_groups[name], strict=True))]
-            seed = _skill_seed(base_seed, name)
-            est, det = self._fit_skill(name, seqs, seed, model_params)
-            excluded: list[int] = []
-            if self.outlier_ratio is not None:
-                excluded = heldout_outliers(det.loo_peaks_, self.outlier_ratio).tolist()
-                if excluded:
-                    logger.warning("skill %r: leaving out training executions %s (held-out peaks "
-                                   "%s, median %.3g)", name, excluded,
-                                   np.round(det.loo_peaks_[excluded], 3).tolist(),
-                                   float(np.median(det.loo_peaks_)))
-                    est, det = self._fit_skill(name, [X for i, X in enumerate(seqs) if i not in excluded],
-                                               seed, model_params)
-            models[name] = est
-            detectors[name] = det
-            calibration[name] = {
-                "n_sequences": len(seqs) - len(excluded),
-                "excluded": excluded,
-                "loo_false_alarm_rate": det.loo_false_alarm_rate_,
-                "margin": det.margin_,
-                "threshold": det.threshold_,
-                **calibration_statistics(det, len(seqs) - len(excluded), self.cv_folds,
-                                         self.target_false_alarm),
-                # where its executions started (see `revertive.introspection.coverage`)
-                "starts": distinct_starts([X for i, X in enumerate(seqs) if i not in excluded]).tolist(),
-            }
-            if self.frame == "goal":  # where the arm worked (the starts are relative to the goal)
-                calibration[name]["goals"] = distinct_positions(
-                    [g for i, g in enumerate(goal_groups[name]) if i not in excluded]).tolist()
-            for message in calibration[name]["warnings"]:
-                logger.warning("skill %r: %s", name, message)
+            models[name], detectors[name], calibration[name] = self._fit_and_calibrate(
+                name, raw, goal_groups[name], base_seed, model_params)
             if progress is not None:
                 progress(name)
         self.skills_ = tuple(groups)
@@ -429,6 +394,46 @@ class SkillLibrary:
         self.calibration_ = calibration
         self.training_ = training_provenance(data, trial_names, dataset, self)
         return self
+
+    def _fit_and_calibrate(self, name: str, raw: Sequence[np.ndarray], goals: Sequence[Any],
+                           base_seed: int, model_params: dict) -> tuple[Any, Any, dict]:
+        """One skill's model, detector and calibration record (outliers left out, refitted)."""
+        try:
+            seqs = check_sequences(raw, n_features=N_CHANNELS, min_length=2,
+                                   name=f"skill {name!r}")
+        except ValidationError as exc:
+            raise ValidationError(f"skill {name!r}: {exc}") from None
+        seqs = [self.prepare(X, g, f"skill {name!r}, execution {i}")
+                for i, (X, g) in enumerate(zip(seqs, goals, strict=True))]
+        seed = _skill_seed(base_seed, name)
+        est, det = self._fit_skill(name, seqs, seed, model_params)
+        excluded: list[int] = []
+        if self.outlier_ratio is not None:
+            excluded = heldout_outliers(det.loo_peaks_, self.outlier_ratio).tolist()
+            if excluded:
+                logger.warning("skill %r: leaving out training executions %s (held-out peaks "
+                               "%s, median %.3g)", name, excluded,
+                               np.round(det.loo_peaks_[excluded], 3).tolist(),
+                               float(np.median(det.loo_peaks_)))
+                est, det = self._fit_skill(name, [X for i, X in enumerate(seqs) if i not in excluded],
+                                           seed, model_params)
+        calibration = {
+            "n_sequences": len(seqs) - len(excluded),
+            "excluded": excluded,
+            "loo_false_alarm_rate": det.loo_false_alarm_rate_,
+            "margin": det.margin_,
+            "threshold": det.threshold_,
+            **calibration_statistics(det, len(seqs) - len(excluded), self.cv_folds,
+                                     self.target_false_alarm),
+            # where its executions started (see `revertive.introspection.coverage`)
+            "starts": distinct_starts([X for i, X in enumerate(seqs) if i not in excluded]).tolist(),
+        }
+        if self.frame == "goal":  # where the arm worked (the starts are relative to the goal)
+            calibration["goals"] = distinct_positions(
+                [g for i, g in enumerate(goals) if i not in excluded]).tolist()
+        for message in calibration["warnings"]:
+            logger.warning("skill %r: %s", name, message)
+        return est, det, calibration
 
     def _check_counts(self, groups: Mapping[str, list]) -> None:
         """Refuse skills with fewer than `min_executions` executions; warn on few."""
