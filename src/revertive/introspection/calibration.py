@@ -157,6 +157,18 @@ def _load_cached(path: Path, n_train: int, n_heldout: int
         return None
 
 
+def _run_folds(jobs: list[tuple[int, tuple]], n_jobs: int
+               ) -> dict[int, tuple[list[np.ndarray], list[np.ndarray]]]:
+    """`_fit_fold` of every (fold, arguments) job, in this process or `n_jobs` processes."""
+    if n_jobs == 1 or len(jobs) <= 1:
+        return {f: _fit_fold(*args) for f, args in jobs}
+    # "spawn": a forked child can inherit a locked OpenMP/BLAS or numba thread pool and hang
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)), mp_context=context) as pool:
+        futures = {f: pool.submit(_fit_fold, *args) for f, args in jobs}
+        return {f: fut.result() for f, fut in futures.items()}
+
+
 def cross_validation_folds(
     sequences: Sequence[np.ndarray],
     model: str,
@@ -208,17 +220,7 @@ def cross_validation_folds(
                 continue
         jobs.append((f, (model, params, seed, train, heldout)))
 
-    if n_jobs == 1 or len(jobs) <= 1:
-        for f, args in jobs:
-            results[f] = _fit_fold(*args)
-    else:
-        # "spawn": a forked child can inherit a locked OpenMP/BLAS or numba thread pool and hang
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)), mp_context=context) as pool:
-            futures = {f: pool.submit(_fit_fold, *args) for f, args in jobs}
-            for f, fut in futures.items():
-                results[f] = fut.result()
-
+    results.update(_run_folds(jobs, n_jobs))
     if cache is not None:
         for f, _ in jobs:
             curves, held = results[f]
