@@ -7,6 +7,7 @@ from numbers import Real
 
 import numpy as np
 
+from revertive._persist import read_versioned_json  # noqa: F401  (kept importable from here)
 from revertive.exceptions import NotFittedError, ValidationError
 
 
@@ -129,24 +130,3 @@ def check_random_state(seed: None | int | np.random.Generator) -> np.random.Gene
     if seed is None or isinstance(seed, (int, np.integer, np.random.SeedSequence)):
         return np.random.default_rng(seed)
     raise ValidationError(f"random_state must be None, an int or a numpy Generator, got {seed!r}")
-
-
-def read_versioned_json(text: str, source: str, fmt: str, version: int, what: str) -> dict:
-    """Parse a pickle-free JSON record and check its `format` and `version` fields.
-
-    `what` names the kind of record in the errors ("a revertive episode", ...); every problem is a
-    `FileFormatError` naming `source`.
-    """
-    import json
-
-    from revertive.exceptions import FileFormatError
-
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise FileFormatError(f"{source}: not valid JSON ({exc})") from None
-    if not isinstance(d, dict) or d.get("format") != fmt:
-        raise FileFormatError(f"{source}: not {what} (no format {fmt!r})")
-    if d.get("version") != version:
-        raise FileFormatError(f"{source}: {what} of version {d.get('version')!r}, expected {version}")
-    return d

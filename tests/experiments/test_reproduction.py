@@ -12,7 +12,7 @@ from revertive.experiments.pipeline import prepare_task
 from revertive.experiments.report import write_report
 from revertive.experiments.trial import simulated_trial
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.sim]
 
 
 @pytest.fixture(scope="module")
@@ -77,5 +77,5 @@ def test_tool_strike_training_runs_are_recorded_and_get_their_own_libraries(prep
     assert "struck_000" in names  # a run with a tool strike in every node (it succeeded)
     assert "struck_001" not in names
     assert struck.libraries["hmm"] != prepared.libraries["hmm"]
-    assert "-struck1-m" in struck.libraries["hmm"].name  # then the model parameters' hash
+    assert struck.libraries["hmm"].name.startswith("hmm-f2-goal-c")  # then the configuration hash
     assert CampaignPlan().strike_training_runs is False  # the committed campaigns' setting

@@ -21,6 +21,8 @@ from revertive.experiments.pipeline import (  # noqa: E402
 from revertive.introspection import SkillLibrary  # noqa: E402
 from revertive.sim import HumanCollision, make  # noqa: E402
 
+pytestmark = pytest.mark.sim
+
 TASK, SKILL = "pick_and_place", "pre_place"
 
 

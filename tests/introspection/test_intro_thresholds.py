@@ -2,8 +2,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _introspection_helpers import nominal_curves
 
+from helpers.curves import nominal_curves
 from revertive.exceptions import NotFittedError, ValidationError
 from revertive.introspection import (
     F1Threshold,

@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # for the _io_* helper modules
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -34,8 +31,7 @@ def baxter_dir() -> Path:
 @pytest.fixture(scope="session")
 def small_library(tmp_path_factory):
     """A fitted SkillLibrary (2-state HMMs) on three smooth synthetic trials, and its folder."""
-    from _io_helpers import smooth_trial
-
+    from helpers.recordings import smooth_trial
     from revertive.introspection import SkillLibrary
     from revertive.io import Dataset
 

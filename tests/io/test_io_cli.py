@@ -7,10 +7,10 @@ import subprocess
 import sys
 
 import pytest
-from _io_bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
-from _io_helpers import smooth_trial
 from typer.testing import CliRunner
 
+from helpers.bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
+from helpers.recordings import smooth_trial
 from revertive.cli import app
 from revertive.io import Dataset
 

@@ -7,10 +7,10 @@ import io
 
 import numpy as np
 import pytest
-from _io_helpers import make_recording
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from helpers.recordings import make_recording
 from revertive.exceptions import ValidationError
 from revertive.io import ImportPolicy, read_csv, write_csv
 from revertive.robot import CHANNELS

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _io_bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from helpers.bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
 from revertive.exceptions import FileFormatError, ValidationError
 from revertive.io import Mapping, read_bag
 

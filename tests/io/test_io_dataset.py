@@ -6,11 +6,11 @@ import json
 
 import numpy as np
 import pytest
-from _io_helpers import make_recording
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from helpers.recordings import make_recording
 from revertive.exceptions import FileFormatError, ValidationError
 from revertive.io import Dataset, anomaly_event
 from revertive.recording import Recording

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _io_bags import (
+
+from helpers.bags import (
     SAMPLE_MAPPING,
     T0_NS,
     TWO_TOPIC_MAPPING,
@@ -12,7 +13,6 @@ from _io_bags import (
     write_ros1_bag,
     write_ros2_two_topics,
 )
-
 from revertive.exceptions import FileFormatError, ValidationError
 from revertive.io import ImportPolicy, Mapping, load_mapping, read_bag
 

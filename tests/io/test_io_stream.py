@@ -9,8 +9,8 @@ import threading
 
 import numpy as np
 import pytest
-from _io_helpers import smooth_trial
 
+from helpers.recordings import smooth_trial
 from revertive.exceptions import ValidationError
 from revertive.introspection.evaluation import evaluate_library
 from revertive.io import anomaly_event

@@ -8,6 +8,8 @@ from revertive.robot import Command, Observation, Robot
 from revertive.sim import HumanCollision, SimEnv, ToolCollision, make
 from revertive.taskspec import load_task_spec
 
+pytestmark = pytest.mark.sim
+
 
 @pytest.fixture(scope="module")
 def pick_env():

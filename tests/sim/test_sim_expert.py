@@ -9,6 +9,8 @@ from revertive.sim import make, random_disturbances
 from revertive.sim.expert import _minimum_jerk, _minimum_jerk_pose
 from revertive.taskspec import load_task_spec
 
+pytestmark = pytest.mark.sim
+
 
 def test_minimum_jerk_starts_and_ends_at_rest():
     s = np.linspace(0.0, 1.0, 1001)

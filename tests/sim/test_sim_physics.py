@@ -5,6 +5,8 @@ import pytest
 
 from revertive.sim import HumanCollision, ToolCollision, make
 
+pytestmark = pytest.mark.sim
+
 
 def _push_and_watch(env, push, seconds=3.0):
     env.set_active_node(push.node)

@@ -7,6 +7,8 @@ import sys
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.sim
+
 SCRIPT = r"""
 import sys
 from revertive.sim import make

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _task_helpers import ScriptedMonitor, fast_pick_and_place, pick_and_place_world
 
+from helpers.task import ScriptedMonitor, fast_pick_and_place, pick_and_place_world
 from revertive.exceptions import ValidationError
 from revertive.task import Executor, load_task
 from revertive.task.draw import draw, render_ascii, statuses_from_episode, to_dot

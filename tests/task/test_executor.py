@@ -6,14 +6,14 @@ import json
 
 import numpy as np
 import pytest
-from _task_helpers import (
+
+from helpers.task import (
     OBJECT,
     ScriptedMonitor,
     WrenchMonitor,
     fast_pick_and_place,
     pick_and_place_world,
 )
-
 from revertive.exceptions import ValidationError
 from revertive.task import Episode, Executor, RetryPolicy, RevertPolicy, load_task
 from revertive.testing import FakeRobot, WrenchBurst

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _task_helpers import (
+
+from helpers.task import (
     WrenchMonitor,
     fast_pick_and_place,
     knocked_out_in_transport_robot,
     wrong_chart_pick_and_place,
 )
-
 from revertive.exceptions import FileFormatError
 from revertive.task import (
     Executor,

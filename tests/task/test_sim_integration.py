@@ -10,10 +10,12 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
-from _task_helpers import ScriptedMonitor
 
+from helpers.task import ScriptedMonitor
 from revertive.skills import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
+
+pytestmark = pytest.mark.sim
 
 sim = pytest.importorskip("revertive.sim")
 

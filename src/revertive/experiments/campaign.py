@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -23,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from revertive._persist import atomic_write_json
 from revertive.exceptions import ValidationError
 
 #: Record fields that describe how a trial ran, not what it computed (excluded from comparisons).
@@ -71,19 +71,9 @@ def record_path(out_dir: Path, trial_id: str) -> Path:
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write JSON so that a reader never sees a partial file (a kill leaves the old state)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=1, sort_keys=True, default=_json_default)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write a campaign record as JSON so that a reader never sees a partial file (a kill leaves
+    the old state)."""
+    atomic_write_json(path, obj, indent=1, sort_keys=True, default=_json_default)
 
 
 def _json_default(o: Any) -> Any:

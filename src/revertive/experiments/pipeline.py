@@ -20,13 +20,12 @@ motions and libraries in their pickle-free formats) and reused when it already e
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from revertive._persist import atomic_write_json, config_hash
 from revertive.exceptions import ValidationError
 from revertive.introspection import SkillLibrary
 from revertive.io import Dataset
@@ -281,10 +280,13 @@ def training_sequences(runs: list[Recording], max_per_skill: int | None,
             {n: [g for _, g in items] for n, items in groups.items()})
 
 
-def _params_tag(params: dict | None) -> str:
-    """8 hex digits naming a model's parameters: libraries fitted with others never collide."""
-    text = json.dumps(params or {}, sort_keys=True, default=list)
-    return hashlib.sha256(text.encode()).hexdigest()[:8]
+def _library_name(lib: SkillLibrary, training: dict) -> str:
+    """A library's folder: its model, detector and frame, then a hash of its whole configuration
+    (every library hyperparameter, detector parameters, target false-alarm rate and seed
+    included, and the training data's settings), so libraries of two configurations never share
+    a folder. Worker counts and cache folders change no result and are left out."""
+    params = {k: v for k, v in lib.get_params(deep=False).items() if k not in ("n_jobs", "cache_dir")}
+    return f"{lib.model}-{lib.detector}-{lib.frame}-c{config_hash({'library': params, 'training': training})}"
 
 
 def prepare_task(
@@ -329,26 +331,23 @@ def prepare_task(
                                 n_struck_runs)
     libraries = {}
     params = {**DEFAULT_MODEL_PARAMS, **(model_params or {})}
+    training = {"n_demos": n_demos, "n_revert_runs": n_revert_runs, "seed": seed,
+                "max_sequences_per_skill": max_sequences_per_skill, "revert_models": revert_models,
+                "n_struck_runs": n_struck_runs}
     for model in models:
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification
         kind, det = ("hmm", "envelope") if model == "envelope" else (model, detector)
-        path = root / "libraries" / (f"{kind}-{det}-{frame}" + ("-reverts" if revert_models else "")
-                                     + ("" if threshold_confidence is None else f"-tol{threshold_confidence:g}")
-                                     + ("" if outlier_ratio is None else f"-out{outlier_ratio:g}")
-                                     + ("" if cv_folds is None else f"-cv{cv_folds}")
-                                     + f"-max{max_sequences_per_skill or 'all'}"
-                                     + (f"-struck{n_struck_runs}" if n_struck_runs else "")
-                                     + f"-m{_params_tag(params.get(kind))}")
+        lib = SkillLibrary(model=kind, detector=det, target_false_alarm=target_false_alarm,
+                           random_state=seed, model_params=params.get(kind) or None,
+                           detector_params=DEFAULT_DETECTOR_PARAMS.get(det) or None,
+                           n_jobs=n_jobs, cache_dir=root / "loo-cache", frame=frame,
+                           threshold_confidence=threshold_confidence,
+                           outlier_ratio=outlier_ratio, cv_folds=cv_folds)
+        path = root / "libraries" / _library_name(lib, training)
         if not (path / "manifest.json").is_file():
-            lib = SkillLibrary(model=kind, detector=det, target_false_alarm=target_false_alarm,
-                               random_state=seed, model_params=params.get(kind) or None,
-                               detector_params=DEFAULT_DETECTOR_PARAMS.get(det) or None,
-                               n_jobs=n_jobs, cache_dir=root / "loo-cache", frame=frame,
-                               threshold_confidence=threshold_confidence,
-                               outlier_ratio=outlier_ratio, cv_folds=cv_folds)
             lib.fit(*training_sequences(runs, max_sequences_per_skill, reverts=revert_models))
             lib.save(path)
         libraries[model] = path
     prepared = PreparedTask(task, root, motions_path, libraries)
-    (root / "prepared.json").write_text(json.dumps(prepared.to_dict(), indent=1))
+    atomic_write_json(root / "prepared.json", prepared.to_dict(), indent=1)
     return prepared

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from revertive._persist import atomic_savefig, atomic_write_text
 from revertive.experiments.campaign import load_records, write_json_atomic
 from revertive.experiments.conditions import CONDITIONS
 from revertive.experiments.scoring import CellScores, score_campaign
@@ -192,7 +193,7 @@ def _figures(
             ax.legend(fontsize=6)
         fig.tight_layout()
         p = fig_dir / "recovery_per_node.png"
-        fig.savefig(p, dpi=110)
+        atomic_savefig(fig, p, dpi=110)
         plt.close(fig)
         out.append(("Recovery rate per disturbed node", p))
     delays = {}
@@ -209,7 +210,7 @@ def _figures(
         ax.legend()
         fig.tight_layout()
         p = fig_dir / "delay_histogram.png"
-        fig.savefig(p, dpi=110)
+        atomic_savefig(fig, p, dpi=110)
         plt.close(fig)
         out.append(("Detection delay histogram", p))
     sample = next(
@@ -258,7 +259,7 @@ def plot_timeline(record: dict, path: Path) -> None:
     ax.set_xlabel("time (s)  -  red: disturbance onset, dashed: anomaly flag, hatched: revert")
     ax.set_title(f"{record['spec']['trial_id']}: success={res.get('success')}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -318,7 +319,7 @@ def write_report(
         )
         + "\n"
     )
-    (results_dir / "report.md").write_text(md)
+    atomic_write_text(results_dir / "report.md", md)
     style = (
         "body{font-family:sans-serif;max-width:1200px;margin:2em auto;}table{border-collapse:"
         "collapse;font-size:12px;margin:1em 0}td,th{border:1px solid #999;padding:3px 6px}"
@@ -339,5 +340,5 @@ def write_report(
         + "".join(_img_tag(p, c) for c, p in figures)
         + "</body></html>"
     )
-    (results_dir / "report.html").write_text(page)
+    atomic_write_text(results_dir / "report.html", page)
     return summary

@@ -1,7 +1,8 @@
 """revertive.introspection: is the running skill still nominal, and which skill is it?
 
 Detectors fitted on nominal executions of one skill (`F1Threshold`, `F2Threshold`,
-`GradientThreshold` on L-curves; the model-free `EnvelopeDetector` on raw samples), calibrated by
+`GradientThreshold` on L-curves; the model-free `EnvelopeDetector` on raw samples; one `Detector`
+interface, kinds registered in `DETECTORS`), calibrated by
 cross-validation (leave-one-out by default); `SkillLibrary` (one model + detector per skill),
 `OnlineMonitor` (one `Verdict` per sample), `SkillIdentifier`; `metrics`, `figures`, `synthetic`.
 """
@@ -12,6 +13,7 @@ from revertive.introspection.calibration import (
     calibrate_envelope,
     cross_validation_folds,
 )
+from revertive.introspection.detector import Detector
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.identify import IdentificationReport, SkillIdentifier
 from revertive.introspection.library import (
@@ -31,6 +33,7 @@ from revertive.verdict import Monitor, Verdict
 
 __all__ = [
     "DETECTORS",
+    "Detector",
     "EnvelopeDetector",
     "F1Threshold",
     "F2Threshold",

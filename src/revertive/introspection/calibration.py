@@ -23,7 +23,7 @@ import json
 import logging
 import multiprocessing
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,15 +31,17 @@ from typing import Any
 
 import numpy as np
 
+from revertive._persist import atomic_savez
 from revertive._validation import check_scalar
 from revertive.exceptions import FileFormatError, ValidationError
-from revertive.introspection.envelope import EnvelopeDetector
+from revertive.introspection.detector import Detector
 from revertive.introspection.thresholds import threshold_for_false_alarm
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
     "Fold",
+    "fit_and_calibrate",
     "calibrate_curve_detector",
     "calibrate_envelope",
     "cross_validation_folds",
@@ -120,9 +122,7 @@ def fit_skill_model(model: str, params: dict, seed: int, sequences: list[np.ndar
             continue
         if all(np.all(np.isfinite(c)) for c in curves):
             if path is not None:
-                tmp = path.with_suffix(".tmp.npz")
-                est.save(tmp)
-                os.replace(tmp, path)
+                est.save(path)  # atomic: a crashed run never leaves a half-written entry
             return est, curves
         last = ValidationError(f"{model} fit with seed {s} gives non-finite training L-curves")
         logger.warning("%s; retrying", last)
@@ -221,10 +221,8 @@ def cross_validation_folds(
     if cache is not None:
         for f, _ in jobs:
             curves, held = results[f]
-            tmp = paths[f].with_suffix(".tmp.npz")
-            np.savez(tmp, **{f"heldout_{j}": c for j, c in enumerate(held)},
-                     **{f"train_{j}": c for j, c in enumerate(curves)})
-            os.replace(tmp, paths[f])  # atomic: a crashed run never leaves a half-written entry
+            atomic_savez(paths[f], **{f"heldout_{j}": c for j, c in enumerate(held)},
+                         **{f"train_{j}": c for j, c in enumerate(curves)})
     return [Fold(tuple(idx.tolist()), tuple(results[f][0]), tuple(results[f][1]))
             for f, idx in enumerate(folds)]
 
@@ -276,10 +274,11 @@ def calibrate_curve_detector(detector: Any, folds: Sequence[Fold], target_false_
     return set_calibrated_threshold(detector, peaks, target_false_alarm, confidence)
 
 
-def calibrate_envelope(detector: EnvelopeDetector, sequences: Sequence[np.ndarray],
+def calibrate_envelope(detector: Detector, sequences: Sequence[np.ndarray],
                        target_false_alarm: float, confidence: float | None = None,
-                       n_folds: int | None = None) -> EnvelopeDetector:
-    """Calibrate a fitted envelope detector by cross-validation on the raw executions (no model)."""
+                       n_folds: int | None = None) -> Detector:
+    """Calibrate a fitted detector that reads samples (the envelope) by cross-validation on the
+    raw executions (no model)."""
     seqs = list(sequences)
     peaks = np.full(len(seqs), np.nan)
     for idx in fold_indices(len(seqs), n_folds):
@@ -288,3 +287,20 @@ def calibrate_envelope(detector: EnvelopeDetector, sequences: Sequence[np.ndarra
         for i in idx:
             peaks[i] = float(np.max(fold_detector.score_curve(seqs[i])))
     return set_calibrated_threshold(detector, peaks, target_false_alarm, confidence)
+
+
+def fit_and_calibrate(detector: Detector, sequences: Sequence[np.ndarray],
+                      curves: Sequence[np.ndarray], folds: Callable[[], Sequence[Fold]],
+                      target_false_alarm: float, confidence: float | None = None,
+                      n_folds: int | None = None) -> Detector:
+    """Fit `detector` on what it reads (`Detector.reads`: the executions' samples, or the skill
+    model's in-sample L-curves) and calibrate it by cross-validation (in place; returns it).
+
+    `folds()` builds the model refits the curve detectors are calibrated on; it is called only
+    for those (a detector of samples needs no model refits).
+    """
+    if detector.reads == "samples":
+        detector.fit(list(sequences))
+        return calibrate_envelope(detector, sequences, target_false_alarm, confidence, n_folds)
+    detector.fit(list(curves))
+    return calibrate_curve_detector(detector, folds(), target_false_alarm, confidence)

@@ -15,22 +15,19 @@ held: the robot is expected to stay where the skill ended.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError
-from revertive.introspection.thresholds import (
-    aligned_stats,
-    calibration_record,
-    restore_calibration,
-)
+from revertive.introspection.detector import DETECTORS, Detector
+from revertive.introspection.thresholds import aligned_stats
 
 __all__ = ["EnvelopeDetector"]
 
 
-class EnvelopeDetector:
+@DETECTORS.register("envelope")
+class EnvelopeDetector(Detector):
     """Per-time-step, per-channel envelope of nominal executions.
 
     Parameters
@@ -51,9 +48,10 @@ class EnvelopeDetector:
     threshold_ : float
     """
 
+    reads = "samples"
     metric_name = "deviation"
-    _kind = "envelope"
-    _param_names = ("k", "max_shift", "relative_floor", "min_spread")
+    _arrays = ("mean_", "spread_")
+    _scalars = {"n_sequences_": int}
 
     def __init__(
         self,
@@ -71,16 +69,6 @@ class EnvelopeDetector:
     @property
     def threshold(self) -> float:
         return self.k
-
-    def get_params(self) -> dict[str, Any]:
-        return {name: getattr(self, name) for name in self._param_names}
-
-    def clone(self) -> EnvelopeDetector:
-        return type(self)(**self.get_params())
-
-    def __repr__(self) -> str:
-        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
-        return f"EnvelopeDetector({args})"
 
     def fit(self, sequences: Sequence[np.ndarray], lengths: Sequence[int] | None = None
             ) -> EnvelopeDetector:
@@ -121,46 +109,20 @@ class EnvelopeDetector:
             best = np.minimum(best, dev)
         return best
 
-    def decision_curve(self, X: np.ndarray) -> np.ndarray:
-        """Boolean flags (score > threshold_), shape (n,)."""
-        return self.score_curve(X) > self.threshold_
-
     def stream(self) -> _EnvelopeStream:
         """Online scorer: `update(x) -> (score, metric, threshold)`, constant time per sample."""
         check_is_fitted(self, "mean_")
         return _EnvelopeStream(self)
 
-    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        check_is_fitted(self, "mean_")
-        meta, arrays = calibration_record(self)
-        meta.update(kind=self._kind, params=self.get_params(), n_sequences_=self.n_sequences_)
-        arrays.update(mean_=self.mean_, spread_=self.spread_)
-        return meta, arrays
-
-    @classmethod
-    def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> EnvelopeDetector:
-        try:
-            det = cls(**meta["params"])
-            det.mean_ = np.asarray(arrays["mean_"], dtype=float)
-            det.spread_ = np.asarray(arrays["spread_"], dtype=float)
-            det.n_support_ = int(meta["n_support_"])
-            det.n_sequences_ = int(meta["n_sequences_"])
-            det.threshold_ = float(meta["threshold_"])
-            det.calibrated_ = bool(meta["calibrated_"])
-        except (KeyError, TypeError) as exc:
-            raise FileFormatError(f"EnvelopeDetector record is missing or has a bad field: {exc}"
-                                  ) from None
-        if det.mean_.ndim != 2 or det.mean_.shape != det.spread_.shape \
-                or det.mean_.shape[0] != det.n_support_:
+    def _check_loaded(self) -> None:
+        if self.mean_.ndim != 2 or self.mean_.shape != self.spread_.shape \
+                or self.mean_.shape[0] != self.n_support_:
             raise FileFormatError(
-                f"EnvelopeDetector arrays have shapes {det.mean_.shape}, {det.spread_.shape}, "
-                f"expected ({det.n_support_}, n_channels) each"
+                f"EnvelopeDetector arrays have shapes {self.mean_.shape}, {self.spread_.shape}, "
+                f"expected ({self.n_support_}, n_channels) each"
             )
-        det.n_features_in_ = det.mean_.shape[1]
-        restore_calibration(det, meta, arrays)
-        return det
+        self.n_features_in_ = self.mean_.shape[1]
 
-    # calibration hook shared with the curve detectors
 
 class _EnvelopeStream:
     def __init__(self, detector: EnvelopeDetector) -> None:

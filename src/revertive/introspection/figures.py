@@ -22,6 +22,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from revertive._persist import atomic_savefig  # noqa: E402
+
 __all__ = [
     "plot_confusion",
     "plot_curves",
@@ -34,7 +36,7 @@ __all__ = [
 def _finish(fig: Figure, path: str | os.PathLike | None) -> Figure:
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=110)
+        atomic_savefig(fig, path, dpi=110)
         plt.close(fig)
     return fig
 

@@ -30,7 +30,6 @@ ask `name in library` first.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import zipfile
@@ -41,28 +40,32 @@ from typing import Any
 
 import numpy as np
 
+from revertive._estimator import BaseEstimator
+from revertive._persist import atomic_savez, atomic_write_json, check_header, header, read_json
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
 from revertive.introspection.calibration import (
-    calibrate_curve_detector,
-    calibrate_envelope,
     cross_validation_folds,
+    fit_and_calibrate,
     fit_skill_model,
     heldout_outliers,
 )
 from revertive.introspection.coverage import distinct_positions, distinct_starts
+from revertive.introspection.detector import DETECTORS, Detector
 from revertive.introspection.envelope import EnvelopeDetector
-from revertive.introspection.thresholds import CURVE_DETECTORS
+from revertive.introspection.thresholds import F1Threshold, F2Threshold, GradientThreshold
 from revertive.recording import Recording
 from revertive.robot import N_CHANNELS, to_goal_frame
 
 __all__ = ["DETECTORS", "FRAMES", "SkillLibrary", "UnknownSkillError", "make_detector"]
 
+#: The detector classes, registered as DETECTORS kinds where they are defined.
+DETECTOR_CLASSES = (F1Threshold, F2Threshold, GradientThreshold, EnvelopeDetector)
+
 logger = logging.getLogger(__name__)
 
 FORMAT_NAME = "revertive-skill-library"
 FORMAT_VERSION = 1
-DETECTORS: dict[str, type] = {**CURVE_DETECTORS, "envelope": EnvelopeDetector}
 _UNKNOWN_POLICIES = ("raise", "unmonitored")
 #: Coordinates of the position channels: as recorded, or relative to the skill's goal.
 FRAMES = ("world", "goal")
@@ -75,14 +78,9 @@ class UnknownSkillError(ValidationError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
-def make_detector(kind: str, **params: Any) -> Any:
-    """An unfitted detector: "f1", "f2", "gradient" or "envelope"."""
-    if kind not in DETECTORS:
-        raise ValidationError(f"unknown detector {kind!r}; expected one of {sorted(DETECTORS)}")
-    try:
-        return DETECTORS[kind](**params)
-    except TypeError as exc:
-        raise ValidationError(f"bad parameters for detector {kind!r}: {exc}") from None
+def make_detector(kind: str, **params: Any) -> Detector:
+    """An unfitted detector of a registered kind: "f1", "f2", "gradient" or "envelope"."""
+    return DETECTORS.make(kind, **params)
 
 
 def _skill_seed(random_state: int, name: str) -> int:
@@ -127,7 +125,7 @@ def _group_data(data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording],
     return groups, goal_groups
 
 
-class SkillLibrary:
+class SkillLibrary(BaseEstimator):
     """Nominal models and calibrated detectors for a set of skills.
 
     Parameters
@@ -206,25 +204,15 @@ class SkillLibrary:
         self.outlier_ratio = outlier_ratio
         self.cv_folds = cv_folds
 
-    def get_params(self) -> dict[str, Any]:
-        return {
-            "model": self.model, "detector": self.detector,
-            "target_false_alarm": self.target_false_alarm, "random_state": self.random_state,
-            "model_params": self.model_params, "detector_params": self.detector_params,
-            "n_jobs": self.n_jobs,
-            "cache_dir": None if self.cache_dir is None else os.fspath(self.cache_dir),
-            "unknown_skill": self.unknown_skill, "frame": self.frame,
-            "threshold_confidence": self.threshold_confidence,
-            "outlier_ratio": self.outlier_ratio, "cv_folds": self.cv_folds,
-        }
-
     def __repr__(self) -> str:
         return f"SkillLibrary(model={self.model!r}, detector={self.detector!r}, ...)"
 
     # ------------------------------------------------------------------------------- fitting
     def _validate_params(self) -> None:
-        if self.model not in ("shdp", "hmm"):
-            raise ValidationError(f"model must be 'shdp' or 'hmm', got {self.model!r}")
+        from revertive.models import MODELS
+
+        if self.model not in MODELS:
+            raise ValidationError(f"model must be one of {sorted(MODELS)}, got {self.model!r}")
         if self.detector not in DETECTORS:
             raise ValidationError(
                 f"detector must be one of {sorted(DETECTORS)}, got {self.detector!r}"
@@ -333,17 +321,12 @@ class SkillLibrary:
                                           cache_dir=self.cache_dir)
         except ValidationError as exc:
             raise ValidationError(f"skill {name!r}: {exc}") from None
-        if isinstance(det, EnvelopeDetector):
-            det.fit(seqs)
-            calibrate_envelope(det, seqs, self.target_false_alarm, self.threshold_confidence,
-                               self.cv_folds)
-        else:
-            det.fit(curves)
-            folds = cross_validation_folds(
-                seqs, self.model, model_params, n_folds=self.cv_folds, random_state=seed,
-                n_jobs=self.n_jobs, cache_dir=self.cache_dir,
-            )
-            calibrate_curve_detector(det, folds, self.target_false_alarm, self.threshold_confidence)
+        fit_and_calibrate(
+            det, seqs, curves,
+            lambda: cross_validation_folds(seqs, self.model, model_params, n_folds=self.cv_folds,
+                                           random_state=seed, n_jobs=self.n_jobs,
+                                           cache_dir=self.cache_dir),
+            self.target_false_alarm, self.threshold_confidence, self.cv_folds)
         return est, det
 
     # ------------------------------------------------------------------------------- queries
@@ -395,6 +378,13 @@ class SkillLibrary:
         return SkillIdentifier({name: self.models_[name] for name in self.skills_})
 
     # ------------------------------------------------------------------------------- files
+    def _file_params(self) -> dict[str, Any]:
+        """The hyperparameters as JSON (a path as text)."""
+        params = self.get_params(deep=False)
+        if params["cache_dir"] is not None:
+            params["cache_dir"] = os.fspath(params["cache_dir"])
+        return params
+
     def save(self, directory: str | os.PathLike) -> Path:
         """Write the library to `directory` (created; existing library files are replaced)."""
         check_is_fitted(self, "skills_")
@@ -406,17 +396,14 @@ class SkillLibrary:
             det_file = f"skills/{i:03d}-detector.npz"
             self.models_[name].save(root / model_file)
             det_meta, det_arrays = self.detectors_[name].to_arrays()
-            with open(root / det_file, "wb") as fh:
-                np.savez(fh, **det_arrays)
+            atomic_savez(root / det_file, **det_arrays)
             entries.append({
                 "name": name, "model_file": model_file, "detector_file": det_file,
                 "detector": det_meta, "calibration": self.calibration_[name],
             })
-        manifest = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
-                    "params": self.get_params(), "skills": entries}
-        tmp = root / "manifest.json.tmp"
-        tmp.write_text(json.dumps(manifest, indent=1))
-        os.replace(tmp, root / "manifest.json")
+        manifest = {**header(FORMAT_NAME, FORMAT_VERSION),
+                    "params": self._file_params(), "skills": entries}
+        atomic_write_json(root / "manifest.json", manifest, indent=1)
         return root
 
     @classmethod
@@ -426,19 +413,8 @@ class SkillLibrary:
 
         root = Path(directory)
         path = root / "manifest.json"
-        if not path.is_file():
-            raise FileFormatError(f"{path}: missing; {root} is not a saved SkillLibrary")
-        try:
-            manifest = json.loads(path.read_text())
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise FileFormatError(f"{path}: not valid JSON: {exc}") from None
-        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_NAME:
-            raise FileFormatError(f"{path}: not a revertive skill library manifest")
-        if manifest.get("version") != FORMAT_VERSION:
-            raise FileFormatError(
-                f"{path}: library format version {manifest.get('version')!r} is not supported "
-                f"(this revertive reads version {FORMAT_VERSION})"
-            )
+        manifest = check_header(read_json(path, f"a saved SkillLibrary in {root}"), str(path),
+                                FORMAT_NAME, FORMAT_VERSION, "a revertive skill library manifest")
         try:
             lib = cls(**manifest["params"])
             entries = list(manifest["skills"])

@@ -33,7 +33,6 @@ import numpy as np
 from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
 from revertive.introspection.coverage import coverage_radius, start_distance
-from revertive.introspection.envelope import EnvelopeDetector
 from revertive.robot import N_CHANNELS, Observation, goal_position
 from revertive.verdict import Verdict
 
@@ -121,7 +120,7 @@ class OnlineMonitor:
         self._filter = self._filters[skill]
         self._filter.reset()
         self._detector = lib.detectors_[skill]
-        self._raw_input = isinstance(self._detector, EnvelopeDetector)
+        self._raw_input = self._detector.reads == "samples"
         self._stream = self._detector.stream()
         self._log_lik = 0.0
 

@@ -24,13 +24,13 @@ themselves) and is replaced by `calibrate_threshold` from held-out (leave-one-ou
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from scipy.stats import nct, norm
 
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
+from revertive.introspection.detector import DETECTORS, Detector
 
 __all__ = [
     "F1Threshold",
@@ -175,46 +175,15 @@ class _RingDerivative:
         return (y - y_lag) / (t - lag)
 
 
-_LOO_FIELDS = ("loo_false_alarm_rate_", "margin_")
+class _CurveDetector(Detector):
+    """Shared machinery of the L-curve detectors: band statistics, extrapolation, streaming."""
 
-
-def calibration_record(det: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """The fitted threshold and leave-one-out results every detector stores: (meta, arrays)."""
-    meta = {"threshold_": det.threshold_, "n_support_": det.n_support_,
-            "calibrated_": det.calibrated_}
-    meta.update({name: getattr(det, name) for name in _LOO_FIELDS if hasattr(det, name)})
-    arrays = {"loo_peaks_": det.loo_peaks_} if hasattr(det, "loo_peaks_") else {}
-    return meta, arrays
-
-
-def restore_calibration(det: Any, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
-    """Set the optional leave-one-out results written by `calibration_record`."""
-    for name in _LOO_FIELDS:
-        if name in meta:
-            setattr(det, name, float(meta[name]))
-    if "loo_peaks_" in arrays:
-        det.loo_peaks_ = np.asarray(arrays["loo_peaks_"], dtype=float)
-
-
-class _CurveDetector:
-    """Shared machinery: band statistics, extrapolation, streaming and storage."""
-
-    #: What the Verdict's `metric` means for this detector.
-    metric_name = "score"
-    _kind = ""
-    _param_names: tuple[str, ...] = ()
-
-    # -- hyperparameters -------------------------------------------------------------------------
-    def get_params(self) -> dict[str, Any]:
-        return {name: getattr(self, name) for name in self._param_names}
-
-    def clone(self) -> _CurveDetector:
-        """An unfitted detector with the same hyperparameters."""
-        return type(self)(**self.get_params())
-
-    def __repr__(self) -> str:
-        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
-        return f"{type(self).__name__}({args})"
+    reads = "curves"
+    #: Whether the streamed derivative starts at the first sample (F2's gap curve) or waits for
+    #: a full window.
+    _derivative_from_first = False
+    _arrays = ("mean_", "std_")
+    _scalars = {"tail_slope_": float, "n_curves_": int}
 
     def _validate_params(self) -> None:
         check_scalar(self.min_std, "min_std", min_val=0.0)
@@ -273,11 +242,6 @@ class _CurveDetector:
         """Anomaly score (higher = more anomalous) at every index of one L-curve, shape (n,)."""
         raise NotImplementedError
 
-    def decision_curve(self, curve: np.ndarray) -> np.ndarray:
-        """Boolean flags (score > threshold_) for one L-curve, shape (n,)."""
-        check_is_fitted(self, "threshold_")
-        return self.score_curve(curve) > self.threshold_
-
     def stream(self) -> _CurveStream:
         """An online scorer: `update(L_t) -> (score, metric, metric_threshold)`, constant time."""
         check_is_fitted(self, "mean_")
@@ -287,38 +251,12 @@ class _CurveDetector:
         """(metric, threshold) in the detector's own units, for the Verdict."""
         return score, self.threshold_
 
-    # -- storage ---------------------------------------------------------------------------------
-    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        """(JSON-able description, arrays) for pickle-free storage."""
-        check_is_fitted(self, "mean_")
-        meta, arrays = calibration_record(self)
-        meta.update(kind=self._kind, params=self.get_params(), tail_slope_=self.tail_slope_,
-                    n_curves_=self.n_curves_)
-        arrays.update(mean_=self.mean_, std_=self.std_)
-        return meta, arrays
-
-    @classmethod
-    def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> _CurveDetector:
-        try:
-            det = cls(**meta["params"])
-            det.mean_ = np.asarray(arrays["mean_"], dtype=float)
-            det.std_ = np.asarray(arrays["std_"], dtype=float)
-            det.n_support_ = int(meta["n_support_"])
-            det.n_curves_ = int(meta["n_curves_"])
-            det.tail_slope_ = float(meta["tail_slope_"])
-            det.threshold_ = float(meta["threshold_"])
-            det.calibrated_ = bool(meta["calibrated_"])
-        except (KeyError, TypeError) as exc:
+    def _check_loaded(self) -> None:
+        if self.mean_.shape != (self.n_support_,) or self.std_.shape != (self.n_support_,):
             raise FileFormatError(
-                f"{cls.__name__} record is missing or has a bad field: {exc}"
-            ) from None
-        if det.mean_.shape != (det.n_support_,) or det.std_.shape != (det.n_support_,):
-            raise FileFormatError(
-                f"{cls.__name__} arrays have shapes {det.mean_.shape}, {det.std_.shape}, "
-                f"expected ({det.n_support_},)"
+                f"{type(self).__name__} arrays have shapes {self.mean_.shape}, {self.std_.shape}, "
+                f"expected ({self.n_support_},)"
             )
-        restore_calibration(det, meta, arrays)
-        return det
 
 
 class _CurveStream:
@@ -327,7 +265,7 @@ class _CurveStream:
     def __init__(self, detector: _CurveDetector) -> None:
         self.detector = detector
         self._deriv = _RingDerivative(getattr(detector, "window", 1),
-                                      from_first=isinstance(detector, F2Threshold))
+                                      from_first=detector._derivative_from_first)
         self.reset()
 
     def reset(self) -> None:
@@ -343,6 +281,7 @@ class _CurveStream:
         return score, metric, threshold
 
 
+@DETECTORS.register("f1")
 class F1Threshold(_CurveDetector):
     """The paper's F1: flag when L_t < mean_t - k std_t of the training L-curves.
 
@@ -363,8 +302,6 @@ class F1Threshold(_CurveDetector):
     """
 
     metric_name = "log_lik"
-    _kind = "f1"
-    _param_names = ("k", "min_std", "tail")
 
     def __init__(self, k: float = 3.0, *, min_std: float = 1e-3, tail: int = 20) -> None:
         self.k = k
@@ -398,6 +335,7 @@ class F1Threshold(_CurveDetector):
         return mean - self.threshold_ * std
 
 
+@DETECTORS.register("f2")
 class F2Threshold(_CurveDetector):
     """The paper's F2 = d|L - F1|/dt against an empirical threshold.
 
@@ -418,8 +356,7 @@ class F2Threshold(_CurveDetector):
     """
 
     metric_name = "f2"
-    _kind = "f2"
-    _param_names = ("k", "threshold", "window", "min_std", "tail")
+    _derivative_from_first = True
 
     def __init__(
         self,
@@ -452,6 +389,7 @@ class F2Threshold(_CurveDetector):
         return abs(stream._deriv.update(abs(L - (mean - self.k * std))))
 
 
+@DETECTORS.register("gradient")
 class GradientThreshold(_CurveDetector):
     """dL/dt below a constant (what the original implementation shipped).
 
@@ -461,8 +399,6 @@ class GradientThreshold(_CurveDetector):
     """
 
     metric_name = "dlogl_dt"
-    _kind = "gradient"
-    _param_names = ("threshold", "window", "min_std", "tail")
 
     def __init__(
         self,
@@ -491,10 +427,3 @@ class GradientThreshold(_CurveDetector):
 
     def _natural(self, score: float, t: int, L: float) -> tuple[float, float]:
         return -score, -self.threshold_
-
-
-CURVE_DETECTORS: dict[str, type[_CurveDetector]] = {
-    "f1": F1Threshold,
-    "f2": F2Threshold,
-    "gradient": GradientThreshold,
-}

@@ -21,12 +21,14 @@ absolute time is kept in metadata "t0_unix_ns").
 from __future__ import annotations
 
 import csv
+import io
 import os
 import re
 from pathlib import Path
 
 import numpy as np
 
+from revertive._persist import atomic_write_text
 from revertive.exceptions import ValidationError
 from revertive.io._assemble import TopicColumns, assemble, field_group
 from revertive.io.mapping import Mapping, SkillField, TopicMapping, load_mapping
@@ -298,15 +300,15 @@ def read_csv(
 
 def write_csv(recording: Recording, path: str | os.PathLike) -> None:
     """Write the plain layout (t, channels, skill) with exact (round-trip) float text."""
-    path = Path(path)
-    with path.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["t", *recording.channels, "skill"])
-        for i in range(len(recording)):
-            w.writerow(
-                [
-                    repr(float(recording.t[i])),
-                    *(repr(float(v)) for v in recording.X[i]),
-                    str(recording.skill[i]),
-                ]
-            )
+    text = io.StringIO(newline="")
+    w = csv.writer(text)
+    w.writerow(["t", *recording.channels, "skill"])
+    for i in range(len(recording)):
+        w.writerow(
+            [
+                repr(float(recording.t[i])),
+                *(repr(float(v)) for v in recording.X[i]),
+                str(recording.skill[i]),
+            ]
+        )
+    atomic_write_text(path, text.getvalue())

@@ -26,6 +26,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from revertive._persist import atomic_write, atomic_write_json, check_header
 from revertive.events import Event
 from revertive.exceptions import FileFormatError, ValidationError
 from revertive.recording import Recording
@@ -155,12 +156,6 @@ class Split(NamedTuple):
     test: str
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def recording_to_table(recording: Recording) -> pa.Table:
     """The Parquet table of one recording (columns t, skill, channels; JSON schema metadata)."""
     channels = list(recording.channels)
@@ -288,13 +283,8 @@ class Dataset:
             manifest = json.loads(mpath.read_text())
         except (ValueError, UnicodeDecodeError) as exc:
             raise FileFormatError(f"{mpath}: not valid JSON: {exc}") from None
-        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-            raise FileFormatError(f"{mpath}: not a revertive dataset manifest")
-        if manifest.get("format_version") != FORMAT_VERSION:
-            raise FileFormatError(
-                f"{mpath}: format version {manifest.get('format_version')!r}, "
-                f"this revertive reads version {FORMAT_VERSION}"
-            )
+        check_header(manifest, str(mpath), FORMAT, FORMAT_VERSION, "a revertive dataset manifest",
+                     version_key="format_version")
         trials = [TrialInfo.from_dict(d, str(mpath)) for d in manifest.get("trials", [])]
         return cls(path, tuple(manifest["channels"]), trials, manifest.get("metadata", {}))
 
@@ -306,7 +296,7 @@ class Dataset:
             "metadata": self.metadata,
             "trials": [t.as_dict() for t in self._trials.values()],
         }
-        _atomic_write_bytes(self.path / MANIFEST, json.dumps(manifest, indent=1).encode())
+        atomic_write_json(self.path / MANIFEST, manifest, indent=1)
 
     # -- writing -------------------------------------------------------------------------------
     def add(self, recording: Recording, name: str | None = None, *, overwrite: bool = False) -> str:
@@ -332,9 +322,7 @@ class Dataset:
         table = recording_to_table(recording)
         rel = f"{TRIALS_DIR}/{name}.parquet"
         target = self.path / rel
-        tmp = target.with_name(target.name + ".tmp")
-        pq.write_table(table, tmp)
-        os.replace(tmp, target)
+        atomic_write(target, lambda fh: pq.write_table(table, fh))
         duration = float(recording.t[-1] - recording.t[0]) if len(recording) else 0.0
         self._trials[name] = TrialInfo(
             name=name,

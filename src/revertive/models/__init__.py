@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from revertive.exceptions import ValidationError
 from revertive.models.base import (
+    MODELS,
     BaseHMM,
     BatchFilter,
     FilterStep,
@@ -25,6 +25,7 @@ from revertive.models.shdp import StickyHDPHMM
 from revertive.models.synthetic import SyntheticData, make_synthetic
 
 __all__ = [
+    "MODELS",
     "BaseHMM",
     "BatchFilter",
     "FilterStep",
@@ -41,11 +42,4 @@ __all__ = [
 
 def make_model(kind: str, **params: Any) -> BaseHMM:
     """Build an unfitted model: `kind` "hmm" (`GaussianHMM`) or "shdp" (`StickyHDPHMM`)."""
-    kinds = {"hmm": GaussianHMM, "shdp": StickyHDPHMM}
-    if kind not in kinds:
-        raise ValidationError(f"unknown model kind {kind!r}; expected one of {sorted(kinds)}")
-    cls = kinds[kind]
-    try:
-        return cls(**params)
-    except TypeError as exc:
-        raise ValidationError(f"bad parameters for {cls.__name__}: {exc}") from None
+    return MODELS.make(kind, **params)

@@ -15,7 +15,6 @@ arrays with a JSON metadata entry, read with ``allow_pickle=False``.
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import os
@@ -27,6 +26,8 @@ import numpy as np
 from scipy import linalg
 from threadpoolctl import threadpool_limits
 
+from revertive._estimator import BaseEstimator, Registry
+from revertive._persist import atomic_savez, check_header, header
 from revertive._validation import check_is_fitted, check_sample, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
 from revertive.models import _kernels
@@ -35,14 +36,9 @@ FORMAT_NAME = "revertive.model"
 FORMAT_VERSION = 1
 _META_KEY = "__meta__"
 
-#: class name -> class, filled by `register_model`; `load_model` only builds registered classes.
-MODEL_CLASSES: dict[str, type[BaseHMM]] = {}
-
-
-def register_model(cls: type[BaseHMM]) -> type[BaseHMM]:
-    """Class decorator: make `cls` loadable by `load_model` under its class name."""
-    MODEL_CLASSES[cls.__name__] = cls
-    return cls
+#: The model kinds ("hmm", "shdp"); `load_model` only builds registered classes (files name them
+#: by class).
+MODELS = Registry("model")
 
 
 class FilterStep(NamedTuple):
@@ -91,7 +87,7 @@ def precision_cholesky(covars: np.ndarray, what: str = "covars_") -> tuple[np.nd
     return U, logc
 
 
-class BaseHMM:
+class BaseHMM(BaseEstimator):
     """Common estimator interface: hmmlearn-style `fit(X, lengths)`, scoring, filtering, files.
 
     Subclasses implement `_fit(sequences, rng)` setting the fitted attributes, and list them in
@@ -99,31 +95,6 @@ class BaseHMM:
     """
 
     _fitted_attributes: ClassVar[tuple[str, ...]] = ()
-
-    # ---------------------------------------------------------------- scikit-learn plumbing
-    @classmethod
-    def _param_names(cls) -> list[str]:
-        sig = inspect.signature(cls.__init__)
-        return [p for p in sig.parameters if p != "self"]
-
-    def get_params(self, deep: bool = True) -> dict[str, Any]:
-        """Hyperparameters as given to `__init__`."""
-        return {name: getattr(self, name) for name in self._param_names()}
-
-    def set_params(self, **params: Any) -> BaseHMM:
-        """Set hyperparameters (unknown names raise `ValidationError`)."""
-        valid = set(self._param_names())
-        for name, value in params.items():
-            if name not in valid:
-                raise ValidationError(
-                    f"unknown parameter {name!r} for {type(self).__name__}; valid: {sorted(valid)}"
-                )
-            setattr(self, name, value)
-        return self
-
-    def __repr__(self) -> str:
-        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
-        return f"{type(self).__name__}({args})"
 
     # ---------------------------------------------------------------- fitting
     def _min_length(self) -> int:
@@ -298,8 +269,7 @@ class BaseHMM:
             else:
                 scalars[name] = value.item() if isinstance(value, np.generic) else value
         meta = {
-            "format": FORMAT_NAME,
-            "version": FORMAT_VERSION,
+            **header(FORMAT_NAME, FORMAT_VERSION),
             "class": type(self).__name__,
             "params": params,
             "scalars": scalars,
@@ -314,7 +284,7 @@ class BaseHMM:
         if meta["class"] != cls.__name__:
             raise FileFormatError(f"metadata describes a {meta['class']}, not a {cls.__name__}")
         params = dict(meta.get("params", {}))
-        unknown = set(params) - set(cls._param_names())
+        unknown = set(params) - set(cls._get_param_names())
         if unknown:
             raise FileFormatError(f"unknown hyperparameters for {cls.__name__}: {sorted(unknown)}")
         for name, value in params.items():
@@ -376,30 +346,20 @@ class BaseHMM:
         meta, arrays = self.to_arrays()
         payload = dict(arrays)
         payload[_META_KEY] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
-        with open(path, "wb") as fh:  # an open file: np.savez would append ".npz" to a bare name
-            np.savez(fh, **payload)
+        atomic_savez(path, **payload)
 
 
 def _check_meta(meta: Any) -> None:
-    if not isinstance(meta, dict):
-        raise FileFormatError("model metadata is not a JSON object")
-    if meta.get("format") != FORMAT_NAME:
-        raise FileFormatError(f"not a revertive model (format {meta.get('format')!r})")
-    if meta.get("version") != FORMAT_VERSION:
-        raise FileFormatError(
-            f"model format version {meta.get('version')!r} is not supported "
-            f"(this revertive reads version {FORMAT_VERSION})"
-        )
-    if meta.get("class") not in MODEL_CLASSES:
-        raise FileFormatError(
-            f"unknown model class {meta.get('class')!r}; known: {sorted(MODEL_CLASSES)}"
-        )
+    check_header(meta, "model metadata", FORMAT_NAME, FORMAT_VERSION, "a revertive model")
+    if MODELS.class_named(str(meta.get("class"))) is None:
+        known = sorted(c.__name__ for c in MODELS.classes().values())
+        raise FileFormatError(f"unknown model class {meta.get('class')!r}; known: {known}")
 
 
 def model_from_arrays(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> BaseHMM:
     """Build a model of the class named in `meta` (see `BaseHMM.to_arrays`)."""
     _check_meta(meta)
-    return MODEL_CLASSES[meta["class"]].from_arrays(meta, arrays)
+    return MODELS.class_named(meta["class"]).from_arrays(meta, arrays)
 
 
 def load_model(path: str | os.PathLike) -> BaseHMM:

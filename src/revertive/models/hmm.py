@@ -26,7 +26,7 @@ from revertive.models._scaling import (
     standardise,
     variance_floor,
 )
-from revertive.models.base import BaseHMM, precision_cholesky, register_model
+from revertive.models.base import MODELS, BaseHMM, precision_cholesky
 
 logger = logging.getLogger(__name__)
 
@@ -80,7 +80,7 @@ class _FitFailure(Exception):
     """One EM attempt gave an unusable model (reason in the message)."""
 
 
-@register_model
+@MODELS.register("hmm")
 class GaussianHMM(BaseHMM):
     """Hidden Markov model with Gaussian emissions and a fixed number of states.
 

@@ -64,7 +64,7 @@ from revertive.models._scaling import (
     standardise,
     variance_floor,
 )
-from revertive.models.base import BaseHMM, register_model, state_last
+from revertive.models.base import MODELS, BaseHMM, state_last
 
 logger = logging.getLogger(__name__)
 
@@ -326,7 +326,7 @@ class _VB:
         return [self.local_step(b, g, elog) for b in self.batches]
 
 
-@register_model
+@MODELS.register("shdp")
 class StickyHDPHMM(BaseHMM):
     """Sticky HDP-HMM with Gaussian or autoregressive emissions (memoized VB with moves).
 

@@ -6,14 +6,14 @@ holds only motion generation. Saved as one JSON file (no pickle).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
 
+from revertive._persist import atomic_write_json, check_header, header, read_json
 from revertive._validation import check_scalar
-from revertive.exceptions import FileFormatError, ValidationError
+from revertive.exceptions import ValidationError
 from revertive.recording import Recording
 from revertive.skills.motion import DMPMotion, InterpolatedMotion, motion_from_dict
 
@@ -130,24 +130,14 @@ class MotionLibrary(Mapping):
     def save(self, path: str | Path) -> Path:
         """Write the library to one JSON file; returns its path."""
         path = Path(path)
-        doc = {"format": _FORMAT, "version": _VERSION,
+        doc = {**header(_FORMAT, _VERSION),
                "motions": {name: m.to_dict() for name, m in self._motions.items()}}
-        path.write_text(json.dumps(doc))
-        return path
+        return atomic_write_json(path, doc)
 
     @classmethod
     def load(cls, path: str | Path) -> MotionLibrary:
         """Read a library written by `save`; errors name the file and the problem."""
         path = Path(path)
-        if not path.is_file():
-            raise FileFormatError(f"motion library file {path} does not exist")
-        try:
-            doc = json.loads(path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise FileFormatError(f"{path}: not valid JSON ({exc})") from None
-        if not isinstance(doc, dict) or doc.get("format") != _FORMAT:
-            raise FileFormatError(f"{path}: not a revertive motion library (format field {doc.get('format')!r})"
-                                  if isinstance(doc, dict) else f"{path}: not a revertive motion library")
-        if doc.get("version") != _VERSION:
-            raise FileFormatError(f"{path}: motion library version {doc.get('version')!r}, expected {_VERSION}")
+        doc = check_header(read_json(path, "a motion library file"), str(path), _FORMAT, _VERSION,
+                           "a revertive motion library")
         return cls({name: motion_from_dict(d, f"{path}: motion {name!r}") for name, d in doc["motions"].items()})

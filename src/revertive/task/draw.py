@@ -12,6 +12,7 @@ import subprocess
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from revertive._persist import atomic_savefig
 from revertive.events import Event
 from revertive.exceptions import ValidationError
 from revertive.task.episode import Episode
@@ -187,6 +188,6 @@ def _draw_matplotlib(graph: TaskGraph, path: Path, st: dict[str, str], revert_pa
     ax.set_aspect("equal")
     ax.axis("off")
     ax.set_title(f"{graph.name}: dashed = depends on; red = revert path", fontsize=9)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
+    atomic_savefig(fig, path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from revertive._validation import read_versioned_json
+from revertive._persist import read_versioned_json
 from revertive.events import Event
 from revertive.exceptions import FileFormatError
 from revertive.recording import Recording

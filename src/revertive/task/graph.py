@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from revertive._persist import atomic_write_text
 from revertive.exceptions import ValidationError
 from revertive.skills.standup import StandUp
 from revertive.taskspec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
@@ -523,9 +524,7 @@ class TaskGraph:
         return "\n".join(lines) + "\n"
 
     def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(self.to_toml())
-        return path
+        return atomic_write_text(path, self.to_toml())
 
     def to_dict(self) -> dict:
         """Plain-data description (for equality checks and the episode log)."""

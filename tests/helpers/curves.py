@@ -1,4 +1,4 @@
-"""Helpers shared by the introspection tests (a uniquely named module, not conftest)."""
+"""Synthetic L-curves shared by the introspection tests."""
 
 from __future__ import annotations
 
