@@ -40,18 +40,24 @@ def wxyz_to_xyzw(q: npt.ArrayLike) -> np.ndarray:
 
 
 def quaternion_slerp(q0: npt.ArrayLike, q1: npt.ArrayLike, s: npt.ArrayLike) -> np.ndarray:
-    """Spherical interpolation between quaternions (x, y, z, w) at fractions `s` in [0, 1], the
-    short way round (scipy's `Slerp`).
+    """Spherical interpolation between unit quaternions (x, y, z, w) at fractions `s` in [0, 1].
 
-    Returns unit quaternions, shape (len(s), 4) for array `s`, (4,) for a scalar.
+    Returns shape (len(s), 4) for array `s`, (4,) for a scalar. Takes the short way round.
+    (Kept in numpy rather than scipy's `Slerp`, whose rounding differs: see docs/architecture.md.)
     """
-    # Imported here: scipy.spatial costs about a second, and most users of this module never slerp.
-    from scipy.spatial.transform import Rotation, Slerp
-
+    q0 = np.asarray(q0, float) / np.linalg.norm(q0)
+    q1 = np.asarray(q1, float) / np.linalg.norm(q1)
     s_arr = np.atleast_1d(np.asarray(s, dtype=float))
-    if s_arr.size and not (np.all(s_arr >= 0.0) and np.all(s_arr <= 1.0)):
-        raise ValidationError(f"slerp fractions must lie in [0, 1], got {s_arr.min()} .. {s_arr.max()}")
-    out = Slerp([0.0, 1.0], Rotation.from_quat([q0, q1]))(s_arr).as_quat()
+    dot = float(np.dot(q0, q1))
+    if dot < 0.0:
+        q1, dot = -q1, -dot
+    if dot > 0.9995:  # nearly parallel: lerp is exact enough and avoids dividing by sin(0)
+        out = q0[None] + s_arr[:, None] * (q1 - q0)[None]
+    else:
+        theta = np.arccos(dot)
+        out = (np.sin((1 - s_arr) * theta)[:, None] * q0 + np.sin(s_arr * theta)[:, None] * q1)
+        out /= np.sin(theta)
+    out /= np.linalg.norm(out, axis=1, keepdims=True)
     return out if np.ndim(s) else out[0]
 
 

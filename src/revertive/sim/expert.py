@@ -16,7 +16,7 @@ import numpy as np
 from revertive.events import Event
 from revertive.exceptions import ValidationError
 from revertive.recording import Recording
-from revertive.robot import Command, Observation, quaternion_slerp
+from revertive.robot import Command, Observation
 
 #: Gripper waits: at least / at most this long (s), done when both fingers move slower than
 #: `SETTLED_SPEED` (m/s) for `SETTLED_SAMPLES` samples in a row.
@@ -32,10 +32,25 @@ def _minimum_jerk(s: np.ndarray | float) -> np.ndarray | float:
     return s**3 * (10.0 + s * (-15.0 + 6.0 * s))
 
 
+def _slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> np.ndarray:
+    """Spherical interpolation of unit quaternions (any component order), the short way.
+
+    Not `revertive.robot.quaternion_slerp`: that one normalises its inputs, which moves the
+    scripted demonstrations by rounding and so every campaign result (docs/architecture.md)."""
+    dot = float(q0 @ q1)
+    if dot < 0.0:
+        q1, dot = -q1, -dot
+    if dot > 0.9995:
+        q = q0 + u * (q1 - q0)
+        return q / np.linalg.norm(q)
+    theta = np.arccos(dot)
+    return (np.sin((1 - u) * theta) * q0 + np.sin(u * theta) * q1) / np.sin(theta)
+
+
 def _minimum_jerk_pose(start: np.ndarray, goal: np.ndarray, s: float) -> np.ndarray:
     """The pose (7,) a fraction `s` of the way along a minimum-jerk straight-line motion."""
     u = float(_minimum_jerk(s))
-    return np.concatenate([start[:3] + u * (goal[:3] - start[:3]), quaternion_slerp(start[3:], goal[3:], u)])
+    return np.concatenate([start[:3] + u * (goal[:3] - start[:3]), _slerp(start[3:], goal[3:], u)])
 
 
 class _Recorder:
