@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -40,7 +41,16 @@ def test_import_and_inspect(tmp_path):
         app,
         ["import", str(src), "--mapping", str(tmp_path / "m.toml"), "--out", str(tmp_path / "ds")],
     )
-    assert res.exit_code == 1 and "already has a trial 'trial1'" in res.output
+    assert res.exit_code == 1 and "already has trials ['trial1', 'trial2']" in res.output
+    assert "--overwrite" in res.output and "--skip-existing" in res.output
+    # a new file in the folder: --skip-existing imports it alone, --overwrite replaces all
+    write_ros1_bag(src / "trial3.bag", *synthetic_samples(83, seed=3))
+    base = ["import", str(src), "--mapping", str(tmp_path / "m.toml"), "--out", str(tmp_path / "ds")]
+    res = runner.invoke(app, [*base, "--skip-existing"])
+    assert res.exit_code == 0 and "1 trials, 83 samples written" in res.output, res.output
+    res = runner.invoke(app, [*base, "--overwrite"])
+    assert res.exit_code == 0 and "3 trials" in res.output, res.output
+    assert Dataset.open(tmp_path / "ds").names == ["trial1", "trial2", "trial3"]
 
 
 def test_import_errors_leave_no_dataset(tmp_path):
@@ -74,7 +84,8 @@ def test_import_errors_leave_no_dataset(tmp_path):
             str(tmp_path / "ds"),
         ],
     )
-    assert res.exit_code == 1 and "stale='forget' is not one of" in res.output
+    # a choice outside the enum is a usage error listing the allowed values
+    assert res.exit_code == 2 and "'forget' is not one of" in res.output and "keep" in res.output
     assert not (tmp_path / "ds").exists()
 
 
@@ -101,8 +112,20 @@ def test_train_evaluate_and_monitor_through_a_pipe(tmp_path):
     assert "trained 2 skills on 3 trials" in res.output
     res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"), "--json"])
     assert res.exit_code == 0, res.output
-    result = json.loads(res.output)
+    result = json.loads(res.stdout)
     assert result["overall"]["n_nominal_executions"] == 6
+    assert "trained on trials ['s0', 's1', 's2']" in res.stderr  # in-sample, and said so
+    manifest = json.loads((tmp_path / "lib" / "manifest.json").read_text())
+    assert manifest["params"]["preset"] == "real-robot"
+    assert manifest["params"]["monitor_params"] == {"debounce": 10, "warmup": 5}
+    training = manifest["training"]
+    assert [t["name"] for t in training["trials"]] == ["s0", "s1", "s2"]
+    assert training["trials"][0]["sha256"] == ds.load("s0").content_hash()
+    assert training["channels"][0] == "x" and training["sample_rate_hz"] > 0
+    assert "numpy" in training["package_versions"]
+    cal = manifest["skills"][0]["calibration"]
+    assert cal["n_folds"] == 3 and len(cal["heldout_peaks"]) == 3
+    assert any("zero by construction" in w for w in cal["warnings"])
 
     rec = smooth_trial(5)
     lines = [
@@ -130,7 +153,7 @@ def test_train_evaluate_and_monitor_through_a_pipe(tmp_path):
     assert out[10]["line"] == 11 and "not valid JSON" in out[10]["error"]
     verdicts = out[:10] + out[11:]
     assert [v["skill"] for v in verdicts] == rec.skill.tolist()
-    assert all(v["reason"] in ("nominal", "threshold") for v in verdicts)
+    assert all(v["reason"] in ("nominal", "warmup", "threshold") for v in verdicts)
     assert f"{len(lines)} samples, 1 errors, latency p50" in proc.stderr
     assert "samples/s" in proc.stderr
 
@@ -178,12 +201,12 @@ def test_monitor_over_udp(small_library):
     assert {v["skill"] for v in verdicts} <= {"reach", "grasp"}
 
 
-@pytest.mark.slow  # four library fits
+@pytest.mark.slow  # five library fits
 def test_crossval_never_trains_on_anomalous_trials(tmp_path):
     from revertive.io import anomaly_event
 
     ds = Dataset.create(tmp_path / "ds")
-    for seed in range(3):
+    for seed in range(4):  # folds train on 3 nominal trials, the library's minimum
         ds.add(smooth_trial(seed), name=f"s{seed}")
     bumped = smooth_trial(9, events=[anomaly_event(0.9, 1.0, "bump")])
     bumped.X[90:100] += 3.0
@@ -194,12 +217,12 @@ def test_crossval_never_trains_on_anomalous_trials(tmp_path):
         + ["--model-param", "n_states=2", "--model-param", "n_iter=10"],
     )
     assert res.exit_code == 0, res.output
-    result = json.loads(res.output)
-    assert [f["test"] for f in result["folds"]] == ["s0", "s1", "s2", "bumped"]
+    result = json.loads(res.stdout)
+    assert [f["test"] for f in result["folds"]] == ["s0", "s1", "s2", "s3", "bumped"]
     assert all("bumped" not in f["train"] for f in result["folds"])
-    assert result["folds"][3]["train"] == ["s0", "s1", "s2"]
-    assert result["overall"]["n_nominal_executions"] == 6  # the 2 skills of the 3 nominal trials
-    grasp = result["folds"][3]["result"]["per_skill"]["grasp"]
+    assert result["folds"][4]["train"] == ["s0", "s1", "s2", "s3"]
+    assert result["overall"]["n_nominal_executions"] == 8  # the 2 skills of the 4 nominal trials
+    grasp = result["folds"][4]["result"]["per_skill"]["grasp"]
     assert grasp["n_tp"] + grasp["n_fn"] == 1
 
 
@@ -219,4 +242,97 @@ def test_train_in_the_goal_frame_reads_goals_from_the_trials(tmp_path):
     assert res.exit_code == 0, res.output
     res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"), "--json"])
     assert res.exit_code == 0, res.output
-    assert json.loads(res.output)["overall"]["n_nominal_executions"] == 6
+    assert json.loads(res.stdout)["overall"]["n_nominal_executions"] == 6
+
+
+@pytest.mark.slow  # a subprocess that starts, idles and is stopped (about 20 s on 2 busy cores)
+def test_monitor_runs_until_stopped_with_heartbeats_an_mcap_log_and_a_live_view(small_library,
+                                                                               tmp_path):
+    import contextlib
+    import signal
+    import socket
+
+    from helpers.ws_client import WebSocketClient
+    from helpers.ws_client import foxglove_message as _message
+    from helpers.ws_client import foxglove_subscribe as _subscribe
+    from revertive.io.mcap_log import read_log
+
+    _, lib_dir, _ = small_library
+    rec = smooth_trial(7)
+    log = tmp_path / "session.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from revertive.cli import app; app()", "monitor", str(lib_dir),
+         "--udp", "0", "--idle-timeout", "0", "--heartbeat", "0.05", "--mcap", str(log),
+         "--foxglove", "0"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    rows, live = [], []
+    try:
+        line = proc.stderr.readline()
+        assert line.startswith("live view on ws://127.0.0.1:"), line
+        view_port = int(line.rsplit(":", 1)[1])
+        line = proc.stderr.readline()
+        assert line.startswith("listening on udp 127.0.0.1:"), line
+        port = int(line.rsplit(":", 1)[1])
+        client = WebSocketClient("127.0.0.1", view_port, "foxglove.sdk.v1")
+        subs = _subscribe(client, ["/introspection/verdict"])
+        client.sock.settimeout(0.05)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            for i in range(len(rec)):
+                sample = {"t": float(rec.t[i]), "x": rec.X[i].tolist(), "skill": str(rec.skill[i])}
+                sock.sendto(json.dumps(sample).encode(), ("127.0.0.1", port))
+                with contextlib.suppress(TimeoutError):
+                    live.append(_message(client))
+            # idle now: the monitor keeps running and says so, three times
+            while sum("heartbeat" in r for r in rows) < 3:
+                rows.append(json.loads(proc.stdout.readline()))
+            assert proc.poll() is None
+        client.sock.settimeout(5)
+        with contextlib.suppress(TimeoutError):
+            last = [r for r in rows if "anomalous" in r][-1]["t"]
+            while live[-1:] == [] or live[-1][2]["t"] != last:
+                live.append(_message(client))
+        client.close()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "stopped" in err
+    rows += [json.loads(v) for v in out.splitlines()]
+    verdicts = [r for r in rows if "anomalous" in r]
+    beats = [r for r in rows if "heartbeat" in r]
+    assert 0 < len(verdicts) <= len(rec) and beats[-1]["n_samples"] == len(verdicts)
+    logged = [m for topic, _, m in read_log(log) if topic == "/introspection/verdict"]
+    assert [{k: m[k] for k in verdicts[0]} for m in logged] == verdicts
+
+    assert live and all(subs[sub] == "/introspection/verdict" for sub, _, _ in live)
+    assert [{k: m[k] for k in verdicts[0]} for _, _, m in live] == verdicts[-len(live):]
+
+    replay = runner.invoke(app, ["monitor", str(lib_dir), "--replay", str(log)])
+    assert replay.exit_code == 0, replay.output
+    assert [json.loads(v) for v in replay.stdout.splitlines()] == [
+        r for r in rows if "heartbeat" not in r]
+
+
+def test_monitor_refuses_a_stream_at_twice_the_library_rate_unless_resampling(tmp_path):
+    from revertive.introspection import SkillLibrary
+
+    library = SkillLibrary(model="hmm", detector="f2", random_state=0,
+                           model_params={"n_states": 2, "n_iter": 10})
+    library.fit([smooth_trial(seed) for seed in range(3)]).save(tmp_path / "lib")  # 100 Hz
+    assert library.sample_rate_hz == pytest.approx(100.0)
+    rec = smooth_trial(8)
+    fast = [json.dumps({"t": float(rec.t[i]) / 2, "x": rec.X[i].tolist(), "skill": str(rec.skill[i])})
+            for i in range(len(rec))]
+    cmd = ["monitor", str(tmp_path / "lib"), "--heartbeat", "0"]
+    refused = runner.invoke(app, cmd, input="\n".join(fast) + "\n")
+    assert refused.exit_code == 1 and refused.stdout == ""
+    assert "stream runs at 200 Hz" in refused.stderr and "trained at 100 Hz" in refused.stderr
+    assert "--resample" in refused.stderr
+    resampled = runner.invoke(app, [*cmd, "--resample"], input="\n".join(fast) + "\n")
+    assert resampled.exit_code == 0, resampled.output
+    verdicts = [json.loads(v) for v in resampled.stdout.splitlines() if '"anomalous"' in v]
+    times = [v["t"] for v in verdicts]
+    assert len(verdicts) == len(rec) // 2 and times == pytest.approx(np.arange(len(verdicts)) * 0.01)

@@ -40,15 +40,14 @@ from revertive.task import (
     Episode,
     Executor,
     LearnedRevertPolicy,
-    RetryPolicy,
     RevertPolicy,
     load_task,
 )
+from revertive.task.policies import POLICIES, make_policy
 
-__all__ = ["POLICIES", "PREPARE_SEED", "cache_dir", "disturbance_schedule", "parse_disturbance",
+__all__ = ["PREPARE_SEED", "cache_dir", "disturbance_schedule", "parse_disturbance",
            "run_trial", "simulate_episode", "simulated_trial"]
 
-POLICIES = ("revert", "retry", "learned")
 _KINDS = ("human", "tool")
 #: Seed of the artefacts `run_trial` trains and caches: fixed, so every trial seed reuses them.
 PREPARE_SEED = 0
@@ -203,6 +202,7 @@ def run_trial(
     max_recoveries: int = 20,
     monitor_params: dict | None = None,
     monitor_reverts: bool = True,
+    wrap_monitor=None,
     cache: str | Path | None = None,
 ) -> Episode:
     """Run one episode of `task` in the simulator and return its `Episode`.
@@ -216,18 +216,22 @@ def run_trial(
     disturb : list of "NODE:human" / "NODE:tool"
         One collision in the named node each (its onset and force drawn by the simulator, see
         `revertive.sim.disturbances`); repeat a node for several.
-    policy : {"revert", "retry", "learned"}
-        Recovery policy; "learned" loads and saves its beliefs in the cache (it learns across runs).
+    policy : {"none", "stop", "retry", "restart", "revert", "learned"}
+        Recovery policy (`revertive.task.policies.POLICIES`); "learned" loads and saves its
+        beliefs in the cache (it learns across runs).
     model, detector, n_demos : training settings of the cached library (ignored with `library`).
     monitor_params : dict, optional
         Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts).
     monitor_reverts : bool
         Introspect the revert motions too (see `Executor`).
+    wrap_monitor : callable, optional
+        Called with the monitor; the executor gets what it returns (e.g. an
+        `revertive.io.mcap_log.ObservedMonitor` that keeps the verdicts for an episode log).
     """
     from revertive.sim import HumanCollision, ToolCollision
 
     if policy not in POLICIES:
-        raise ValidationError(f"policy must be one of {POLICIES}, got {policy!r}")
+        make_policy(policy)  # the error names the allowed policies
     root = Path(cache) if cache is not None else cache_dir()
     base = load_task(task)
     disturbances = [parse_disturbance(d, [n.name for n in base]) for d in disturb]
@@ -236,11 +240,13 @@ def run_trial(
     library_path, motions_path = _trial_artefacts(task, base, root, library, model, detector, n_demos)
     graph = base.with_motions(MotionLibrary.load(motions_path))
     monitor = SkillLibrary.load(library_path).monitor(**(monitor_params or {}))
+    if wrap_monitor is not None:
+        monitor = wrap_monitor(monitor)
     policy_path = root / task / "learned_policy.json"
     if policy == "learned":
         chosen = LearnedRevertPolicy.load(policy_path) if policy_path.is_file() else LearnedRevertPolicy()
     else:
-        chosen = RevertPolicy() if policy == "revert" else RetryPolicy()
+        chosen = make_policy(policy)
     executor = Executor(max_recoveries_per_node=max_recoveries_per_node, max_recoveries=max_recoveries,
                         recovery=recovery, monitor_reverts=monitor_reverts)
     schedule = [(HumanCollision if kind == "human" else ToolCollision)(node=node)

@@ -32,14 +32,16 @@ class Detector(BaseEstimator):
     """Base of the anomaly detectors: fit on nominal inputs, score, stream, store.
 
     Subclasses set `reads`, `metric_name` (what the Verdict's `metric` means), `_arrays` (fitted
-    array attributes) and `_scalars` (fitted scalar attributes -> type), and implement `fit`,
-    `score_curve` and `stream`; `_check_loaded` checks the arrays of a file.
+    array attributes; `_optional_arrays` may be missing from older files) and `_scalars` (fitted
+    scalar attributes -> type), and implement `fit`, `score_curve` and `stream`; `_check_loaded`
+    checks the arrays of a file (and fills in what older files lack).
     """
 
     kind: ClassVar[str] = ""
     reads: ClassVar[str] = "curves"
     metric_name: ClassVar[str] = "score"
     _arrays: ClassVar[tuple[str, ...]] = ()
+    _optional_arrays: ClassVar[tuple[str, ...]] = ()  # absent from older files
     _scalars: ClassVar[dict[str, type]] = {}
 
     def fit(self, data: Any) -> Detector:
@@ -69,6 +71,8 @@ class Detector(BaseEstimator):
         meta.update(kind=self.kind, params=self.get_params(deep=False))
         meta.update({name: getattr(self, name) for name in self._scalars})
         arrays.update({name: getattr(self, name) for name in self._arrays})
+        arrays.update({name: getattr(self, name) for name in self._optional_arrays
+                       if hasattr(self, name)})
         return meta, arrays
 
     @classmethod
@@ -77,7 +81,7 @@ class Detector(BaseEstimator):
         scalars = {"n_support_": int, "threshold_": float, "calibrated_": bool, **cls._scalars}
         try:
             det = cls(**meta["params"])
-            for name in cls._arrays:
+            for name in cls._arrays + tuple(n for n in cls._optional_arrays if n in arrays):
                 setattr(det, name, np.asarray(arrays[name], dtype=float))
             for name, kind in scalars.items():
                 setattr(det, name, kind(meta[name]))
