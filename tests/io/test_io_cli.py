@@ -8,10 +8,10 @@ import sys
 
 import numpy as np
 import pytest
-from _io_bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
-from _io_helpers import smooth_trial
 from typer.testing import CliRunner
 
+from helpers.bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
+from helpers.recordings import smooth_trial
 from revertive.cli import app
 from revertive.io import Dataset
 
@@ -318,10 +318,9 @@ def test_monitor_runs_until_stopped_with_heartbeats_an_mcap_log_and_a_live_view(
     import signal
     import socket
 
-    from _ws_client import WebSocketClient
-    from _ws_client import foxglove_message as _message
-    from _ws_client import foxglove_subscribe as _subscribe
-
+    from helpers.ws_client import WebSocketClient
+    from helpers.ws_client import foxglove_message as _message
+    from helpers.ws_client import foxglove_subscribe as _subscribe
     from revertive.io.mcap_log import read_log
 
     _, lib_dir, _ = small_library

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _io_bags import (
+
+from helpers.bags import (
     SAMPLE_MAPPING,
     SAMPLE_TYPE,
     T0_NS,
@@ -12,7 +13,6 @@ from _io_bags import (
     ros1_store,
     synthetic_samples,
 )
-
 from revertive.exceptions import ValidationError
 from revertive.io import ImportPolicy, anomaly_labels, read_bag, read_csv
 from revertive.robot import CHANNELS

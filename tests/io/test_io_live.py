@@ -6,9 +6,9 @@ import io
 import json
 
 import pytest
-from _io_helpers import smooth_trial
-from _ws_client import WebSocketClient, foxglove_message, foxglove_subscribe
 
+from helpers.recordings import smooth_trial
+from helpers.ws_client import WebSocketClient, foxglove_message, foxglove_subscribe
 from revertive.exceptions import ValidationError
 from revertive.introspection.alarms import AlarmTracker
 from revertive.io.live_view import LiveView, parse_address

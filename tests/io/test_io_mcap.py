@@ -8,8 +8,8 @@ import json
 import jsonschema
 import numpy as np
 import pytest
-from _io_helpers import smooth_trial
 
+from helpers.recordings import smooth_trial
 from revertive.exceptions import FileFormatError
 from revertive.introspection.alarms import AlarmTracker
 from revertive.io.mcap_log import CHANNELS, McapLog, read_log, read_samples, replay_lines

@@ -9,8 +9,7 @@ import subprocess
 import sys
 import textwrap
 
-from _io_helpers import smooth_trial
-
+from helpers.recordings import smooth_trial
 from revertive.io import Dataset
 
 SIM = ("mujoco", "gymnasium_robotics", "movement_primitives")

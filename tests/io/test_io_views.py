@@ -8,9 +8,9 @@ import subprocess
 
 import numpy as np
 import pytest
-from _io_helpers import smooth_trial
 from typer.testing import CliRunner
 
+from helpers.recordings import smooth_trial
 from revertive.cli import app
 from revertive.introspection.curves import library_curves
 from revertive.io import anomaly_event

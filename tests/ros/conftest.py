@@ -10,13 +10,10 @@ from __future__ import annotations
 import os
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # for _ros_helpers
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 

@@ -8,7 +8,8 @@ import subprocess
 
 import numpy as np
 import pytest
-from _ros_helpers import (
+
+from helpers.ros import (
     Collector,
     kill_player,
     launch_monitor,

@@ -8,7 +8,10 @@ import subprocess
 
 import numpy as np
 import pytest
-from _ros_helpers import Collector, revertive_command, stop, subscribed, wait_for
+
+from helpers.ros import Collector, revertive_command, stop, subscribed, wait_for
+
+pytestmark = pytest.mark.sim
 
 TASK, SEED, DISTURBED = "pick_and_place", 4, "pre_place"
 

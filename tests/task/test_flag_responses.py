@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _task_helpers import (
+
+from helpers.task import (
     ScriptedMonitor,
     WrenchMonitor,
     fast_pick_and_place,
     knocked_out_in_transport_robot,
     pick_and_place_world,
 )
-
 from revertive.exceptions import ValidationError
 from revertive.robot import SupportsReflexRecovery
 from revertive.task import Executor

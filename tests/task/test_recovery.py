@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _task_helpers import OBJECT, fast_pick_and_place
-from _task_helpers import pick_and_place_world as _frames
 
+from helpers.task import OBJECT, fast_pick_and_place
+from helpers.task import pick_and_place_world as _frames
 from revertive.exceptions import ValidationError
 from revertive.task import Executor, TaskGraph, TaskNode
 from revertive.task.episode import AnomalyRecord, RevertRecord

@@ -1,6 +1,6 @@
 """The executor on the MuJoCo simulator, from skills learned from the scripted expert's demos.
 
-Skipped when the simulator cannot be imported. The fast tier runs a few seeds; the slow tier
+The dev extra installs the simulator, so nothing here skips. The fast tier runs a few seeds; the slow tier
 checks the issue's target: >= 98 % nominal success over 50 seeds per task.
 """
 
@@ -10,12 +10,14 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
-from _task_helpers import ScriptedMonitor
 
 import revertive.sim as sim  # the dev extra installs the simulator: no skip
+from helpers.task import ScriptedMonitor
 from revertive.skills import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
 from revertive.task.policies import make_policy
+
+pytestmark = pytest.mark.sim
 
 
 @lru_cache(maxsize=2)

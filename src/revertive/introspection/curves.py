@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from revertive._persist import atomic_savefig, atomic_write_text
 from revertive.io.dataset import Dataset
 
 __all__ = ["ExecutionCurve", "curves_html", "library_curves", "plot_skill_curves",
@@ -114,7 +115,7 @@ def plot_skill_curves(curves: Sequence[ExecutionCurve], *, metric_name: str = "m
     fig.suptitle(title)
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=100)
+        atomic_savefig(fig, path, dpi=100)
         plt.close(fig)
     return fig
 
@@ -178,7 +179,7 @@ def curves_html(curves: Sequence[ExecutionCurve], out_dir: str | Path, *,
     body = (intro + "<h2>Executions</h2>" + execution_table(curves) + "<h2>Curves</h2>"
             + "".join(figures))
     page = out_dir / "curves.html" if page is None else Path(page)
-    page.write_text(html_page(title, body))
+    atomic_write_text(page, html_page(title, body))
     return page
 
 

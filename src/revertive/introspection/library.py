@@ -41,31 +41,35 @@ from typing import Any
 
 import numpy as np
 
+from revertive._estimator import BaseEstimator
+from revertive._persist import atomic_savez, atomic_write_json, check_header, header, read_json
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
 from revertive.hygiene import QUATERNION, continuous_quaternions, tare_wrench
 from revertive.introspection.calibration import (
-    calibrate_curve_detector,
-    calibrate_envelope,
     calibration_statistics,
     cross_validation_folds,
+    fit_and_calibrate,
     fit_skill_model,
     heldout_outliers,
 )
 from revertive.introspection.coverage import distinct_positions, distinct_starts
+from revertive.introspection.detector import DETECTORS, Detector
 from revertive.introspection.envelope import EnvelopeDetector
-from revertive.introspection.thresholds import CURVE_DETECTORS
+from revertive.introspection.thresholds import F1Threshold, F2Threshold, GradientThreshold
 from revertive.recording import Recording
 from revertive.robot import N_CHANNELS, to_goal_frame
 
 __all__ = ["DETECTORS", "FRAMES", "MIN_EXECUTIONS", "RECOMMENDED_EXECUTIONS", "SkillLibrary",
            "UnknownSkillError", "make_detector", "training_provenance"]
 
+#: The detector classes, registered as DETECTORS kinds where they are defined.
+DETECTOR_CLASSES = (F1Threshold, F2Threshold, GradientThreshold, EnvelopeDetector)
+
 logger = logging.getLogger(__name__)
 
 FORMAT_NAME = "revertive-skill-library"
 FORMAT_VERSION = 1
-DETECTORS: dict[str, type] = {**CURVE_DETECTORS, "envelope": EnvelopeDetector}
 _UNKNOWN_POLICIES = ("raise", "unmonitored")
 #: Coordinates of the position channels: as recorded, or relative to the skill's goal.
 FRAMES = ("world", "goal")
@@ -82,14 +86,9 @@ class UnknownSkillError(ValidationError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
-def make_detector(kind: str, **params: Any) -> Any:
-    """An unfitted detector: "f1", "f2", "gradient" or "envelope"."""
-    if kind not in DETECTORS:
-        raise ValidationError(f"unknown detector {kind!r}; expected one of {sorted(DETECTORS)}")
-    try:
-        return DETECTORS[kind](**params)
-    except TypeError as exc:
-        raise ValidationError(f"bad parameters for detector {kind!r}: {exc}") from None
+def make_detector(kind: str, **params: Any) -> Detector:
+    """An unfitted detector of a registered kind: "f1", "f2", "gradient" or "envelope"."""
+    return DETECTORS.make(kind, **params)
 
 
 def _skill_seed(random_state: int, name: str) -> int:
@@ -180,7 +179,7 @@ def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: s
     return out
 
 
-class SkillLibrary:
+class SkillLibrary(BaseEstimator):
     """Nominal models and calibrated detectors for a set of skills.
 
     Parameters
@@ -282,28 +281,15 @@ class SkillLibrary:
         self.monitor_params = monitor_params
         self.preset = preset
 
-    def get_params(self) -> dict[str, Any]:
-        return {
-            "model": self.model, "detector": self.detector,
-            "target_false_alarm": self.target_false_alarm, "random_state": self.random_state,
-            "model_params": self.model_params, "detector_params": self.detector_params,
-            "n_jobs": self.n_jobs,
-            "cache_dir": None if self.cache_dir is None else os.fspath(self.cache_dir),
-            "unknown_skill": self.unknown_skill, "frame": self.frame,
-            "threshold_confidence": self.threshold_confidence,
-            "outlier_ratio": self.outlier_ratio, "cv_folds": self.cv_folds,
-            "min_executions": self.min_executions, "tare_samples": self.tare_samples,
-            "sign_continuity": self.sign_continuity, "monitor_params": self.monitor_params,
-            "preset": self.preset,
-        }
-
     def __repr__(self) -> str:
         return f"SkillLibrary(model={self.model!r}, detector={self.detector!r}, ...)"
 
     # ------------------------------------------------------------------------------- fitting
     def _validate_params(self) -> None:
-        if self.model not in ("shdp", "hmm"):
-            raise ValidationError(f"model must be 'shdp' or 'hmm', got {self.model!r}")
+        from revertive.models import MODELS
+
+        if self.model not in MODELS:
+            raise ValidationError(f"model must be one of {sorted(MODELS)}, got {self.model!r}")
         if self.detector not in DETECTORS:
             raise ValidationError(
                 f"detector must be one of {sorted(DETECTORS)}, got {self.detector!r}"
@@ -459,17 +445,12 @@ class SkillLibrary:
                                           cache_dir=self.cache_dir)
         except ValidationError as exc:  # the same class (a ParameterError stays one)
             raise type(exc)(f"skill {name!r}: {exc}") from None
-        if isinstance(det, EnvelopeDetector):
-            det.fit(seqs)
-            calibrate_envelope(det, seqs, self.target_false_alarm, self.threshold_confidence,
-                               self.cv_folds)
-        else:
-            det.fit(curves)
-            folds = cross_validation_folds(
-                seqs, self.model, model_params, n_folds=self.cv_folds, random_state=seed,
-                n_jobs=self.n_jobs, cache_dir=self.cache_dir,
-            )
-            calibrate_curve_detector(det, folds, self.target_false_alarm, self.threshold_confidence)
+        fit_and_calibrate(
+            det, seqs, curves,
+            lambda: cross_validation_folds(seqs, self.model, model_params, n_folds=self.cv_folds,
+                                           random_state=seed, n_jobs=self.n_jobs,
+                                           cache_dir=self.cache_dir),
+            self.target_false_alarm, self.threshold_confidence, self.cv_folds)
         return est, det
 
     # ------------------------------------------------------------------------------- queries
@@ -542,6 +523,13 @@ class SkillLibrary:
         return SkillIdentifier({name: self.models_[name] for name in self.skills_})
 
     # ------------------------------------------------------------------------------- files
+    def _file_params(self) -> dict[str, Any]:
+        """The hyperparameters as JSON (a path as text)."""
+        params = self.get_params(deep=False)
+        if params["cache_dir"] is not None:
+            params["cache_dir"] = os.fspath(params["cache_dir"])
+        return params
+
     def save(self, directory: str | os.PathLike) -> Path:
         """Write the library to `directory` (created; existing library files are replaced)."""
         check_is_fitted(self, "skills_")
@@ -553,8 +541,7 @@ class SkillLibrary:
             det_file = f"skills/{i:03d}-detector.npz"
             self.models_[name].save(root / model_file)
             det_meta, det_arrays = self.detectors_[name].to_arrays()
-            with open(root / det_file, "wb") as fh:
-                np.savez(fh, **det_arrays)
+            atomic_savez(root / det_file, **det_arrays)
             entries.append({
                 "name": name, "model_file": model_file, "detector_file": det_file,
                 "detector": det_meta, "calibration": self.calibration_[name],
@@ -562,13 +549,11 @@ class SkillLibrary:
                 "model_params": _jsonable_params(self.models_[name]),
             })
         mon = self.monitor()  # the settings its monitors start with, defaults included
-        manifest = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
-                    "params": self.get_params(), "training": getattr(self, "training_", {}),
+        manifest = {**header(FORMAT_NAME, FORMAT_VERSION), "params": self._file_params(),
+                    "training": getattr(self, "training_", {}),
                     "monitor": {k: getattr(mon, k) for k in _MONITOR_KEYS},
                     "skills": entries}
-        tmp = root / "manifest.json.tmp"
-        tmp.write_text(json.dumps(manifest, indent=1))
-        os.replace(tmp, root / "manifest.json")
+        atomic_write_json(root / "manifest.json", manifest, indent=1)
         return root
 
     @classmethod
@@ -578,19 +563,8 @@ class SkillLibrary:
 
         root = Path(directory)
         path = root / "manifest.json"
-        if not path.is_file():
-            raise FileFormatError(f"{path}: missing; {root} is not a saved SkillLibrary")
-        try:
-            manifest = json.loads(path.read_text())
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise FileFormatError(f"{path}: not valid JSON: {exc}") from None
-        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_NAME:
-            raise FileFormatError(f"{path}: not a revertive skill library manifest")
-        if manifest.get("version") != FORMAT_VERSION:
-            raise FileFormatError(
-                f"{path}: library format version {manifest.get('version')!r} is not supported "
-                f"(this revertive reads version {FORMAT_VERSION})"
-            )
+        manifest = check_header(read_json(path, f"a saved SkillLibrary in {root}"), str(path),
+                                FORMAT_NAME, FORMAT_VERSION, "a revertive skill library manifest")
         try:
             lib = cls(**manifest["params"])
             entries = list(manifest["skills"])
