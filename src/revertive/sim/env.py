@@ -8,9 +8,18 @@ sensor and the tool-centre-point pose are read into an `Observation`.
 Observation frames and units: `pose` is the tool centre point (centre of the finger pads) in the
 world = robot base frame, position (m) and quaternion (x, y, z, w), sign kept continuous between
 samples; `wrench` is the external force (N) and torque (N m, about the sensor origin) acting on the
-hand, measured at the wrist (between link7 and the hand) and expressed in the sensor frame (hand
-frame: z along the approach axis, y along the finger travel). By default the hand's own weight is
-compensated, as a tared F/T sensor would, so a held 0.4 kg object reads 3.9 N.
+hand, expressed in the sensor frame (hand frame: z along the approach axis, y along the finger
+travel). Its source is chosen by `wrench_source`:
+
+- "ft" (default): a wrist force/torque sensor between link7 and the hand. It feels only what acts
+  beyond the wrist. By default the hand's own weight is compensated, as a tared F/T sensor would,
+  so a held 0.4 kg object reads 3.9 N.
+- "joint_torque": the external wrench estimated from joint torques, as a Panda's `O_F_ext_hat_K`:
+  the residual of the measured joint torques against the arm's rigid-body dynamics,
+  tau_ext = M(q) ddq + c(q, dq) - tau_motor - tau_passive, with per-joint noise
+  (`joint_torque_noise`) and offset (`joint_torque_bias`), mapped to a wrench at the sensor site by
+  the damped pseudo-inverse of the site Jacobian's transpose. A push on the elbow shows in it
+  (through joints 1-4), as it does on a real arm; the held object's weight does too (3.9 N).
 """
 
 from __future__ import annotations
@@ -40,6 +49,11 @@ from revertive.task.spec import TaskSpec, load_task_spec
 GRAVITY = np.array([0.0, 0.0, -9.81])
 #: A posture of the Panda's arm joints (rad) near which the home pose is solved for.
 READY_POSTURE = np.array([0.0, -0.6, 0.0, -2.4, 0.0, 1.9, 0.785])
+#: Sources of the observed wrench (see the module doc).
+WRENCH_SOURCES = ("ft", "joint_torque")
+#: Damping (m^2) of the pseudo-inverse that maps joint torques to a wrench; small against the
+#: Panda's J J^T (0.01-1 m^2 in the task postures), it only matters near singularities.
+JACOBIAN_DAMPING = 1e-4
 
 
 class SimEnv:
@@ -68,7 +82,14 @@ class SimEnv:
     perception_noise : float
         Standard deviation (m) of noise on the positions returned by `perceive`.
     compensate_hand_weight : bool
-        Remove the hand's own weight from the wrench (a tared sensor).
+        Remove the hand's own weight from the wrench (a tared sensor; "ft" only).
+    wrench_source : {"ft", "joint_torque"}
+        Where the wrench comes from (see the module doc).
+    joint_torque_noise : float
+        Standard deviation (N m) of the noise on each joint torque ("joint_torque" only; it
+        replaces `wrench_noise` and `torque_noise`, which are the F/T sensor's).
+    joint_torque_bias : array of 7 floats or None
+        A constant offset (N m) on each measured joint torque ("joint_torque" only).
     disturbances : list of HumanCollision / ToolCollision, optional
         Kept across resets (see `set_disturbances`).
     """
@@ -88,6 +109,9 @@ class SimEnv:
         pose_noise: float = 0.0,
         perception_noise: float = 0.001,
         compensate_hand_weight: bool = True,
+        wrench_source: str = "ft",
+        joint_torque_noise: float = 0.05,
+        joint_torque_bias: Sequence[float] | None = None,
         disturbances: Sequence[dist.Disturbance] | None = None,
     ) -> None:
         if task not in SCENES:
@@ -96,7 +120,8 @@ class SimEnv:
         check_scalar(timestep, "timestep", min_val=1e-4, max_val=0.01)
         for name, value in (("grip_force", grip_force), ("wrench_noise", wrench_noise),
                             ("torque_noise", torque_noise), ("pose_noise", pose_noise),
-                            ("perception_noise", perception_noise)):
+                            ("perception_noise", perception_noise),
+                            ("joint_torque_noise", joint_torque_noise)):
             check_scalar(value, name, min_val=0.0)
         n_sub = (1.0 / rate_hz) / timestep
         if abs(n_sub - round(n_sub)) > 1e-6 or round(n_sub) < 1:
@@ -115,6 +140,17 @@ class SimEnv:
         if bias.shape != (6,) or not np.all(np.isfinite(bias)):
             raise ValidationError(f"wrench_bias must be 6 finite numbers, got {wrench_bias!r}")
         self.wrench_bias = bias
+        if wrench_source not in WRENCH_SOURCES:
+            raise ValidationError(
+                f"unknown wrench_source {wrench_source!r}: choose one of {list(WRENCH_SOURCES)}")
+        self.wrench_source = wrench_source
+        self.joint_torque_noise = float(joint_torque_noise)
+        jt_bias = (np.zeros(len(ARM_JOINTS)) if joint_torque_bias is None
+                   else np.asarray(joint_torque_bias, dtype=float))
+        if jt_bias.shape != (len(ARM_JOINTS),) or not np.all(np.isfinite(jt_bias)):
+            raise ValidationError(
+                f"joint_torque_bias must be {len(ARM_JOINTS)} finite numbers, got {joint_torque_bias!r}")
+        self.joint_torque_bias = jt_bias
         self.pose_noise = float(pose_noise)
         self.perception_noise = float(perception_noise)
         self.compensate_hand_weight = bool(compensate_hand_weight)
@@ -190,6 +226,8 @@ class SimEnv:
         self._finger_act = np.array([m.actuator(j.split(":")[-1]).id for j in FINGER_JOINTS])
         self._tcp_site = m.site("tcp").id
         self._ft_site = m.site("ft_sensor").id
+        self._rne = np.zeros(m.nv)
+        self._jacp, self._jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         self._hand_body = m.body("hand").id
         self._tool_body = m.body("tool").id
         tool_joint = m.joint("tool_free")
@@ -363,9 +401,12 @@ class SimEnv:
         if quat @ self._last_quat < 0.0:  # keep the quaternion's sign continuous
             quat = -quat
         self._last_quat = quat
-        wrench = self.true_wrench()
         if self.pose_noise > 0:
             pos += self._noise_rng.normal(0.0, self.pose_noise, 3)
+        if self.wrench_source == "joint_torque":
+            wrench = self._joint_torque_reading()
+            return Observation(d.time, np.concatenate([pos, quat]), wrench)
+        wrench = self.true_wrench()
         if self.wrench_noise > 0 or self.torque_noise > 0:
             wrench[:3] += self._noise_rng.normal(0.0, self.wrench_noise, 3)
             wrench[3:] += self._noise_rng.normal(0.0, self.torque_noise, 3)
@@ -392,6 +433,37 @@ class SimEnv:
                                lever[0] * weight[1] - lever[1] * weight[0]])
             wrench[3:] -= rot.T @ moment
         return wrench
+
+    def external_joint_torques(self) -> np.ndarray:
+        """Noise-free residual (7,) (N m) of the arm's joint torques against its dynamics.
+
+        tau_ext = M(q) ddq + c(q, dq) - tau_motor - tau_passive over the arm's joints, evaluated
+        at the state of the last physics step (the one the sensors read).
+        """
+        m, d = self.model, self.data
+        mujoco.mj_rne(m, d, 1, self._rne)
+        dofs = self._arm_dofs
+        return self._rne[dofs] - d.qfrc_actuator[dofs] - d.qfrc_passive[dofs]
+
+    def joint_torque_wrench(self, tau_ext: np.ndarray | None = None) -> np.ndarray:
+        """The wrench (6,) at the sensor site, in the sensor frame, explaining `tau_ext` (7,).
+
+        `tau_ext` defaults to the noise-free `external_joint_torques()`. The map is the damped
+        least-squares inverse of tau = J^T w, with J the sensor site's 6 x 7 Jacobian.
+        """
+        m, d = self.model, self.data
+        tau = self.external_joint_torques() if tau_ext is None else np.asarray(tau_ext, float)
+        mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self._ft_site)
+        jac = np.vstack([self._jacp[:, self._arm_dofs], self._jacr[:, self._arm_dofs]])
+        world = np.linalg.solve(jac @ jac.T + JACOBIAN_DAMPING * np.eye(6), jac @ tau)
+        rot = d.site_xmat[self._ft_site].reshape(3, 3)
+        return np.concatenate([rot.T @ world[:3], rot.T @ world[3:]])
+
+    def _joint_torque_reading(self) -> np.ndarray:
+        tau = self.external_joint_torques() + self.joint_torque_bias
+        if self.joint_torque_noise > 0:
+            tau += self._noise_rng.normal(0.0, self.joint_torque_noise, tau.shape[0])
+        return self.joint_torque_wrench(tau)
 
     def gripper_width(self) -> float:
         """Distance (m) between the fingers."""
