@@ -51,6 +51,7 @@ class Observation:
     t: float
     pose: np.ndarray
     wrench: np.ndarray
+    reflex_active: bool = False
 
     def __post_init__(self) -> None:
         pose = np.asarray(self.pose, dtype=float).reshape(-1)

@@ -16,6 +16,11 @@ a dropped object, a drawer left open) comes from physics only.
   push above), so a strike is an impact of momentum m * speed followed by a push the arm can
   resist. (A kinematic head, which nothing can slow down, pinned links against the table and
   the object with contact forces of 1-12 kN and threw objects off the table.)
+
+Both may also aim at the scene's "object" (the pick-and-place cylinder, held or not) instead of an
+arm link; both may name a revert motion as their node ("revert:<target>", the executor's label);
+and both may `follow` the disturbance before them in the list: such a one fires `follows` seconds
+after that one fired, in whatever node runs then (its `node` only serves the random draws).
 """
 
 from __future__ import annotations
@@ -46,9 +51,20 @@ TOOL_SWEEP = 0.6
 TOOL_PARKED = np.array([0.0, 0.0, -3.0])
 
 
+#: What a disturbance may hit: an arm body or the scene's object.
+TARGETS = ARM_BODIES + ("object",)
+#: Prefix of the executor's labels of revert motions ("revert:<target>").
+REVERT_PREFIX = "revert:"
+
+
 def _check_link(link: str | None) -> None:
-    if link is not None and link not in ARM_BODIES:
-        raise ValidationError(f"link {link!r} is not one of the arm bodies {list(ARM_BODIES)}")
+    if link is not None and link not in TARGETS:
+        raise ValidationError(f"link {link!r} is not one of the arm bodies or the object {list(TARGETS)}")
+
+
+def _check_follows(name: str, follows: float | None) -> None:
+    if follows is not None:
+        check_scalar(follows, f"{name}.follows", min_val=0.0)
 
 
 @dataclass(frozen=True)
@@ -61,10 +77,12 @@ class HumanCollision:
     duration: float | None = None
     link: str | None = None
     direction: tuple[float, float, float] | None = None
+    follows: float | None = None
 
     kind = "human_collision"
 
     def __post_init__(self) -> None:
+        _check_follows("HumanCollision", self.follows)
         if self.at is not None:
             check_scalar(self.at, "HumanCollision.at", min_val=0.0)
         if self.force is not None:
@@ -90,10 +108,12 @@ class ToolCollision:
     at: float | None = None
     speed: float | None = None
     link: str | None = None
+    follows: float | None = None
 
     kind = "tool_collision"
 
     def __post_init__(self) -> None:
+        _check_follows("ToolCollision", self.follows)
         if self.at is not None:
             check_scalar(self.at, "ToolCollision.at", min_val=0.0)
         if self.speed is not None:
@@ -127,6 +147,8 @@ class ScheduledDisturbance:
     onset: float | None = None
     log: dict | None = None
     start: np.ndarray | None = None  # tool only: where the sweep starts
+    follows: float | None = None
+    leader: ScheduledDisturbance | None = None  # the one it follows
 
 
 def resolve(
@@ -141,11 +163,13 @@ def resolve(
         )
     nodes = list(node_durations)
     node = disturbance.node if disturbance.node is not None else nodes[rng.integers(len(nodes))]
-    if node not in node_durations:
-        raise ValidationError(f"disturbance node {node!r} is not a node of the task {nodes}")
+    base = node.removeprefix(REVERT_PREFIX)
+    if base not in node_durations:
+        raise ValidationError(
+            f"disturbance node {node!r} is not a node of the task {nodes} (or 'revert:<node>')")
     at = disturbance.at
     if at is None:
-        at = rng.uniform(*AT_RANGE) * node_durations[node]
+        at = rng.uniform(*AT_RANGE) * node_durations[base]
     link = disturbance.link
     if link is None:
         link = PUSHABLE_LINKS[rng.integers(len(PUSHABLE_LINKS))]
@@ -169,7 +193,7 @@ def resolve(
         miss = side * rng.uniform(-0.03, 0.03) + np.array([0.0, 0.0, rng.uniform(-0.03, 0.03)])
     return ScheduledDisturbance(
         kind=disturbance.kind, node=node, at=float(at), link=link, magnitude=float(magnitude),
-        duration=float(duration), direction=direction, miss=miss,
+        duration=float(duration), direction=direction, miss=miss, follows=disturbance.follows,
     )
 
 

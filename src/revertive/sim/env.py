@@ -24,6 +24,7 @@ travel). Its source is chosen by `wrench_source`:
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import mujoco
@@ -43,6 +44,7 @@ from revertive.sim._assets import (
     robot_xml,
 )
 from revertive.sim.control import CartesianImpedance, quat_error
+from revertive.sim.realism import CollisionReflex, PhysicsRanges, SensorDrift
 from revertive.sim.scenes import SCENES, wxyz_to_xyzw, xyzw_to_wxyz
 from revertive.task.spec import TaskSpec, load_task_spec
 
@@ -92,6 +94,12 @@ class SimEnv:
         A constant offset (N m) on each measured joint torque ("joint_torque" only).
     disturbances : list of HumanCollision / ToolCollision, optional
         Kept across resets (see `set_disturbances`).
+    reflex : CollisionReflex or None
+        The arm's collision reflex (see `revertive.sim.realism`); None: no reflex.
+    physics : PhysicsRanges or None
+        Ranges of the physical parameters drawn at every reset; None: the fixed defaults.
+    drift : SensorDrift or None
+        A random-walk bias on the wrench reading; None: no drift.
     """
 
     def __init__(
@@ -113,6 +121,9 @@ class SimEnv:
         joint_torque_noise: float = 0.05,
         joint_torque_bias: Sequence[float] | None = None,
         disturbances: Sequence[dist.Disturbance] | None = None,
+        reflex: CollisionReflex | None = None,
+        physics: PhysicsRanges | None = None,
+        drift: SensorDrift | None = None,
     ) -> None:
         if task not in SCENES:
             raise ValidationError(f"unknown simulated task {task!r}: choose one of {list(SCENES)}")
@@ -151,6 +162,12 @@ class SimEnv:
             raise ValidationError(
                 f"joint_torque_bias must be {len(ARM_JOINTS)} finite numbers, got {joint_torque_bias!r}")
         self.joint_torque_bias = jt_bias
+        for name, value, kind in (("reflex", reflex, CollisionReflex),
+                                  ("physics", physics, PhysicsRanges),
+                                  ("drift", drift, SensorDrift)):
+            if value is not None and not isinstance(value, kind):
+                raise ValidationError(f"{name} must be a {kind.__name__} or None, got {value!r}")
+        self.reflex, self.physics, self.drift = reflex, physics, drift
         self.pose_noise = float(pose_noise)
         self.perception_noise = float(perception_noise)
         self.compensate_hand_weight = bool(compensate_hand_weight)
@@ -283,10 +300,22 @@ class SimEnv:
         mujoco.mj_resetData(m, d)
         d.qpos[self._arm_qpos] = self.home_qpos
         d.qpos[self._finger_qpos] = 0.04
-        self.layout = self.scene.randomize(m, d, rng)
-        self._noise_rng, self._perception_rng, self._disturbance_rng = rng.spawn(3)
+        stiffness = self.stiffness
+        if self.physics is None and self.drift is None:
+            self.layout = self.scene.randomize(m, d, rng)
+            self._noise_rng, self._perception_rng, self._disturbance_rng = rng.spawn(3)
+            self.drawn_physics: dict[str, float] = {}
+        else:  # two more streams; the first three are the same as without them
+            (self._noise_rng, self._perception_rng, self._disturbance_rng, physics_rng,
+             self._drift_rng) = rng.spawn(5)
+            self.drawn_physics = self._draw_physics(physics_rng)
+            stiffness = self.drawn_physics.get("stiffness", stiffness)
+            self.layout = self.scene.randomize(m, d, rng)
+        self._wrench_drift = np.zeros(6)
+        self._reflex_active = False
+        self._reflex_log: list[dict] = []
         d.ctrl[self._finger_act] = 0.04
-        self.controller.set_stiffness(self.stiffness)  # a Command may have changed it
+        self.controller.set_stiffness(stiffness)  # a Command may have changed it
         mujoco.mj_forward(m, d)
         # Settle the sensors: with the holding torques applied the hand is static at t = 0.
         pos, quat = self.controller.site_pose(d)
@@ -301,7 +330,7 @@ class SimEnv:
         self._log: list[dict] = []
         self._active: list[dist.ScheduledDisturbance] = []
         self._pushed_bodies: set[int] = set()
-        self._schedule = [self._resolve(x) for x in self._disturbance_specs]
+        self._schedule = self._resolve_all()
         self.scene.update(m, d)
         return self._read()
 
@@ -318,7 +347,12 @@ class SimEnv:
         if not np.all(np.isfinite(d.qacc)):
             raise RuntimeError(f"the simulation diverged at t = {d.time:.4f} s")
         self.scene.update(m, d)
+        if self.drift is not None:
+            self._wrench_drift = self.drift.step(self._wrench_drift, 1.0 / self.rate_hz,
+                                                 self._drift_rng)
         obs = self._read()
+        if self.reflex is not None:
+            obs = self._check_reflex(obs)
         for callback in self._sample_callbacks:
             callback(obs)
         return obs
@@ -334,6 +368,8 @@ class SimEnv:
         """Set the impedance set-point (TCP pose), the gripper and/or the stiffness."""
         if not isinstance(target, Command):
             raise ValidationError(f"command() takes a revertive.robot.Command, got {target!r}")
+        if self._reflex_active:  # the arm stays stopped; the gripper is a separate device
+            target = Command(gripper=target.gripper)
         if target.pose is not None:
             self._target_pos = target.pose[:3].copy()
             quat = xyzw_to_wxyz(target.pose[3:])
@@ -347,6 +383,43 @@ class SimEnv:
     def stop(self) -> None:
         """Hold the current (measured) pose."""
         self._target_pos, self._target_quat = self.controller.site_pose(self.data)
+
+    def recover_from_reflex(self) -> None:
+        """Leave the reflex (no-op outside one): commands are obeyed again, from the pose now."""
+        if self._reflex_active:
+            self._reflex_active = False
+            self._reflex_log[-1]["recovered"] = float(self.data.time)
+            self.stop()
+
+    @property
+    def reflex_active(self) -> bool:
+        return self._reflex_active
+
+    def reflex_log(self) -> list[dict]:
+        """The reflexes since reset: time, node, the force and torque norms that set them off."""
+        return [dict(e) for e in self._reflex_log]
+
+    def _check_reflex(self, obs: Observation) -> Observation:
+        if not self._reflex_active and self.reflex.triggered(obs.wrench):
+            self._reflex_active = True
+            self.stop()
+            self._reflex_log.append({
+                "t": obs.t, "node": self._node,
+                "force": float(np.linalg.norm(obs.wrench[:3])),
+                "torque": float(np.linalg.norm(obs.wrench[3:])), "recovered": None})
+        if self._reflex_active:
+            obs = dataclasses.replace(obs, reflex_active=True)
+        return obs
+
+    def _draw_physics(self, rng: np.random.Generator) -> dict[str, float]:
+        """Draw the physical parameters (all fields, always: a fixed draw count) and apply them."""
+        if self.physics is None:  # drift only: keep the fixed defaults
+            return {}
+        values = self.physics.draw(rng)
+        force = values["grip_force"]
+        self.model.actuator_forcerange[self._finger_act] = [-force, force]
+        self.scene.set_physics(self.model, values)
+        return values
 
     def time(self) -> float:
         """Simulated seconds since the last reset."""
@@ -405,12 +478,16 @@ class SimEnv:
             pos += self._noise_rng.normal(0.0, self.pose_noise, 3)
         if self.wrench_source == "joint_torque":
             wrench = self._joint_torque_reading()
+            if self.drift is not None:
+                wrench += self._wrench_drift
             return Observation(d.time, np.concatenate([pos, quat]), wrench)
         wrench = self.true_wrench()
         if self.wrench_noise > 0 or self.torque_noise > 0:
             wrench[:3] += self._noise_rng.normal(0.0, self.wrench_noise, 3)
             wrench[3:] += self._noise_rng.normal(0.0, self.torque_noise, 3)
         wrench += self.wrench_bias
+        if self.drift is not None:
+            wrench += self._wrench_drift
         return Observation(d.time, np.concatenate([pos, quat]), wrench)
 
     def true_wrench(self) -> np.ndarray:
@@ -500,7 +577,7 @@ class SimEnv:
     def set_disturbances(self, disturbances: Sequence[dist.Disturbance] | None) -> None:
         """Replace the disturbances (kept across resets); random fields are drawn now."""
         self._disturbance_specs = list(disturbances or [])
-        self._schedule = [self._resolve(x) for x in self._disturbance_specs]
+        self._schedule = self._resolve_all()
         self._arm()
 
     def _arm(self) -> None:
@@ -508,6 +585,8 @@ class SimEnv:
         # next waits for the node's next run (after the recovery), as in the paper's protocol.
         armed = False
         for s in self._schedule:
+            if s.follows is not None:
+                continue  # timed from its leader's firing, not armed by a node
             s.onset = None
             if s.node == self._node and not armed:
                 s.onset, armed = self._node_start + s.at, True
@@ -516,15 +595,29 @@ class SimEnv:
         """Ground truth of the disturbances fired since reset (onset, node, kind, magnitude...)."""
         return [dict(e) for e in self._log]
 
-    def _resolve(self, disturbance: dist.Disturbance) -> dist.ScheduledDisturbance:
+    def _resolve_all(self) -> list[dist.ScheduledDisturbance]:
         durations = {name: node.duration for name, node in self.spec.nodes.items()}
-        return dist.resolve(disturbance, durations, self._disturbance_rng)
+        out: list[dist.ScheduledDisturbance] = []
+        for i, x in enumerate(self._disturbance_specs):
+            s = dist.resolve(x, durations, self._disturbance_rng)
+            if s.link not in self._body_ids:
+                raise ValidationError(f"disturbance {i} aims at {s.link!r}, which the {self.task} "
+                                      f"scene does not have")
+            if s.follows is not None:
+                if not out:
+                    raise ValidationError("the first disturbance cannot follow another (follows)")
+                s.leader = out[-1]
+            out.append(s)
+        return out
 
     def _apply_disturbances(self) -> None:
         d = self.data
         t = float(d.time)
         for s in self._schedule:
-            if s.onset is not None and t >= s.onset and s.node == self._node:
+            if s.leader is not None:
+                if s.leader.fired and t >= s.leader.onset + s.follows:
+                    self._fire(s, t)
+            elif s.onset is not None and t >= s.onset and s.node == self._node:
                 self._fire(s, t)
         self._schedule = [s for s in self._schedule if not s.fired]
         for b in self._pushed_bodies:
@@ -550,7 +643,8 @@ class SimEnv:
         s.fired = True
         s.onset = t
         entry = {
-            "t": t, "type": s.kind, "kind": s.kind, "onset": t, "node": s.node, "at": s.at,
+            "t": t, "type": s.kind, "kind": s.kind, "onset": t,
+            "node": s.node if s.leader is None else self._node, "at": s.at,
             "link": s.link, "magnitude": s.magnitude,
             "unit": "N" if s.kind == "human_collision" else "m/s",
             "duration": s.duration, "direction": s.direction.tolist(),

@@ -98,6 +98,9 @@ class PickAndPlaceScene:
     def bind(self, model: mujoco.MjModel) -> None:
         self._obj_body = model.body("object").id
         self._obj_geom = model.geom("object").id
+        self._ballast_geom = model.geom("object_ballast").id
+        self._inertia0 = model.body_inertia[self._obj_body].copy()
+        self._ipos0 = model.body_ipos[self._obj_body].copy()
         self._zone_body = model.body("place_zone").id
         joint = model.joint("object_free")
         self._obj_qpos = int(joint.qposadr[0])
@@ -116,6 +119,25 @@ class PickAndPlaceScene:
         data.qvel[self._obj_qvel:self._obj_qvel + 6] = 0.0
         model.body_pos[self._zone_body] = [zone_xy[0], zone_xy[1], 0.0]
         return {"object_xy": obj_xy.tolist(), "place_zone_xy": zone_xy.tolist()}
+
+    def set_physics(self, model: mujoco.MjModel, values: dict[str, float]) -> None:
+        """Give the object the drawn mass, friction and size (`revertive.sim.realism`)."""
+        cls = type(self)
+        r, h, mass = values["object_radius"], values["object_half_height"], values["object_mass"]
+        self.object_radius, self.object_half_height = r, h
+        model.geom_size[self._obj_geom] = [r, h, 0.0]
+        model.geom_rbound[self._obj_geom] = np.hypot(r, h)
+        model.geom_aabb[self._obj_geom] = [0.0, 0.0, 0.0, r, r, h]
+        model.geom_friction[self._obj_geom, 0] = values["object_friction"]
+        model.geom_size[self._ballast_geom] = [0.9 * r, 0.1 * h, 0.0]
+        model.geom_pos[self._ballast_geom] = [0.0, 0.0, -0.85 * h]
+        # A solid cylinder's inertia scales with m r^2 about its axis, m (3 r^2 + 4 h^2) across it.
+        r0, h0, m0 = cls.object_radius, cls.object_half_height, cls.object_mass
+        across = (3 * r * r + 4 * h * h) / (3 * r0 * r0 + 4 * h0 * h0)
+        model.body_mass[self._obj_body] = mass
+        model.body_inertia[self._obj_body] = (mass / m0) * self._inertia0 * np.array(
+            [across, across, (r / r0) ** 2])
+        model.body_ipos[self._obj_body] = self._ipos0 * (h / h0)
 
     def frames(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, np.ndarray]:
         obj = np.concatenate([data.xpos[self._obj_body], mat_to_xyzw(data.xmat[self._obj_body])])
@@ -208,6 +230,11 @@ class DrawerScene:
         self._slide_qpos = int(joint.qposadr[0])
         self._slide_qvel = int(joint.dofadr[0])
         self.max_opening = 0.0
+
+    def set_physics(self, model: mujoco.MjModel, values: dict[str, float]) -> None:
+        """Give the drawer's slide the drawn friction loss and damping (`revertive.sim.realism`)."""
+        model.dof_frictionloss[self._slide_qvel] = values["drawer_friction"]
+        model.dof_damping[self._slide_qvel] = values["drawer_damping"]
 
     def opening(self, data: mujoco.MjData) -> float:
         """How far (m) the drawer is pulled out."""
