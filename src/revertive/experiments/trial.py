@@ -7,6 +7,8 @@ Disturbance schedules per condition (section VII of the paper):
   round-robin by trial index; each fires the next time that node runs (after each recovery), so
   the robot is hit several times in a row.
 With "no_recovery" the executor stops at the first anomaly (the paper's baseline (ii)).
+`TrialSpec.params["regime"]` = "hard" replaces these schedules and the simulator's physics
+(`revertive.experiments.regimes`); `params["wrench"]` chooses the wrench source.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 
 from revertive.experiments.campaign import TrialSpec
 from revertive.experiments.pipeline import DEFAULT_MONITOR_PARAMS
+from revertive.experiments.regimes import hard_schedule, trial_settings
 from revertive.experiments.scoring import DEFAULT_TOLERANCE_S
 from revertive.introspection import SkillLibrary
 from revertive.introspection.metrics import match_trial
@@ -78,9 +81,9 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     prepared = context["prepared"][spec.task]
     graph = _graph(spec.task, str(prepared["motions"]))
     rng = spec.rng()
-    env = make(spec.task, seed=spec.seed())
-    nodes = [n.name for n in graph]
-    env.set_disturbances(disturbance_schedule(spec, nodes, rng))
+    regime, env_options = trial_settings(spec.params)
+    env = make(spec.task, seed=spec.seed(), **env_options)
+    env.set_disturbances(_schedule(spec, regime.uses_hard_schedule, graph, rng))
     library = _library(str(prepared["libraries"][spec.model]))
     monitor = library.monitor(**context.get("monitor_params", DEFAULT_MONITOR_PARAMS),
                               coverage=spec.params.get("coverage"))
@@ -104,7 +107,7 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     tol = float(context.get("tolerance", DEFAULT_TOLERANCE_S))
     match = match_trial([d["t"] for d in truth], [f["t"] for f in flags], tol)
     t_end = float(episode.t[-1]) if episode.t else 0.0
-    return {
+    record = {
         "success": bool(env.success()),
         "outcome": episode.outcome,
         "reason": episode.reason,
@@ -117,3 +120,19 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         "timeline": _timeline(episode.events, t_end),
         "physical": env.outcome(),
     }
+    if regime.uses_hard_schedule:
+        record["physics"] = env.drawn_physics
+        record["reflexes"] = env.reflex_log()
+    return record
+
+
+def _schedule(spec: TrialSpec, hard: bool, graph, rng: np.random.Generator) -> list:
+    nodes = [n.name for n in graph]
+    if not hard:
+        return disturbance_schedule(spec, nodes, rng)
+    # Its own stream (a child key of the trial's): the executor's draws stay as they were.
+    draws = np.random.default_rng(
+        np.random.SeedSequence(spec.campaign_seed, spawn_key=(*spec.seed_key, 17)))
+    return hard_schedule(spec.task, spec.condition, spec.disturbance, spec.index,
+                         int(spec.params.get("anomalies_per_node", 5)),
+                         {n.name: n.duration for n in graph}, draws)
