@@ -135,11 +135,11 @@ def _hard_options() -> dict:
 
     return {
         "physics": PhysicsRanges(
-            object_mass=(0.3, 0.55), object_friction=(0.4, 0.7), object_radius=(0.027, 0.033),
+            object_mass=(0.35, 0.45), object_friction=(0.4, 0.7), object_radius=(0.027, 0.033),
             object_half_height=(0.045, 0.055), grip_force=(5.5, 8.0), stiffness=(650.0, 950.0),
             drawer_friction=(0.5, 2.0), drawer_damping=(5.0, 12.0)),
         "reflex": CollisionReflex(force_threshold=45.0, torque_threshold=12.0),
-        "drift": SensorDrift(force_rate=0.1, torque_rate=0.01),
+        "drift": SensorDrift(force_rate=0.02, torque_rate=0.002),
     }
 
 

@@ -313,6 +313,7 @@ class SimEnv:
             self.layout = self.scene.randomize(m, d, rng)
         self._wrench_drift = np.zeros(6)
         self._reflex_active = False
+        self._reflex_armed = True
         self._reflex_log: list[dict] = []
         d.ctrl[self._finger_act] = 0.04
         self.controller.set_stiffness(stiffness)  # a Command may have changed it
@@ -400,7 +401,11 @@ class SimEnv:
         return [dict(e) for e in self._reflex_log]
 
     def _check_reflex(self, obs: Observation) -> Observation:
-        if not self._reflex_active and self.reflex.triggered(obs.wrench):
+        if not self._reflex_armed and not self.reflex.triggered(obs.wrench,
+                                                                self.reflex.rearm_fraction):
+            self._reflex_armed = True
+        if self._reflex_armed and not self._reflex_active and self.reflex.triggered(obs.wrench):
+            self._reflex_armed = False
             self._reflex_active = True
             self.stop()
             self._reflex_log.append({

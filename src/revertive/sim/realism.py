@@ -5,7 +5,9 @@ All three are off by default (the paper regime); `revertive.experiments.regimes`
 - `CollisionReflex`: as a Panda's collision behaviour, the arm stops when the estimated external
   force or torque (the observed wrench, from whichever `wrench_source`) exceeds a threshold: it
   holds the pose it had then, ignores pose and stiffness commands (the gripper still obeys) and
-  reports `Observation.reflex_active` until `SimEnv.recover_from_reflex()` is called.
+  reports `Observation.reflex_active` until `SimEnv.recover_from_reflex()` is called. It re-arms
+  only once the wrench has fallen below `rearm_fraction` of both thresholds, so one sustained
+  lean sets it off once, not at every sample after each recovery.
 - `PhysicsRanges`: per reset, uniform draws of the object's mass, friction and size (pick-and-place),
   the drawer's friction and damping (drawer), the grip force and the controller stiffness.
 - `SensorDrift`: the wrench reading's bias starts at zero at reset (a tared sensor) and drifts as
@@ -28,16 +30,20 @@ class CollisionReflex:
 
     force_threshold: float = 60.0
     torque_threshold: float = 15.0
+    rearm_fraction: float = 0.8
 
     def __post_init__(self) -> None:
         check_scalar(self.force_threshold, "CollisionReflex.force_threshold", min_val=0.0,
                      include_min=False)
         check_scalar(self.torque_threshold, "CollisionReflex.torque_threshold", min_val=0.0,
                      include_min=False)
+        check_scalar(self.rearm_fraction, "CollisionReflex.rearm_fraction", min_val=0.0,
+                     max_val=1.0)
 
-    def triggered(self, wrench: np.ndarray) -> bool:
-        return bool(np.linalg.norm(wrench[:3]) > self.force_threshold
-                    or np.linalg.norm(wrench[3:]) > self.torque_threshold)
+    def triggered(self, wrench: np.ndarray, fraction: float = 1.0) -> bool:
+        """Whether the force or torque norm exceeds `fraction` of its threshold."""
+        return bool(np.linalg.norm(wrench[:3]) > fraction * self.force_threshold
+                    or np.linalg.norm(wrench[3:]) > fraction * self.torque_threshold)
 
 
 def _check_range(name: str, value: tuple[float, float], min_val: float = 0.0) -> None:

@@ -1,0 +1,40 @@
+"""Regimes: the hard regime's schedules and settings; the paper regime adds nothing."""
+
+import numpy as np
+import pytest
+
+from revertive.exceptions import ValidationError
+from revertive.experiments.regimes import GRIP_NODES, hard_schedule, trial_settings
+from revertive.task.spec import load_task_spec
+
+
+def _durations(task):
+    return {name: node.duration for name, node in load_task_spec(task).nodes.items()}
+
+
+def test_the_paper_regime_and_ft_add_no_simulator_options():
+    regime, options = trial_settings({})
+    assert regime.name == "paper" and not regime.uses_hard_schedule and options == {}
+    regime, options = trial_settings({"regime": "hard", "wrench": "joint_torque"})
+    assert regime.uses_hard_schedule and options["wrench_source"] == "joint_torque"
+    assert {"physics", "reflex", "drift"} <= set(options)
+    with pytest.raises(ValidationError, match="unknown regime 'easy'.*'paper', 'hard'"):
+        trial_settings({"regime": "easy"})
+    with pytest.raises(ValidationError, match="unknown wrench source 'wrist'.*'ft', 'joint_torque'"):
+        trial_settings({"wrench": "wrist"})
+
+
+@pytest.mark.parametrize("task", ["pick_and_place", "drawer"])
+def test_hard_schedules_aim_at_the_grip_and_follow_the_seed(task):
+    durations = _durations(task)
+    a = hard_schedule(task, "one_per_node", "human", 0, 5, durations, np.random.default_rng(9))
+    b = hard_schedule(task, "one_per_node", "human", 0, 5, durations, np.random.default_rng(9))
+    assert a == b
+    assert len(a) == len(durations) + 2
+    assert a[1].follows is not None and a[-1].node == f"revert:{next(iter(durations))}"
+    knocks = [d for d in a if d.node in GRIP_NODES[task]]
+    assert len(knocks) == len(GRIP_NODES[task])
+    assert all(d.link == ("object" if task == "pick_and_place" else "hand") for d in knocks)
+    many = hard_schedule(task, "many_per_node", "tool", 1, 4, durations, np.random.default_rng(9))
+    assert [d.node for d in many[2:-1]] == [GRIP_NODES[task][1 % len(GRIP_NODES[task])]] * 3
+    assert hard_schedule(task, "nominal", "human", 0, 5, durations, np.random.default_rng(9)) == []
