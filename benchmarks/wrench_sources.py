@@ -63,7 +63,7 @@ def score_timeline(detectors: dict[str, EnvelopeDetector], rec) -> np.ndarray:
 
 def run_source(task: str, source: str, args) -> dict:
     from revertive.sim.disturbances import HumanCollision
-    from revertive.task.spec import load_task_spec
+    from revertive.taskspec import load_task_spec
 
     nodes = list(load_task_spec(task).nodes)
     train = [r for r, _, ok in demonstrations(task, source, range(args.seed, args.seed + args.n_train)) if ok]

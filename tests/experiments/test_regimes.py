@@ -5,7 +5,7 @@ import pytest
 
 from revertive.exceptions import ValidationError
 from revertive.experiments.regimes import GRIP_NODES, hard_schedule, trial_settings
-from revertive.task.spec import load_task_spec
+from revertive.taskspec import load_task_spec
 
 
 def _durations(task):

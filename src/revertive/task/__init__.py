@@ -31,8 +31,7 @@ from revertive.task.policies import (
     candidate_targets,
     make_policy,
 )
-from revertive.task.spec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
-from revertive.task.trial import run_trial
+from revertive.taskspec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
 
 __all__ = [
     "OUTCOMES",
@@ -67,5 +66,4 @@ __all__ = [
     "parse_task_spec",
     "revert_skill_name",
     "revert_target",
-    "run_trial",
 ]
