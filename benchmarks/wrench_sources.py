@@ -84,7 +84,8 @@ def run_source(task: str, source: str, args) -> dict:
         hits = total = 0
         for i in range(args.n_test):
             seed = args.seed + 2000 + 100 * gi + i
-            push = HumanCollision(node=nodes[i % len(nodes)], link=links[i % len(links)])
+            push = HumanCollision(node=nodes[i % len(nodes)], link=links[i % len(links)],
+                                  force=args.force)
             ((rec, log, _),) = demonstrations(task, source, [seed], lambda s, p=push: [p])
             if not log:
                 continue
@@ -103,12 +104,16 @@ def main() -> None:
     ap.add_argument("--n-train", type=int, default=10)
     ap.add_argument("--n-calib", type=int, default=10)
     ap.add_argument("--n-test", type=int, default=20, help="pushes per link group")
+    ap.add_argument("--force", type=float, default=None,
+                    help="peak push force (N); default: the campaigns' random 20-150 N")
     ap.add_argument("--false-alarm", type=float, default=0.05,
                     help="fraction of held-out nominal node executions with an alarm")
     ap.add_argument("--seed", type=int, default=9300, help="first seed (>= 9000: never the campaigns')")
     args = ap.parse_args()
     print(f"{args.task}: {args.n_train} training, {args.n_calib} calibration demonstrations, "
-          f"{args.n_test} pushes per link group; alarm within {DETECTION_WINDOW_S:g} s of onset")
+          f"{args.n_test} pushes per link group"
+          f" ({'20-150' if args.force is None else f'{args.force:g}'} N);"
+          f" alarm within {DETECTION_WINDOW_S:g} s of onset")
     results = {}
     for source in ("ft", "joint_torque"):
         t0 = time.perf_counter()
