@@ -30,7 +30,7 @@ GRIP_NODES = {
 
 # Ranges (uniform) of the hard regime's disturbances; see docs/hard_regime.md.
 #: A knock on the held cylinder: force (N), duration (s), elevation below horizontal (rad).
-KNOCK_FORCE, KNOCK_DURATION, KNOCK_ELEVATION = (20.0, 30.0), (0.1, 0.2), (0.7, 1.0)
+KNOCK_FORCE, KNOCK_DURATION, KNOCK_ELEVATION = (20.0, 30.0), (0.1, 0.2), (1.3, 1.45)
 #: A push lifting the hand off the drawer handle: force (N), duration (s), elevation (rad) and
 #: onset as a fraction of the node's duration (early: before the drawer is open far enough).
 LIFT_FORCE, LIFT_DURATION, LIFT_ELEVATION, LIFT_AT = (130.0, 150.0), (0.4, 0.5), (1.2, 1.4), (0.1, 0.35)
