@@ -22,57 +22,30 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from revertive.exceptions import ValidationError
-from revertive.introspection import SkillLibrary
+from revertive.introspection import SkillLibrary, presets
+from revertive.introspection.presets import get_preset
 from revertive.io import Dataset
 from revertive.recording import Recording
-from revertive.robot import Observation, per_channel
+from revertive.robot import Observation
 from revertive.skills.library import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
 from revertive.verdict import Verdict
 
-#: Default model hyperparameters per model kind used by the campaigns (documented, not tuned per seed).
-#: Measured in docs/sim_introspection.md (benchmarks/sim_introspection.py). Diagonal covariances:
-#: the pose channels of a skill are nearly collinear and the quaternion has a constant component,
-#: so full covariances of 10 executions come out singular or over-confident. A covariance floor of
-#: 0.1 (sHDP-HMM) or 0.01 (HMM), in standardised units, stops held-out executions from exploding
-#: the L-curves; 5-6 states and 20 iterations fit a skill in about 0.2 s, which the leave-one-out
-#: refits multiply by the number of executions.
-#: The noise floor (raw units; `noise_floor` of both models) on the orientation: 0.005 per
-#: quaternion component (about 0.6 degrees). The simulator's repeatable executions gave states a
-#: spread of 0.0002-0.001 in the quaternion (0.05 degrees), and in the seed-1 campaign the models
-#: flagged every pre_pick_again after a tool strike had left the grasp 0.2 degrees askew (the
-#: quaternion channels alone made the flag: with a training execution's quaternion the peak fell
-#: from 12-14 to 4-5, threshold 10.3), a loop no revert ends. Floors on position (2 mm), force
-#: (0.25 N) and torque (0.025 N m) as well cost recall on seed 1 (drawer grip: 21 pushes of 20-146 N
-#: missed by the HMM; micro recall 0.85-0.91 in three rows): a push on a hand that holds a handle
-#: moves it by a millimetre or two.
-SENSOR_NOISE_FLOOR = per_channel(position=0.0, orientation=5e-3, force=0.0, torque=0.0)
-DEFAULT_MODEL_PARAMS: dict[str, dict] = {
-    "hmm": {"n_states": 5, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-2,
-            "noise_floor": SENSOR_NOISE_FLOOR},
-    "shdp": {"observation": "diagonal", "n_max_states": 6, "n_laps": 20, "min_covar": 0.1,
-             "noise_floor": SENSOR_NOISE_FLOOR},
-}
-#: Default detector parameters per detector kind (see docs/sim_introspection.md). A derivative
-#: over 5 samples (25 ms at 200 Hz) instead of 1 smooths the per-sample jitter of the L-curve.
+#: The campaigns' model, detector and monitor settings: the "campaign" preset
+#: (`revertive.introspection.presets`; the measurements behind each value are in docs/presets.md).
+_CAMPAIGN = get_preset("campaign")
+SENSOR_NOISE_FLOOR = presets.SENSOR_NOISE_FLOOR
+DEFAULT_MODEL_PARAMS: dict[str, dict] = {k: dict(v) for k, v in _CAMPAIGN.model_params.items()}
 DEFAULT_DETECTOR_PARAMS: dict[str, dict] = {
-    "f2": {"window": 5}, "f1": {}, "gradient": {"window": 5}, "envelope": {},
-}
-#: Default `SkillLibrary.monitor` options for the simulated campaigns: 10 consecutive samples
-#: (50 ms at 200 Hz, a fraction of the 100-500 ms a push lasts) over the threshold before a flag,
-#: so a short stray excursion does not trigger a revert; no flag in the first 5 samples, where
-#: F2's derivative window is still filling. 3 samples (15 ms) was chosen first, on single-
-#: disturbance expert trials (docs/sim_introspection.md); in the quick campaign (seed 0) most false
-#: alarms after a recovery were short excursions, and 10 raised recovery there (HMM 83 -> 100 % in
-#: drawer many-per-node, sHDP 60 -> 100 % in pick-and-place one-per-node); a campaign on seed 1,
-#: not used for the choice, checks it (docs/results/README.md).
-DEFAULT_MONITOR_PARAMS: dict = {"debounce": 10, "warmup": 5}
+    k: dict(v) for k, v in _CAMPAIGN.detector_params.items()}
+DEFAULT_MONITOR_PARAMS: dict = dict(_CAMPAIGN.monitor_params)
 
 
 class ScheduledFlagMonitor:
@@ -137,7 +110,16 @@ def _dataset(path: Path, task: str) -> Dataset:
     return Dataset.create(path, metadata={"task": task, "source": "revertive.sim"}, exist_ok=True)
 
 
-def record_demonstrations(task: str, out: Path, n: int, seed: int) -> list[Recording]:
+#: Called as progress(stage, done, total) while a task is prepared (a progress bar's hook).
+PrepareProgress = Callable[[str, int, int], None]
+
+
+def _noop(stage: str, done: int, total: int) -> None:
+    pass
+
+
+def record_demonstrations(task: str, out: Path, n: int, seed: int,
+                          progress: PrepareProgress = _noop) -> list[Recording]:
     """`n` successful expert demonstrations (failed ones are retried with the next seed, counted)."""
     from revertive.sim import make
 
@@ -149,12 +131,14 @@ def record_demonstrations(task: str, out: Path, n: int, seed: int) -> list[Recor
         name = f"demo_{attempt:03d}"  # named by seed index: a failed attempt leaves a gap
         if name in ds:
             recs.append(ds.load(name))
+            progress(f"{task}: demonstrations", len(recs), n)
             continue
         env = make(task, seed=_seed(seed, 0, attempt))
         rec = env.demonstrate()
         if env.success():
             ds.add(rec, name=name)
             recs.append(rec)
+            progress(f"{task}: demonstrations", len(recs), n)
     if len(recs) < n:
         raise RuntimeError(f"{task}: the scripted expert succeeded only {len(recs)} times in {3 * n}")
     return recs
@@ -203,7 +187,8 @@ _RUN_KINDS = (("nominal", 1), ("revert", 2), ("disturbed", 3), ("struck", 4))
 
 
 def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int, n_revert: int,
-                         seed: int, n_struck: int = 0) -> list[Recording]:
+                         seed: int, n_struck: int = 0, progress: PrepareProgress = _noop
+                         ) -> list[Recording]:
     """Executions of the learned skills and of revert motions, for training introspection.
 
     "nominal": undisturbed runs; "revert": a scripted flag in every node (no physical contact);
@@ -219,9 +204,12 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
     durations = {node.name: node.duration for node in graph}
     counts = {"nominal": n_nominal, "revert": n_revert, "disturbed": n_revert, "struck": n_struck}
     recs = []
+    total, done = sum(counts.values()), 0
     for kind, key0 in _RUN_KINDS:
         for i in range(counts[kind]):
             name = f"{kind}_{i:03d}"
+            done += 1
+            progress(f"{task}: training runs", done, total)
             if name in have:
                 recs.append(ds.load(name))
                 continue
@@ -306,11 +294,13 @@ def prepare_task(
     outlier_ratio: float | None = None,
     cv_folds: int | None = None,
     n_struck_runs: int = 0,
+    progress: PrepareProgress = _noop,
 ) -> PreparedTask:
     """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`.
 
     `revert_models`: also train models of the revert motions (for campaigns that monitor them).
-    `frame`: the libraries' position frame (`SkillLibrary`); "goal" by default, because a skill
+    `progress(stage, done, total)` is called as demonstrations, training runs and libraries are
+    made or found. `frame`: the libraries' position frame (`SkillLibrary`); "goal" by default, because a skill
     re-executed after a collision moved its object (or left the drawer half open) heads for a
     goal no nominal execution had.
     """
@@ -319,17 +309,18 @@ def prepare_task(
     if n_demos < 3:
         raise ValidationError(f"n_demos must be >= 3 (leave-one-out calibration), got {n_demos}")
     n_revert_runs = n_demos if n_revert_runs is None else n_revert_runs
-    demos = record_demonstrations(task, root / "demos", n_demos, seed)
+    demos = record_demonstrations(task, root / "demos", n_demos, seed, progress)
     motions_path = root / "motions.json"
     base = load_task(task)
     if not motions_path.is_file():
         MotionLibrary.from_recordings(demos, kinds={n.name: n.motion for n in base}).save(motions_path)
     graph = base.with_motions(MotionLibrary.load(motions_path))
     runs = record_training_runs(task, graph, root / "training", n_demos, n_revert_runs, seed,
-                                n_struck_runs)
+                                n_struck_runs, progress)
     libraries = {}
     params = {**DEFAULT_MODEL_PARAMS, **(model_params or {})}
-    for model in models:
+    for i_model, model in enumerate(models):
+        progress(f"{task}: libraries", i_model, len(models))
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification
         kind, det = ("hmm", "envelope") if model == "envelope" else (model, detector)
         path = root / "libraries" / (f"{kind}-{det}-{frame}" + ("-reverts" if revert_models else "")
@@ -349,6 +340,7 @@ def prepare_task(
             lib.fit(*training_sequences(runs, max_sequences_per_skill, reverts=revert_models))
             lib.save(path)
         libraries[model] = path
+    progress(f"{task}: libraries", len(models), len(models))
     prepared = PreparedTask(task, root, motions_path, libraries)
     (root / "prepared.json").write_text(json.dumps(prepared.to_dict(), indent=1))
     return prepared
