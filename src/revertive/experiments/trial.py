@@ -8,6 +8,8 @@ Disturbance schedules per condition (section VII of the paper):
   round-robin by trial index; each fires the next time that node runs (after each recovery), so
   the robot is hit several times in a row.
 With "no_recovery" the executor stops at the first anomaly (the paper's baseline (ii)).
+`TrialSpec.params["regime"]` = "hard" replaces these schedules and the simulator's physics
+(`revertive.experiments.regimes`); `params["wrench"]` chooses the wrench source.
 
 `run_trial` without a library directory has the experiments pipeline (`prepare_task`) record
 demonstrations with the scripted expert, learn the motions, record nominal training runs (revert
@@ -32,6 +34,7 @@ from revertive.experiments.pipeline import (
     prepare_task,
     record_demonstrations,
 )
+from revertive.experiments.regimes import hard_schedule, trial_settings
 from revertive.experiments.scoring import DEFAULT_TOLERANCE_S
 from revertive.introspection import SkillLibrary
 from revertive.introspection.metrics import match_trial
@@ -100,13 +103,14 @@ def _timeline(events: list[dict], t_end: float) -> list[dict]:
 
 
 def simulate_episode(graph, task: str, seed: int, disturbances: list, monitor, policy,
-                     executor: Executor, rng: np.random.Generator) -> tuple[Episode, object]:
-    """The one trial builder: a fresh simulated `task` scene of `seed` with `disturbances`
-    scheduled, run through `executor` along `graph`; returns the episode and the scene (for its
-    ground truth and physical outcome)."""
+                     executor: Executor, rng: np.random.Generator,
+                     env_options: dict | None = None) -> tuple[Episode, object]:
+    """The one trial builder: a fresh simulated `task` scene of `seed` (`env_options` go to
+    `revertive.sim.make`) with `disturbances` scheduled, run through `executor` along `graph`;
+    returns the episode and the scene (for its ground truth and physical outcome)."""
     from revertive.sim import make
 
-    env = make(task, seed=seed)
+    env = make(task, seed=seed, **(env_options or {}))
     env.set_disturbances(disturbances)
     return executor.run(graph, env, monitor, policy, rng), env
 
@@ -116,7 +120,8 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     prepared = context["prepared"][spec.task]
     graph = _graph(spec.task, str(prepared["motions"]))
     rng = spec.rng()
-    schedule = disturbance_schedule(spec, [n.name for n in graph], rng)
+    regime, env_options = trial_settings(spec.params)
+    schedule = _schedule(spec, regime.uses_hard_schedule, graph, rng)
     library = _library(str(prepared["libraries"][spec.model]))
     monitor = library.monitor(**context.get("monitor_params", DEFAULT_MONITOR_PARAMS),
                               coverage=spec.params.get("coverage"))
@@ -130,7 +135,7 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         escalate_after=spec.params.get("escalate_after"),
     )
     episode, env = simulate_episode(graph, spec.task, spec.seed(), schedule, monitor, RevertPolicy(),
-                                    executor, rng)
+                                    executor, rng, env_options)
     truth = [
         {"t": float(d["onset"]), "node": d["node"], "kind": d["kind"],
          "magnitude": float(d["magnitude"]), "link": d.get("link"), "duration": float(d["duration"])}
@@ -141,7 +146,7 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     tol = float(context.get("tolerance", DEFAULT_TOLERANCE_S))
     match = match_trial([d["t"] for d in truth], [f["t"] for f in flags], tol)
     t_end = float(episode.t[-1]) if episode.t else 0.0
-    return {
+    record = {
         "success": bool(env.success()),
         "outcome": episode.outcome,
         "reason": episode.reason,
@@ -154,6 +159,22 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         "timeline": _timeline(episode.events, t_end),
         "physical": env.outcome(),
     }
+    if regime.uses_hard_schedule:
+        record["physics"] = env.drawn_physics
+        record["reflexes"] = env.reflex_log()
+    return record
+
+
+def _schedule(spec: TrialSpec, hard: bool, graph, rng: np.random.Generator) -> list:
+    nodes = [n.name for n in graph]
+    if not hard:
+        return disturbance_schedule(spec, nodes, rng)
+    # Its own stream (a child key of the trial's): the executor's draws stay as they were.
+    draws = np.random.default_rng(
+        np.random.SeedSequence(spec.campaign_seed, spawn_key=(*spec.seed_key, 17)))
+    return hard_schedule(spec.task, spec.condition, spec.disturbance, spec.index,
+                         int(spec.params.get("anomalies_per_node", 5)),
+                         {n.name: n.duration for n in graph}, draws)
 
 
 def cache_dir() -> Path:
