@@ -38,15 +38,42 @@ def _plan(n: int = 3) -> CampaignPlan:
     )
 
 
-def test_seeds_are_paired_across_models_and_independent_of_order():
+def test_seeds_are_paired_across_models_and_policies_and_independent_of_order():
     specs = _plan().specs()
     by_id = {s.trial_id: s for s in specs}
-    hmm = by_id["pick_and_place/human/one_per_node/hmm/001"]
-    shdp = by_id["pick_and_place/human/one_per_node/shdp/001"]
-    assert hmm.seed() == shdp.seed()
+    assert len(specs) == 2 * 2 * 3  # models x policies (none, revert) x trials
+    hmm = by_id["pick_and_place/human/one_per_node/hmm/revert/s7-001"]
+    shdp = by_id["pick_and_place/human/one_per_node/shdp/revert/s7-001"]
+    blind = by_id["pick_and_place/human/one_per_node/hmm/none/s7-001"]
+    assert hmm.seed() == shdp.seed() == blind.seed() and blind.policy == "none"
     assert np.array_equal(hmm.rng().normal(size=4), shdp.rng().normal(size=4))
-    assert hmm.seed() != by_id["pick_and_place/human/one_per_node/hmm/002"].seed()
+    assert np.array_equal(hmm.rng().normal(size=4), blind.rng().normal(size=4))
+    assert hmm.seed() != by_id["pick_and_place/human/one_per_node/hmm/revert/s7-002"].seed()
     assert [s.seed() for s in reversed(specs)] == [s.seed() for s in specs][::-1]
+    assert {s.config_hash for s in specs} == {_plan().config_hash()}
+
+
+def test_condition_two_keeps_its_stop_row():
+    plan = CampaignPlan(tasks=("drawer",), models=("hmm",), policies=("none", "retry", "revert"),
+                        trials={("drawer", "human", "no_recovery"): 2,
+                                ("drawer", "human", "one_per_node"): 1})
+    by_cond = {}
+    for s in plan.specs():
+        by_cond.setdefault(s.condition, set()).add(s.policy)
+    assert by_cond == {"no_recovery": {"stop"}, "one_per_node": {"none", "retry", "revert"}}
+
+
+def test_configuration_hash_names_every_field_and_bad_choices_name_the_allowed_values():
+    plan = _plan()
+    assert plan.config_hash() == _plan().config_hash()
+    other = dataclasses.replace(plan, seed=8)
+    assert other.config_hash() != plan.config_hash()
+    assert other.differences(plan.to_dict()) == ["seed: 7 -> 8"]
+    for name, value, allowed in (("policies", ("none", "revrt"), "learned"),
+                                 ("regime", "soft", "paper, hard"),
+                                 ("wrench", "imu", "ft, joint_torque")):
+        with pytest.raises(ValidationError, match=f"{name}.*allowed values.*{allowed}"):
+            dataclasses.replace(plan, **{name: value})
 
 
 def test_inline_and_process_pool_give_identical_records(tmp_path):
@@ -65,12 +92,12 @@ def test_resume_loses_nothing_and_duplicates_nothing(tmp_path):
     prog = run_campaign(
         specs, noisy_trial, out, context={"fail_indices": (1, 3)}, n_workers=1, progress=False
     )
-    assert prog.failed == 4 and prog.done == 4  # indices 1 and 3, for both models
+    assert prog.failed == 8 and prog.done == 8  # indices 1 and 3, for both models and policies
     damaged = record_path(out, specs[0].trial_id)
     damaged.write_text(damaged.read_text()[:20])
     before = {p.name: p.read_text() for p in (out / "trials").glob("*.json") if p != damaged}
     prog = run_campaign(specs, noisy_trial, out, n_workers=1, progress=False)
-    assert prog.skipped == 3 and prog.done == 5 and prog.failed == 0
+    assert prog.skipped == 7 and prog.done == 9 and prog.failed == 0
     records = load_records(out)
     assert sorted(r["spec"]["trial_id"] for r in records) == sorted(s.trial_id for s in specs)
     for name, text in before.items():  # finished records were not redone
@@ -78,6 +105,9 @@ def test_resume_loses_nothing_and_duplicates_nothing(tmp_path):
     fresh = tmp_path / "fresh"
     run_campaign(specs, noisy_trial, fresh, n_workers=1, progress=False)
     assert strip_runtime(records) == strip_runtime(load_records(fresh))
+    for p in (fresh / "trials").glob("*.json"):  # the records' bytes: how they ran is apart
+        assert (out / "trials" / p.name).read_bytes() == p.read_bytes()
+    assert all("wall_s" in r["runtime"] for r in records)
 
 
 def test_duplicate_trial_ids_are_rejected(tmp_path):

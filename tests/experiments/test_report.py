@@ -14,9 +14,11 @@ from revertive.experiments.report import write_report
 from revertive.experiments.scoring import score_campaign
 
 
-def _record(trial_id, model, condition, disturbances, flags, success, duration=20.0):
+def _record(trial_id, model, condition, disturbances, flags, success, duration=20.0,
+            policy="revert", index=0, unjudged=()):
     task, dist = "pick_and_place", "human" if disturbances else "none"
-    spec = TrialSpec(trial_id, task, model, dist, condition, 0, 0, (0, 0, 0, 0))
+    spec = TrialSpec(trial_id, task, model, dist, condition, index, 0, (0, 0, 0, index),
+                     policy=policy)
     timeline = [
         {"node": "pre_pick", "t_start": 0.0, "t_end": 5.0, "kind": "skill"},
         {"node": "pick", "t_start": 5.0, "t_end": 8.0, "kind": "skill"},
@@ -29,7 +31,7 @@ def _record(trial_id, model, condition, disturbances, flags, success, duration=2
             "success": success, "disturbances": disturbances, "flags": flags,
             "reverts": [{"t": f["t"], "from": f["node"], "to": "pre_pick"} for f in flags],
             "duration_s": duration, "timeline": timeline,
-            "detections": [0.05] * len(flags),
+            "detections": [0.05] * len(flags), "unjudged": list(unjudged),
         },
     }
 
@@ -64,6 +66,61 @@ def test_scores_follow_the_matching_rule():
     assert n.false_alarms_per_minute == pytest.approx(1 / (40 / 60))
 
 
+def _paired_records():
+    """Four specs under policies none and revert: none fails 1, 2; revert rescues 1, harms 3."""
+    d = {"t": 2.0, "node": "pre_pick", "kind": "human", "magnitude": 80.0}
+    none_ok = [True, False, False, True]
+    revert_ok = [True, True, False, False]
+    span = {"node": "pick", "reason": "outside_coverage", "t_start": 1.9, "t_end": 4.9,
+            "duration_s": 3.0}
+    out = []
+    for i in range(4):
+        out.append(_record(f"n{i}", "shdp", "one_per_node", [dict(d)], [], none_ok[i],
+                           policy="none", index=i))
+        dist = dict(d, unjudged="outside_coverage") if i == 0 else dict(d)
+        out.append(_record(f"r{i}", "shdp", "one_per_node", [dist], [{"t": 2.05, "node": "pre_pick"}],
+                           revert_ok[i], policy="revert", index=i,
+                           unjudged=[span] if i == 0 else ()))
+    return out
+
+
+def test_rescue_and_harm_are_measured_against_the_counterfactual_twin():
+    cells = {c.policy: c for c in score_campaign(_paired_records())}
+    revert, blind = cells["revert"], cells["none"]
+    assert (revert.n_would_fail, revert.n_would_succeed) == (2, 2)
+    assert revert.rescue_rate == pytest.approx(0.5) and revert.harm_rate == pytest.approx(0.5)
+    assert blind.rescue_rate == 0.0 and blind.harm_rate == 0.0
+    lo, hi = revert.rescue_ci  # Wilson 1/2: 9.5 % - 90.5 %
+    assert lo == pytest.approx(0.0945, abs=1e-3) and hi == pytest.approx(0.9055, abs=1e-3)
+    assert revert.recovery_ci[0] < revert.recovery_rate < revert.recovery_ci[1]
+    assert revert.reverts_per_trial == pytest.approx(1.0)
+    assert revert.n_unjudged_executions == 1 and revert.unjudged_s == pytest.approx(3.0)
+    assert revert.disturbances_unjudged == {"outside_coverage": 1}
+
+
+def test_wilson_interval_edges():
+    from revertive.experiments.scoring import wilson_interval
+
+    lo, hi = wilson_interval(27, 27)
+    assert hi == pytest.approx(1.0) and lo == pytest.approx(0.8754, abs=1e-3)
+    assert all(np.isnan(wilson_interval(0, 0)))
+
+
+def test_report_has_table_two_and_the_policy_figure(tmp_path):
+    for r in _paired_records():
+        write_json_atomic(record_path(tmp_path, r["spec"]["trial_id"]), r)
+    write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "Table II" in md and "| none |" in md and "1/2 50.0% [9-91]" in md
+    assert (tmp_path / "figures" / "success_per_policy.png").is_file()
+    scores = json.loads((tmp_path / "scores.json").read_text())
+    cell = next(c for c in scores["cells"] if c["policy"] == "revert")
+    for key in ("recovery_rate", "rescue_rate", "harm_rate", "n_trials", "n_would_fail",
+                "rescue_ci", "harm_ci", "recovery_ci"):
+        assert key in cell
+    assert cell["n_would_fail"] == 2 and len(cell["rescue_ci"]) == 2
+
+
 def test_report_files(tmp_path):
     for r in _records():
         write_json_atomic(record_path(tmp_path, r["spec"]["trial_id"]), r)
@@ -87,7 +144,7 @@ def test_html_report_renders_in_headless_browser(tmp_path):
     browser = _chromium()
     if browser is None:
         pytest.skip("no chromium on PATH (.ci/run installs Debian's chromium)")
-    for r in _records():
+    for r in _records() + _paired_records():
         write_json_atomic(record_path(tmp_path, r["spec"]["trial_id"]), r)
     write_report(tmp_path)
     page = (tmp_path / "report.html").read_text()
@@ -109,8 +166,9 @@ def test_html_report_renders_in_headless_browser(tmp_path):
     assert 'data-probe="images=' in dom, dom[:500]
     probe_val = dom.split('data-probe="', 1)[1].split('"', 1)[0]
     counts = dict(kv.split("=") for kv in probe_val.split(";"))
-    assert int(counts["images"]) >= 2 and counts["broken"] == "0" and counts["errors"] == "0"
-    assert "<table>" in dom and "Table I" in dom
+    assert int(counts["images"]) >= 3 and counts["broken"] == "0" and counts["errors"] == "0"
+    assert "<table>" in dom and "Table I" in dom and "Table II" in dom
+    assert dom.count("<table>") >= 3 and "Success per policy" in dom
     shot = tmp_path / "shot.png"
     subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1280,2000",
                     (tmp_path / "report.html").as_uri()], capture_output=True, timeout=120)

@@ -74,8 +74,8 @@ def test_tool_strike_training_runs_are_recorded_and_get_their_own_libraries(prep
     struck = prepare_task("pick_and_place", prepared.root.parent, models=("hmm",), n_demos=4,
                           seed=3, revert_models=True, n_struck_runs=1)
     names = Dataset.open(prepared.root / "training").names
-    assert "struck_000" in names  # a run with a tool strike in every node (it succeeded)
-    assert "struck_001" not in names
+    assert "struck_s3_000" in names  # a run with a tool strike in every node (it succeeded)
+    assert "struck_s3_001" not in names
     assert struck.libraries["hmm"] != prepared.libraries["hmm"]
     assert "-struck1-m" in struck.libraries["hmm"].name  # then the model parameters' hash
     assert CampaignPlan().strike_training_runs is False  # the committed campaigns' setting

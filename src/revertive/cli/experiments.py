@@ -1,14 +1,26 @@
-"""`revertive demo`, `revertive reproduce`, `revertive report`."""
+"""`revertive demo`, `revertive reproduce`, `revertive report`.
+
+The campaign options of `demo` and `reproduce` are built from the fields of `CampaignPlan` (their
+help text and flag from the fields' metadata, their defaults from the command's base plan), so the
+CLI has no copy of a default.
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import inspect
 import time
+import types
+import typing
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from revertive.cli import app
+from revertive.experiments.conditions import CampaignPlan, demo_plan, quick_plan
 
 
 def _print_summary(results: Path, as_json: bool, summary: dict) -> None:
@@ -22,46 +34,85 @@ def _print_summary(results: Path, as_json: bool, summary: dict) -> None:
     typer.echo(f"\nreport: {results / 'report.html'}  (Markdown: {results / 'report.md'})")
 
 
-@app.command()
-def demo(
-    out: Annotated[Path, typer.Option(help="Results directory (reused: resumable).")] = Path(
-        "results/demo"
-    ),
-    seed: Annotated[int, typer.Option(help="Campaign seed.")] = 0,
-    n_demos: Annotated[
-        int, typer.Option(help="Demonstrations (and nominal training runs) per task.")
-    ] = 6,
-    workers: Annotated[int, typer.Option(help="Worker processes (0: all cores).")] = 0,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print machine-readable results.")
-    ] = False,
-) -> None:
-    """A small end-to-end run on the simulator: train, disturb, recover, report."""
-    from revertive.experiments.reproduce import demo_plan, run_reproduction
+def _plan_fields() -> list[dataclasses.Field]:
+    return [f for f in dataclasses.fields(CampaignPlan) if "help" in f.metadata]
 
-    t0 = time.perf_counter()
-    summary = run_reproduction(
-        out,
-        demo_plan(seed),
-        n_demos=n_demos,
-        n_workers=workers or None,
-        progress=not as_json,
-        command="revertive demo",
-    )
-    summary["wall_s"] = time.perf_counter() - t0
-    _print_summary(out, as_json, summary)
-    if not as_json:
-        typer.echo(f"demo finished in {summary['wall_s']:.0f} s")
+
+def _base_type(f: dataclasses.Field) -> type:
+    """The field's type without None: int, float, bool, str or tuple."""
+    hint = typing.get_type_hints(CampaignPlan)[f.name]
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        hint = next(a for a in typing.get_args(hint) if a is not type(None))
+    return tuple if typing.get_origin(hint) is tuple else hint
+
+
+def _option(f: dataclasses.Field, base: CampaignPlan) -> inspect.Parameter:
+    kind, value = _base_type(f), getattr(base, f.name)
+    flag = f.metadata.get("flag") or "--" + f.name.replace("_", "-")
+    names, help = (flag, *f.metadata.get("aliases", ())), f.metadata["help"]
+    if kind is bool:
+        opt, annotation = typer.Option(f"{flag}/--no-{flag[2:]}", help=help), bool
+    elif kind is tuple:
+        opt, annotation, value = typer.Option(*names, help=help), str, ",".join(value)
+    else:
+        if value is None:
+            value = 0  # zero_is_none fields: 0 stands for None on the command line
+        opt, annotation = typer.Option(*names, help=help), kind
+    return inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=value,
+                             annotation=Annotated[annotation, opt])
+
+
+def _to_plan_value(f: dataclasses.Field, value):
+    if _base_type(f) is tuple:
+        return tuple(v.strip() for v in str(value).split(",") if v.strip())
+    if f.metadata.get("zero_is_none") and value == 0:
+        return None
+    return value
+
+
+def plan_options(base: Callable[[], CampaignPlan]) -> Callable:
+    """Give a command one option per `CampaignPlan` field, defaulting to `base()`'s values.
+
+    The command receives `plan_config` (field -> value, as the plan takes it) and `given` (the
+    names of the options given on the command line) instead of the options.
+    """
+    plan_fields = _plan_fields()
+    names = [f.name for f in plan_fields]
+
+    def decorate(fn: Callable) -> Callable:
+        sig = inspect.signature(fn, eval_str=True)
+        own = [p for p in sig.parameters.values() if p.name not in ("plan_config", "given")]
+        extra = [_option(f, base()) for f in plan_fields]
+
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            ctx = next((a for a in [*args, *kwargs.values()] if isinstance(a, typer.Context)),
+                       None)
+            config = {f.name: _to_plan_value(f, kwargs.pop(f.name)) for f in plan_fields}
+            given = tuple(n for n in names if ctx is not None and _given(ctx, n))
+            return fn(*args, plan_config=config, given=given, **kwargs)
+
+        params = [*own, *extra]
+        wrapper.__signature__ = sig.replace(parameters=params)
+        wrapper.__annotations__ = {p.name: p.annotation for p in params}
+        return wrapper
+
+    return decorate
+
+
+def _given(ctx: typer.Context, name: str) -> bool:
+    source = ctx.get_parameter_source(name)  # (typer may bundle its own click: compare names)
+    return source is not None and source.name not in ("DEFAULT", "DEFAULT_MAP")
 
 
 def _command_line(ctx: typer.Context, base: str, names: tuple[str, ...]) -> str:
     """`base` plus the options among `names` that were given (not left at their defaults)."""
+    flags = {f.name: f.metadata.get("flag") for f in _plan_fields()}
     parts = [base]
     for name in names:
-        source = ctx.get_parameter_source(name)  # (typer may bundle its own click: compare names)
-        if source is None or source.name in ("DEFAULT", "DEFAULT_MAP"):
+        if not _given(ctx, name):
             continue
-        value, flag = ctx.params[name], "--" + name.replace("_", "-")
+        value, flag = ctx.params[name], flags.get(name) or "--" + name.replace("_", "-")
         if isinstance(value, bool):
             parts.append(flag if value else "--no-" + flag[2:])
         else:
@@ -69,86 +120,79 @@ def _command_line(ctx: typer.Context, base: str, names: tuple[str, ...]) -> str:
     return " ".join(parts)
 
 
+def _make_plan(base: CampaignPlan, config: dict) -> CampaignPlan:
+    from revertive.exceptions import ValidationError
+
+    try:
+        return dataclasses.replace(base, **config)
+    except ValidationError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from None
+
+
 @app.command()
+@plan_options(demo_plan)
+def demo(
+    ctx: typer.Context,
+    plan_config: dict,
+    given: tuple[str, ...],
+    out: Annotated[Path, typer.Option(help="Results directory (reused: resumable).")] = Path(
+        "results/demo"
+    ),
+    workers: Annotated[int, typer.Option(help="Worker processes (0: all cores).")] = 0,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print machine-readable results.")
+    ] = False,
+) -> None:
+    """A small end-to-end run on the simulator: train, disturb, recover, report."""
+    t0 = time.perf_counter()
+    plan = _make_plan(demo_plan(), plan_config)
+    summary = _run(out, plan, workers=workers, as_json=as_json,
+                   command=_command_line(ctx, "revertive demo", given))
+    summary["wall_s"] = time.perf_counter() - t0
+    _print_summary(out, as_json, summary)
+    if not as_json:
+        typer.echo(f"demo finished in {summary['wall_s']:.0f} s")
+
+
+def _run(out: Path, plan: CampaignPlan, *, workers: int, as_json: bool, command: str,
+         executor: str = "local", address: str | None = None) -> dict:
+    from revertive.exceptions import ValidationError
+    from revertive.experiments.reproduce import run_reproduction
+
+    try:
+        return run_reproduction(out, plan, executor=executor, n_workers=workers or None,
+                                address=address, progress=not as_json, command=command)
+    except ValidationError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from None
+
+
+@app.command()
+@plan_options(CampaignPlan)
 def reproduce(
     ctx: typer.Context,
+    plan_config: dict,
+    given: tuple[str, ...],
     out: Annotated[Path, typer.Option(help="Results directory (resumable).")] = Path(
         "results/reproduce"
     ),
-    task: Annotated[
-        list[str] | None, typer.Option("--task", help="Restrict to these tasks (repeatable).")
-    ] = None,
     quick: Annotated[bool, typer.Option(help="About a fifth of the paper's trial counts.")] = False,
-    seed: Annotated[int, typer.Option(help="Campaign seed.")] = 0,
-    n_demos: Annotated[
-        int, typer.Option(help="Demonstrations per task (the paper's 10-trial batches).")
-    ] = 10,
     executor: Annotated[str, typer.Option(help="local (process pool) or ray.")] = "local",
     address: Annotated[
         str | None, typer.Option(help="Ray cluster address (with --executor ray).")
     ] = None,
     workers: Annotated[int, typer.Option(help="Local worker processes (0: all cores).")] = 0,
-    monitor_reverts: Annotated[
-        bool, typer.Option(help="Also introspect the revert motions (trains models of them).")
-    ] = False,
-    escalate_after: Annotated[
-        int, typer.Option(help="Revert one chart step further per anomaly after this many in a "
-                               "row in one node (0: never, the paper's behaviour).")
-    ] = 2,
-    threshold_confidence: Annotated[
-        float, typer.Option(help="Thresholds from a tolerance bound of this confidence on the "
-                                 "leave-one-out peaks (0: the point estimate).")
-    ] = 0.95,
-    outlier_ratio: Annotated[
-        float, typer.Option(help="Leave out training executions whose held-out peak exceeds "
-                                 "this multiple of the median (0: use all).")
-    ] = 10.0,
-    cv_folds: Annotated[
-        int, typer.Option(help="Calibrate thresholds on this many folds of the training "
-                               "executions (0: leave-one-out, the paper's).")
-    ] = 5,
-    coverage: Annotated[
-        float, typer.Option(help="Leave executions starting outside their skill's training "
-                                 "coverage (this many nearest-neighbour spacings) unmonitored "
-                                 "(0: judge all).")
-    ] = 3.0,
-    strike_training: Annotated[
-        bool, typer.Option(help="Also train on runs with a tool strike in every node.")
-    ] = False,
-    max_executions: Annotated[
-        int, typer.Option(help="Train each skill on at most this many executions (0: all).")
-    ] = 0,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print machine-readable results.")
     ] = False,
 ) -> None:
-    """The paper's full campaign (Table I): both tasks, all conditions, HMM and sHDP-HMM."""
-    from dataclasses import replace
-
-    from revertive.experiments.conditions import CampaignPlan
-    from revertive.experiments.reproduce import quick_plan, run_reproduction
-
-    plan = quick_plan(seed, tuple(task) if task else None) if quick else CampaignPlan(seed=seed)
-    if task and not quick:
-        plan = replace(plan, tasks=tuple(task))
-    plan = replace(plan, monitor_reverts=monitor_reverts, escalate_after=escalate_after or None,
-                   threshold_confidence=threshold_confidence or None,
-                   outlier_ratio=outlier_ratio or None, cv_folds=cv_folds or None,
-                   max_sequences_per_skill=max_executions or None, coverage=coverage or None,
-                   strike_training_runs=strike_training)
-    summary = run_reproduction(
-        out,
-        plan,
-        n_demos=n_demos,
-        executor=executor,
-        n_workers=workers or None,
-        address=address,
-        progress=not as_json,
-        command=_command_line(ctx, "revertive reproduce",
-                              ("quick", "monitor_reverts", "escalate_after", "threshold_confidence",
-                               "outlier_ratio", "cv_folds", "max_executions", "coverage",
-                               "strike_training")),
-    )
+    """The paper's full campaign (Table I, Table II): both tasks, all conditions, every model."""
+    base = quick_plan() if quick else CampaignPlan()
+    plan = _make_plan(base, plan_config)
+    command = _command_line(ctx, "revertive reproduce" + (" --quick" if quick else ""), given)
+    summary = _run(out, plan, workers=workers, as_json=as_json, command=command,
+                   executor=executor, address=address)
     _print_summary(out, as_json, summary)
 
 

@@ -4,6 +4,8 @@ Each trial is a pure function of its `TrialSpec` (which carries its own seed) an
 context, so results are identical whichever executor runs them and in whatever order. Every
 finished trial is written at once as one JSON record (atomically: temporary file, then rename), so a
 killed campaign loses only the trials in flight; re-running skips the records already on disk.
+How a trial ran (wall time, worker) goes to `runtime/`, apart from its record, so a record's bytes
+depend on its spec alone: killed and resumed, a campaign writes what an uninterrupted one writes.
 """
 
 from __future__ import annotations
@@ -44,6 +46,10 @@ class TrialSpec:
     campaign_seed: int
     seed_key: tuple[int, ...]
     params: dict = field(default_factory=dict)
+    #: Recovery policy the trial runs under (`revertive.task.policies`).
+    policy: str = "revert"
+    #: `CampaignPlan.config_hash()` of the campaign the trial belongs to.
+    config_hash: str = ""
 
     def rng(self) -> np.random.Generator:
         """The trial's own generator: `SeedSequence(campaign_seed).spawn`-equivalent, order-free."""
@@ -68,6 +74,10 @@ def _safe_name(trial_id: str) -> str:
 
 def record_path(out_dir: Path, trial_id: str) -> Path:
     return Path(out_dir) / "trials" / f"{_safe_name(trial_id)}.json"
+
+
+def runtime_path(out_dir: Path, trial_id: str) -> Path:
+    return Path(out_dir) / "runtime" / f"{_safe_name(trial_id)}.json"
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
@@ -99,16 +109,26 @@ def _json_default(o: Any) -> Any:
 
 
 def load_records(out_dir: Path) -> list[dict]:
-    """All finished trial records in a results directory, sorted by trial id."""
+    """All finished trial records in a results directory, sorted by trial id.
+
+    Each record gets its `runtime` (from `runtime/`) back when one was written.
+    """
     d = Path(out_dir) / "trials"
     if not d.is_dir():
         return []
     out = []
     for p in sorted(d.glob("*.json")):
         try:
-            out.append(json.loads(p.read_text()))
+            rec = json.loads(p.read_text())
         except json.JSONDecodeError as exc:
             raise ValidationError(f"{p}: trial record is not valid JSON ({exc})") from None
+        side = Path(out_dir) / "runtime" / p.name
+        if "runtime" not in rec and side.is_file():
+            try:
+                rec["runtime"] = json.loads(side.read_text())
+            except json.JSONDecodeError:
+                pass  # how a trial ran is informative only; its record stands without it
+        out.append(rec)
     return sorted(out, key=lambda r: r["spec"]["trial_id"])
 
 
@@ -174,7 +194,10 @@ def run_campaign(
 
     def collect(rec: dict) -> None:
         if rec["status"] == "ok":
-            write_json_atomic(record_path(out, rec["spec"]["trial_id"]), rec)
+            trial_id = rec["spec"]["trial_id"]
+            write_json_atomic(runtime_path(out, trial_id), rec["runtime"])
+            write_json_atomic(record_path(out, trial_id),
+                              {k: v for k, v in rec.items() if k not in RUNTIME_FIELDS})
             prog.done += 1
             success = rec["result"].get("success")
             if success is not None and rec["spec"]["condition"] != "nominal":

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import hashlib
+import json
+from dataclasses import dataclass, field, fields, replace
 
 from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
@@ -39,55 +41,72 @@ PAPER_TRIALS: dict[tuple[str, str, str], int] = {
 }
 
 
+#: Recovery policies a campaign can pair on every disturbed trial (see `revertive.task.policies`).
+POLICY_NAMES = ("none", "stop", "retry", "restart", "revert", "learned")
+#: Physics regimes (`revertive.experiments.regimes`): the paper's, and the hard one of issue 17.
+REGIMES = ("paper", "hard")
+#: Where the scenes' wrench comes from: the wrist F/T site, or an estimate from joint torques.
+WRENCH_SOURCES = ("ft", "joint_torque")
+#: The policy of condition (ii), "anomalies without recovery": stop at the first flag.
+STOP_POLICY = "stop"
+#: The counterfactual every rescue and harm rate is measured against.
+COUNTERFACTUAL_POLICY = "none"
+
+
+def _opt(help: str, flag: str | None = None, zero_is_none: bool = False,
+         aliases: tuple[str, ...] = ()) -> dict:
+    """Field metadata from which `revertive reproduce` builds its option (see cli/experiments)."""
+    return {"help": help, "flag": flag, "zero_is_none": zero_is_none, "aliases": aliases}
+
+
 @dataclass(frozen=True)
 class CampaignPlan:
-    """Which tasks, disturbance types, conditions and models to run, and how many trials each."""
+    """The frozen configuration of an experiment: what runs, how it is trained, how many trials.
 
-    tasks: tuple[str, ...] = TASKS
-    models: tuple[str, ...] = MODELS
+    Every field but `trials` is also an option of `revertive reproduce` (built from the fields'
+    metadata); why each default is what it is: docs/campaign_config.md. `config_hash()` names the
+    configuration; a results directory keeps it and refuses to resume under another.
+    """
+
+    seed: int = field(default=0, metadata=_opt("Campaign seed."))
+    tasks: tuple[str, ...] = field(default=TASKS, metadata=_opt(
+        "Tasks, comma-separated.", flag="--tasks", aliases=("--task",)))
+    models: tuple[str, ...] = field(default=MODELS, metadata=_opt(
+        "Introspection variants, comma-separated (hmm, shdp, envelope)."))
+    policies: tuple[str, ...] = field(default=("none", "revert"), metadata=_opt(
+        "Recovery policies every disturbed and nominal trial runs under, comma-separated "
+        f"({', '.join(POLICY_NAMES)}); 'none' is the counterfactual of rescue and harm."))
+    regime: str = field(default="paper", metadata=_opt(
+        f"Physics regime: {' or '.join(REGIMES)}."))
+    wrench: str = field(default="ft", metadata=_opt(
+        f"Wrench source of the scenes: {' or '.join(WRENCH_SOURCES)}."))
     trials: dict[tuple[str, str, str], int] = field(default_factory=lambda: dict(PAPER_TRIALS))
-    anomalies_per_node: int = 5
-    seed: int = 0
-    #: Introspect the revert motions too (an extension; the paper switched introspection off during
-    #: reverts). Off by default: a revert starts wherever a collision left the arm, a state no
-    #: nominal training run covers, and in the quick campaigns its models raised most false alarms.
-    monitor_reverts: bool = False
-    #: `Executor.escalate_after`: from the 3rd anomaly in a row in one node on, revert one more
-    #: chart step back per anomaly (an extension; None: the paper's behaviour). In the quick
-    #: campaign (seed 0) it turned tool-strike recovery from 40 % into 80 % (objects knocked
-    #: askew in the hand are released and re-grasped) and left the other cells unchanged.
-    escalate_after: int | None = 2
-    #: `SkillLibrary.threshold_confidence`: thresholds from a 95 % tolerance bound on the
-    #: leave-one-out peaks (None: the point estimate). Chosen on the seed-0 full campaign, where
-    #: the point estimate from 12 executions put the sHDP-HMM's pre_pick_again threshold at 8.9
-    #: with nominal peaks of new layouts at 9.2-10.1 (one nominal trial in ten flagged).
-    threshold_confidence: float | None = 0.95
-    #: `SkillLibrary.outlier_ratio`: training executions whose held-out peak is over 10 times
-    #: the median are left out of their skill's model (None: all used). The training runs
-    #: script reverts, and a few of those end physically off-nominal (a hand run into the open
-    #: drawer, 72 N): one such execution had put the drawer's pre_grip threshold at 5e6, with
-    #: the other peaks at 23-32.
-    outlier_ratio: float | None = 10.0
-    #: Training executions per skill: at most this many (taken at an even stride; None: all of
-    #: them, 40-120 per skill in the full campaign's 30 training runs per task).
-    max_sequences_per_skill: int | None = None
-    #: `SkillLibrary.cv_folds`: thresholds calibrated on 5 interleaved folds (None: leave-one-
-    #: out, the paper's, whose cost grows with the square of the executions: it had capped the
-    #: campaigns at 12 executions per skill, a third or less of what the training runs record).
-    #: 10 folds took training from 5 to 10 minutes of the 30-minute budget; 5 fit 4/5 of the data.
-    cv_folds: int | None = 5
-    #: `OnlineMonitor.coverage`: executions that start farther from every training start of
-    #: their skill than 3 x the largest nearest-neighbour distance among those starts (at least
-    #: 5 cm) run unmonitored (None: all judged). An extension: in the seed-0 campaign a pre_pick
-    #: towards an object knocked next to the place zone (34 cm from every training start, whose
-    #: nearest-neighbour distances are at most 2 cm) flagged on each of its 10 re-executions.
-    coverage: float | None = 3.0
-    #: Also record training runs with a tool strike in every node (as many as the runs with a
-    #: push), for each task the plan strikes. Off by default (the committed campaigns were made
-    #: without). Pick-and-place only, HMM / sHDP-HMM: on seed 1 tool-strike recovery 92.6 / 77.8
-    #: -> 92.6 / 92.6 %, precision 0.85 / 0.67 -> 0.90 / 0.90; on seed 0 five pushes per node
-    #: 100 -> 97.6 % (precision 1.00 -> 0.97) and tool strikes 100 / 100 -> 100 / 96.3 %.
-    strike_training_runs: bool = False
+    n_demos: int = field(default=10, metadata=_opt(
+        "Demonstrations (and nominal training runs) per task."))
+    anomalies_per_node: int = field(default=5, metadata=_opt(
+        "Disturbances on one node in the multiple-anomalies condition."))
+    monitor_reverts: bool = field(default=False, metadata=_opt(
+        "Also introspect the revert motions (trains models of them)."))
+    escalate_after: int | None = field(default=2, metadata=_opt(
+        "Revert one chart step further per anomaly after this many in a row in one node "
+        "(0: never, the paper's behaviour).", zero_is_none=True))
+    threshold_confidence: float | None = field(default=0.95, metadata=_opt(
+        "Thresholds from a tolerance bound of this confidence on the held-out peaks "
+        "(0: the point estimate).", zero_is_none=True))
+    outlier_ratio: float | None = field(default=10.0, metadata=_opt(
+        "Leave out training executions whose held-out peak exceeds this multiple of the "
+        "median (0: use all).", zero_is_none=True))
+    max_sequences_per_skill: int | None = field(default=None, metadata=_opt(
+        "Train each skill on at most this many executions (0: all).", flag="--max-executions",
+        zero_is_none=True))
+    cv_folds: int | None = field(default=5, metadata=_opt(
+        "Calibrate thresholds on this many folds of the training executions "
+        "(0: leave-one-out, the paper's).", zero_is_none=True))
+    coverage: float | None = field(default=3.0, metadata=_opt(
+        "Leave executions starting outside their skill's training coverage (this many "
+        "nearest-neighbour spacings) unmonitored (0: judge all).", zero_is_none=True))
+    strike_training_runs: bool = field(default=False, metadata=_opt(
+        "Also train on runs with a tool strike in every node.", flag="--strike-training"))
 
     def __post_init__(self) -> None:
         for task in self.tasks:
@@ -96,6 +115,9 @@ class CampaignPlan:
         for model in self.models:
             if model not in INTROSPECTION:
                 raise ValidationError(f"unknown introspection {model!r}; known: {list(INTROSPECTION)}")
+        _check_choices("policies", self.policies, POLICY_NAMES)
+        _check_choices("regime", (self.regime,), REGIMES)
+        _check_choices("wrench", (self.wrench,), WRENCH_SOURCES)
         for (task, dist, cond), n in self.trials.items():
             if task not in TASKS or dist not in DISTURBANCES or cond not in CONDITIONS:
                 raise ValidationError(
@@ -120,12 +142,34 @@ class CampaignPlan:
             check_scalar(self.cv_folds, "cv_folds", kind=int, min_val=2)
         if self.coverage is not None:
             check_scalar(self.coverage, "coverage", min_val=0.0, include_min=False)
+        check_scalar(self.n_demos, "n_demos", kind=int, min_val=3)
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
+
+    def to_dict(self) -> dict:
+        """Plain JSON values: tuples as lists, `trials` as sorted [task, disturbance, condition, n]."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["trials"] = [[*k, n] for k, n in sorted(self.trials.items())]
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+    def config_hash(self) -> str:
+        """12 hex digits naming the whole configuration (seed included)."""
+        text = json.dumps(self.to_dict(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+    def differences(self, other: dict) -> list[str]:
+        """"field: theirs -> ours" for every field where `other` (a `to_dict()`) differs."""
+        mine = self.to_dict()
+        return [f"{k}: {other.get(k)!r} -> {mine.get(k)!r}" for k in sorted(set(mine) | set(other))
+                if other.get(k) != mine.get(k)]
 
     def strikes(self, task: str) -> bool:
         """Whether the plan has trials of `task` with tool strikes."""
         return any(n > 0 and t == task and d == "tool" for (t, d, _), n in self.trials.items())
+
+    def trial_policies(self, condition: str) -> tuple[str, ...]:
+        """The policies a cell's trials run under: condition (ii) is the paper's stop row."""
+        return (STOP_POLICY,) if condition == "no_recovery" else self.policies
 
     def scaled(self, factor: float, minimum: int = 1) -> CampaignPlan:
         """The same plan with every trial count multiplied by `factor` (at least `minimum`)."""
@@ -133,28 +177,63 @@ class CampaignPlan:
         return replace(self, trials=trials)
 
     def specs(self) -> list[TrialSpec]:
-        """One `TrialSpec` per trial. Both models see the same seeds (paired comparison)."""
+        """One `TrialSpec` per trial and policy.
+
+        Every model and every policy of one trial index shares its seed stream (`seed_key`), so
+        layout, physics and disturbance draws are paired: they differ only once actions do.
+        Trial ids carry the policy and the campaign seed.
+        """
         out = []
+        config_hash = self.config_hash()
+        params = {"anomalies_per_node": self.anomalies_per_node,
+                  "monitor_reverts": self.monitor_reverts, "escalate_after": self.escalate_after,
+                  "coverage": self.coverage, "regime": self.regime, "wrench": self.wrench}
         for (task, dist, cond), n in sorted(self.trials.items()):
             if task not in self.tasks:
                 continue
             key = (TASKS.index(task), DISTURBANCES.index(dist), list(CONDITIONS).index(cond))
             for model in self.models:
-                for i in range(n):
-                    out.append(
-                        TrialSpec(
-                            trial_id=f"{task}/{dist}/{cond}/{model}/{i:03d}",
-                            task=task,
-                            model=model,
+                for policy in self.trial_policies(cond):
+                    for i in range(n):
+                        out.append(TrialSpec(
+                            trial_id=f"{task}/{dist}/{cond}/{model}/{policy}/s{self.seed}-{i:03d}",
+                            task=task, model=model,
                             disturbance=dist if cond != "nominal" else "none",
-                            condition=cond,
-                            index=i,
-                            campaign_seed=self.seed,
-                            seed_key=(*key, i),
-                            params={"anomalies_per_node": self.anomalies_per_node,
-                                    "monitor_reverts": self.monitor_reverts,
-                                    "escalate_after": self.escalate_after,
-                                    "coverage": self.coverage},
-                        )
-                    )
+                            condition=cond, index=i, campaign_seed=self.seed, seed_key=(*key, i),
+                            params=dict(params), policy=policy, config_hash=config_hash,
+                        ))
         return out
+
+
+def _check_choices(name: str, values: tuple[str, ...], allowed: tuple[str, ...]) -> None:
+    bad = [v for v in values if v not in allowed]
+    if bad or not values:
+        raise ValidationError(f"{name}: {', '.join(map(repr, bad)) or 'nothing given'} is not "
+                              f"allowed; allowed values: {', '.join(allowed)}")
+
+
+def demo_plan(seed: int = 0) -> CampaignPlan:
+    """A small campaign touching every condition of the pick-and-place task, both models."""
+    return CampaignPlan(
+        tasks=("pick_and_place",),
+        models=("hmm", "shdp"),
+        trials={
+            ("pick_and_place", "human", "nominal"): 2,
+            ("pick_and_place", "human", "no_recovery"): 2,
+            ("pick_and_place", "human", "one_per_node"): 3,
+            ("pick_and_place", "human", "many_per_node"): 2,
+            ("pick_and_place", "tool", "one_per_node"): 2,
+        },
+        anomalies_per_node=3,
+        seed=seed,
+        n_demos=6,
+        max_sequences_per_skill=8,
+    )
+
+
+def quick_plan(seed: int = 0, tasks: tuple[str, ...] | None = None, **config) -> CampaignPlan:
+    """Every cell of the paper's campaign with about a fifth of its trials."""
+    plan = CampaignPlan(seed=seed, **config).scaled(0.2, minimum=2)
+    if tasks:
+        plan = replace(plan, tasks=tuple(tasks))
+    return plan

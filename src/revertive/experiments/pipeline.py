@@ -146,7 +146,7 @@ def record_demonstrations(task: str, out: Path, n: int, seed: int) -> list[Recor
     for attempt in range(3 * n):
         if len(recs) == n:
             break
-        name = f"demo_{attempt:03d}"  # named by seed index: a failed attempt leaves a gap
+        name = f"demo_s{seed}_{attempt:03d}"  # by seed and attempt: a failed attempt leaves a gap
         if name in ds:
             recs.append(ds.load(name))
             continue
@@ -221,7 +221,7 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
     recs = []
     for kind, key0 in _RUN_KINDS:
         for i in range(counts[kind]):
-            name = f"{kind}_{i:03d}"
+            name = f"{kind}_s{seed}_{i:03d}"
             if name in have:
                 recs.append(ds.load(name))
                 continue

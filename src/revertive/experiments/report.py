@@ -1,5 +1,6 @@
-"""Campaign reports: the trial table (Parquet), Table I beside the paper's numbers, figures, and a
-self-contained HTML page (figures embedded), from a results directory of trial records."""
+"""Campaign reports: the trial table (Parquet), Table I beside the paper's numbers, Table II (rescue
+and harm of each policy against the counterfactual), figures, and a self-contained HTML page
+(figures embedded), from a results directory of trial records."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from revertive.experiments.campaign import load_records, write_json_atomic
-from revertive.experiments.conditions import CONDITIONS
+from revertive.experiments.conditions import CONDITIONS, COUNTERFACTUAL_POLICY, STOP_POLICY
 from revertive.experiments.scoring import CellScores, score_campaign
 
 #: Table I of the paper: (disturbance, task, condition) -> model -> (F, micro R, micro P, macro R,
@@ -50,8 +51,26 @@ COND_SHORT = {
 MODEL_LABEL = {"hmm": "HMM", "shdp": "sHDP-HMM", "envelope": "envelope"}
 
 
+#: The policy whose cells make Table I: the paper's chart (condition (ii): its stop row).
+TABLE_ONE_POLICY = "revert"
+
+
 def _pct(x: float) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
+
+
+def _rate(x: float, ci, k: int | None = None, n: int | None = None) -> str:
+    """"92.6% [76.6-98.0]", with "k/n " first when given."""
+    if x is None or math.isnan(x):
+        return "-"
+    counts = f"{k}/{n} " if k is not None and n is not None else ""
+    return f"{counts}{100 * x:.1f}% [{100 * ci[0]:.0f}-{100 * ci[1]:.0f}]"
+
+
+def table_one_cells(cells: Sequence[CellScores]) -> list[CellScores]:
+    """The cells of Table I: policy "revert", and "stop" for condition (ii)."""
+    return [c for c in cells if c.policy == (STOP_POLICY if c.condition == "no_recovery"
+                                             else TABLE_ONE_POLICY)]
 
 
 def trial_rows(records: Sequence[dict]) -> list[dict]:
@@ -66,6 +85,7 @@ def trial_rows(records: Sequence[dict]) -> list[dict]:
                 "model": s["model"],
                 "disturbance": s["disturbance"],
                 "condition": s["condition"],
+                "policy": s.get("policy", "revert"),
                 "index": s["index"],
                 "seed": int(
                     np.random.SeedSequence(
@@ -78,6 +98,10 @@ def trial_rows(records: Sequence[dict]) -> list[dict]:
                 "n_disturbances": len(res.get("disturbances", [])),
                 "n_flags": len(res.get("flags", [])),
                 "n_reverts": len(res.get("reverts", [])),
+                "n_unjudged_executions": sum(u["reason"] != "warmup"
+                                             for u in res.get("unjudged", [])),
+                "n_disturbances_unjudged": sum(bool(d.get("unjudged"))
+                                               for d in res.get("disturbances", [])),
                 "duration_s": float(res.get("duration_s", 0.0)),
                 "wall_s": float(r.get("runtime", {}).get("wall_s", float("nan"))),
             }
@@ -99,8 +123,10 @@ def write_trial_table(records: Sequence[dict], path: Path) -> None:
 def table_one_markdown(cells: Sequence[CellScores]) -> str:
     """Table I in the paper's layout: ours, with the paper's value in parentheses.
 
-    The envelope yardstick (not in the paper) gets its own columns, without paper values.
+    The envelope yardstick (not in the paper) gets its own columns, without paper values. Only
+    the cells of `table_one_cells` (the paper's policy) count.
     """
+    cells = table_one_cells(cells)
     by_key = {(c.disturbance, c.task, c.condition, c.model): c for c in cells}
     models = [m for m in ("hmm", "shdp", "envelope") if any(c.model == m for c in cells)]
     head = (
@@ -140,23 +166,102 @@ def table_one_markdown(cells: Sequence[CellScores]) -> str:
     return "\n".join(lines)
 
 
+def table_two_markdown(cells: Sequence[CellScores]) -> str:
+    """Table II: per disturbed cell and policy, each model's success, rescue and harm rates.
+
+    Rescue: success among the trials whose counterfactual twin (policy "none") failed; harm:
+    failure among those whose twin succeeded; 95 % Wilson intervals in brackets.
+    """
+    paired = [c for c in cells if c.n_would_fail is not None and c.condition != "nominal"]
+    models = [m for m in ("hmm", "shdp", "envelope") if any(c.model == m for c in paired)]
+    if not paired:
+        return "(no cell has counterfactual trials: run with policy none among --policies)"
+    head = "| cell | policy | " + " | ".join(
+        f"{MODEL_LABEL[m]} {col}" for m in models for col in ("success", "rescue", "harm")) + " |"
+    lines = [head, "|" + "---|" * (2 + 3 * len(models))]
+    by_key = {(c.task, c.disturbance, c.condition, c.policy, c.model): c for c in paired}
+    rows = sorted({(c.task, c.disturbance, c.condition, c.policy) for c in paired},
+                  key=lambda r: (r[:3], r[3] != COUNTERFACTUAL_POLICY, r[3]))
+    for task, dist, cond, policy in rows:
+        vals = []
+        for m in models:
+            c = by_key.get((task, dist, cond, policy, m))
+            if c is None:
+                vals += ["-"] * 3
+                continue
+            n_ok = round(c.recovery_rate * c.n_trials)
+            rescued = None if math.isnan(c.rescue_rate) else round(c.rescue_rate * c.n_would_fail)
+            harmed = None if math.isnan(c.harm_rate) else round(c.harm_rate * c.n_would_succeed)
+            vals += [_rate(c.recovery_rate, c.recovery_ci, n_ok, c.n_trials),
+                     _rate(c.rescue_rate, c.rescue_ci, rescued, c.n_would_fail),
+                     _rate(c.harm_rate, c.harm_ci, harmed, c.n_would_succeed)]
+        label = f"{dist} collision, {TASK_LABEL[task]} ({COND_SHORT[cond]})"
+        lines.append(f"| {label} | {policy} | " + " | ".join(vals) + " |")
+    return "\n".join(lines)
+
+
+def _num(x: float, fmt: str) -> str:
+    return "-" if x is None or math.isnan(x) else format(x, fmt)
+
+
 def all_cells_markdown(cells: Sequence[CellScores]) -> str:
-    """Every cell, every condition: recovery, detection and false-alarm figures."""
+    """Every cell, every condition and policy: recovery, detection, false alarms, unjudged time."""
     lines = [
-        "| task | disturbance | condition | model | trials | recovery | detection F | micro R | micro P "
-        "| median delay (s) | trials w/o false alarm | false alarms / nominal min |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | disturbance | condition | model | policy | trials | recovery [95 % CI] "
+        "| detection F | micro R | micro P | median delay (s) | trials w/o false alarm "
+        "| false alarms / nominal min | median completion (s) | reverts / trial "
+        "| unjudged executions (s) | disturbances in unjudged time |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in cells:
+        unjudged = ", ".join(f"{k} {v}" for k, v in c.disturbances_unjudged.items()) or "0"
         lines.append(
             f"| {c.task} | {c.disturbance} | {CONDITIONS[c.condition]} | {MODEL_LABEL.get(c.model, c.model)} "
-            f"| {c.n_trials} | {_pct(c.recovery_rate)} | {_pct(c.detection_f)} | {_pct(c.micro_recall)} "
-            f"| {_pct(c.micro_precision)} | "
-            f"{'-' if math.isnan(c.median_delay_s) else f'{c.median_delay_s:.3f}'} "
-            f"| {_pct(c.trials_without_false_alarm)} | "
-            f"{'-' if math.isnan(c.false_alarms_per_minute) else f'{c.false_alarms_per_minute:.2f}'} |"
+            f"| {c.policy} | {c.n_trials} | {_rate(c.recovery_rate, c.recovery_ci)} "
+            f"| {_pct(c.detection_f)} | {_pct(c.micro_recall)} | {_pct(c.micro_precision)} "
+            f"| {_num(c.median_delay_s, '.3f')} | {_pct(c.trials_without_false_alarm)} "
+            f"| {_num(c.false_alarms_per_minute, '.2f')} | {_num(c.median_completion_s, '.1f')} "
+            f"| {_num(c.reverts_per_trial, '.2f')} | {c.n_unjudged_executions} ({c.unjudged_s:.1f}) "
+            f"| {unjudged} |"
         )
     return "\n".join(lines)
+
+
+def plot_success_per_policy(cells: Sequence[CellScores], path: Path) -> bool:
+    """Bars of the success rate (95 % Wilson interval) per disturbed cell, policy and model."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sub = [c for c in cells if c.condition in ("one_per_node", "many_per_node")]
+    policies = sorted({c.policy for c in sub}, key=lambda p: (p != COUNTERFACTUAL_POLICY, p))
+    if len(policies) < 2:
+        return False
+    models = sorted({c.model for c in sub})
+    rows = sorted({(c.task, c.disturbance, c.condition) for c in sub})
+    fig, axes = plt.subplots(1, len(models), figsize=(5 * len(models), 3.8), squeeze=False)
+    width = 0.8 / len(policies)
+    by_key = {(c.task, c.disturbance, c.condition, c.model, c.policy): c for c in sub}
+    for ax, model in zip(axes[0], models, strict=True):
+        for j, policy in enumerate(policies):
+            got = [by_key.get((*r, model, policy)) for r in rows]
+            rate = [100 * c.recovery_rate if c else np.nan for c in got]
+            err = np.array([[100 * (c.recovery_rate - c.recovery_ci[0]),
+                             100 * (c.recovery_ci[1] - c.recovery_rate)] if c else [0.0, 0.0]
+                            for c in got]).T
+            ax.bar(np.arange(len(rows)) + j * width, rate, width, yerr=err, capsize=2,
+                   label=policy)
+        ax.set_xticks(np.arange(len(rows)) + 0.4 - width / 2,
+                      [f"{TASK_LABEL[t]}\n{d} {COND_SHORT[c]}" for t, d, c in rows], fontsize=7)
+        ax.set_ylim(0, 105)
+        ax.set_ylabel("success (%)")
+        ax.set_title(f"{MODEL_LABEL.get(model, model)}: success per policy")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
 
 
 def _figures(
@@ -169,7 +274,11 @@ def _figures(
 
     fig_dir.mkdir(parents=True, exist_ok=True)
     out: list[tuple[str, Path]] = []
-    disturbed = [c for c in cells if c.condition in ("one_per_node", "many_per_node")]
+    p = fig_dir / "success_per_policy.png"
+    if plot_success_per_policy(cells, p):
+        out.append(("Success per policy (95 % Wilson intervals)", p))
+    disturbed = [c for c in table_one_cells(cells)
+                 if c.condition in ("one_per_node", "many_per_node")]
     if disturbed:
         fig, axes = plt.subplots(
             1, len({c.task for c in disturbed}), figsize=(11, 3.6), squeeze=False
@@ -280,6 +389,14 @@ def _md_table_to_html(md: str) -> str:
     return f"<table><thead><tr>{th}</tr></thead><tbody>{trs}</tbody></table>"
 
 
+T2_TEXT = (
+    "Every trial spec runs under each policy on one seed stream; policy none (introspection "
+    "runs, the executor never acts) is the counterfactual. Rescue: success among the trials "
+    "whose none twin failed; harm: failure among those whose none twin succeeded. 95 % Wilson "
+    "intervals in brackets."
+)
+
+
 def write_report(
     results_dir: str | Path,
     extra_figures: Sequence[tuple[str, Path]] = (),
@@ -301,7 +418,7 @@ def write_report(
     }
     write_json_atomic(results_dir / "scores.json", summary)
     figures = list(extra_figures) + _figures(records, cells, results_dir / "figures")
-    t1, tall = table_one_markdown(cells), all_cells_markdown(cells)
+    t1, t2, tall = table_one_markdown(cells), table_two_markdown(cells), all_cells_markdown(cells)
     prov = "\n".join(f"- {k}: `{v}`" for k, v in provenance.items())
     md = (
         "# revertive campaign report\n\n"
@@ -309,6 +426,8 @@ def write_report(
         + "## Table I (ours, paper in parentheses)\n\nF is the recovery success rate (the physical "
         "success check at the end of each disturbed trial), as in the paper's Table I.\n\n"
         + t1
+        + "\n\n## Table II (rescue and harm against the counterfactual)\n\n" + T2_TEXT + "\n\n"
+        + t2
         + "\n\n## All conditions\n\n"
         + tall
         + "\n\n## Figures\n\n"
@@ -333,6 +452,9 @@ def write_report(
         )
         + "<h2 id='table1'>Table I (ours, paper in parentheses)</h2>"
         + _md_table_to_html(t1)
+        + "<h2 id='table2'>Table II (rescue and harm against the counterfactual)</h2>"
+        + f"<p>{html.escape(T2_TEXT)}</p>"
+        + (_md_table_to_html(t2) if t2.startswith("|") else f"<p>{html.escape(t2)}</p>")
         + "<h2>All conditions</h2>"
         + _md_table_to_html(tall)
         + "<h2>Figures</h2>"

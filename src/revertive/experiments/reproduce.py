@@ -6,18 +6,26 @@ import json
 import platform
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
+from revertive._validation import read_versioned_json
+from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import run_campaign, write_json_atomic
-from revertive.experiments.conditions import CampaignPlan
+from revertive.experiments.conditions import CampaignPlan, demo_plan, quick_plan
 from revertive.experiments.pipeline import prepare_task
 from revertive.experiments.report import write_report
 from revertive.experiments.trial import simulated_trial
 
+__all__ = ["claim_results_dir", "demo_plan", "provenance", "quick_plan", "run_reproduction",
+           "summary_json"]
 
-def provenance(command: str, plan: CampaignPlan, n_demos: int) -> dict:
-    """What made a results directory: command, seed, versions, commit."""
+
+#: Format of a results directory's configuration record.
+CONFIG_FORMAT, CONFIG_VERSION = "revertive.CampaignConfig", 1
+
+
+def provenance(command: str, plan: CampaignPlan) -> dict:
+    """What made a results directory: command, configuration (and its hash), versions, commit."""
     import mujoco
     import numpy
 
@@ -28,24 +36,44 @@ def provenance(command: str, plan: CampaignPlan, n_demos: int) -> dict:
                                 text=True, cwd=Path(__file__).parent, timeout=5).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = ""
+    config = {k: v for k, v in plan.to_dict().items() if k != "trials"}
     return {
-        "command": command, "seed": plan.seed, "n_demos": n_demos,
-        "anomalies_per_node": plan.anomalies_per_node, "monitor_reverts": plan.monitor_reverts,
-        "escalate_after": plan.escalate_after, "threshold_confidence": plan.threshold_confidence,
-        "outlier_ratio": plan.outlier_ratio,
-        "max_sequences_per_skill": plan.max_sequences_per_skill, "cv_folds": plan.cv_folds,
-        "coverage": plan.coverage, "strike_training_runs": plan.strike_training_runs,
+        "command": command, **config, "config_hash": plan.config_hash(),
         "revertive": revertive.__version__, "commit": commit or "unknown",
         "python": sys.version.split()[0], "numpy": numpy.__version__, "mujoco": mujoco.__version__,
         "platform": platform.platform(),
     }
 
 
+def claim_results_dir(out: Path, plan: CampaignPlan) -> None:
+    """Record `plan` in `out/config.json`, or refuse if `out` holds another configuration's run.
+
+    The error names every differing field, so resuming with another seed (say) cannot mix two
+    campaigns' trials in one directory.
+    """
+    path = out / "config.json"
+    if path.is_file():
+        d = read_versioned_json(path.read_text(), str(path), CONFIG_FORMAT, CONFIG_VERSION,
+                                "a campaign configuration")
+        if d.get("hash") != plan.config_hash():
+            diff = "; ".join(plan.differences(d.get("config", {}))) or "(same fields, other hash)"
+            raise ValidationError(
+                f"{out} holds a campaign of another configuration (hash {d.get('hash')}, this one "
+                f"{plan.config_hash()}); differing fields, recorded -> requested: {diff}. "
+                "Resume with the recorded options or choose another results directory."
+            )
+        return
+    if (out / "trials").is_dir() and any((out / "trials").glob("*.json")):
+        raise ValidationError(f"{out} holds trial records but no config.json (a campaign of an "
+                              "older revertive): choose another results directory")
+    write_json_atomic(path, {"format": CONFIG_FORMAT, "version": CONFIG_VERSION,
+                             "hash": plan.config_hash(), "config": plan.to_dict()})
+
+
 def run_reproduction(
     out_dir: str | Path,
     plan: CampaignPlan,
     *,
-    n_demos: int = 10,
     executor: str = "local",
     n_workers: int | None = None,
     address: str | None = None,
@@ -54,12 +82,15 @@ def run_reproduction(
 ) -> dict:
     """Prepare every task of `plan` (cached under `out_dir/artefacts`), run its trials, report.
 
-    Resumable: artefacts and finished trial records already in `out_dir` are reused.
+    Resumable: artefacts and finished trial records already in `out_dir` are reused, and only
+    under the configuration that made them (`claim_results_dir`).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    prov = provenance(command, plan, n_demos)
+    claim_results_dir(out, plan)
+    prov = provenance(command, plan)
     write_json_atomic(out / "campaign.json", prov)
+    n_demos = plan.n_demos
     prepared = {}
     for task in plan.tasks:
         p = prepare_task(task, out / "artefacts", models=plan.models, n_demos=n_demos,
@@ -78,32 +109,6 @@ def run_reproduction(
     summary["progress"] = {"total": prog.total, "skipped": prog.skipped, "done": prog.done,
                            "failed": prog.failed}
     return summary
-
-
-def demo_plan(seed: int = 0) -> CampaignPlan:
-    """A small campaign touching every condition of the pick-and-place task, both models."""
-    return CampaignPlan(
-        tasks=("pick_and_place",),
-        models=("hmm", "shdp"),
-        trials={
-            ("pick_and_place", "human", "nominal"): 2,
-            ("pick_and_place", "human", "no_recovery"): 2,
-            ("pick_and_place", "human", "one_per_node"): 3,
-            ("pick_and_place", "human", "many_per_node"): 2,
-            ("pick_and_place", "tool", "one_per_node"): 2,
-        },
-        anomalies_per_node=3,
-        seed=seed,
-        max_sequences_per_skill=8,
-    )
-
-
-def quick_plan(seed: int = 0, tasks: tuple[str, ...] | None = None) -> CampaignPlan:
-    """Every cell of the paper's campaign with about a fifth of its trials."""
-    plan = CampaignPlan(seed=seed).scaled(0.2, minimum=2)
-    if tasks:
-        plan = replace(plan, tasks=tuple(tasks))
-    return plan
 
 
 def summary_json(summary: dict) -> str:
