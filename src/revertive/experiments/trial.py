@@ -1,4 +1,5 @@
-"""One simulated trial of a campaign: disturbances by condition, the executor, ground truth.
+"""Simulated trials: one campaign trial (`simulated_trial`) and one trial from the command line
+(`run_trial`, what `revertive run` calls), both built by `simulate_episode`.
 
 Disturbance schedules per condition (section VII of the paper):
 - "nominal": none;
@@ -10,36 +11,57 @@ With "no_recovery" the executor stops at the first anomaly (the paper's baseline
 "stop"). Every other trial runs under its spec's `policy`; trials of one index share their seed
 stream whatever the policy: the layout, the physics and every disturbance's random fields are drawn
 from it before the first action (the simulator resolves them at reset), so two policies see the
-same trial until their actions differ.
+same trial until their actions differ. A campaign's "learned" policy starts from its prior in
+every trial (a trial is a function of its spec alone).
 
 The record keeps the time the monitor left unjudged (`unjudged`): executions it did not judge
 (outside the training coverage, no model, revert motions unmonitored) and the warmup at the start
 of each judged execution, each with its reason and duration; every disturbance says whether its
 onset fell in such time (`unjudged`: the reason, or None when it was judged).
+
+`run_trial` without a library directory has the experiments pipeline (`prepare_task`) record
+demonstrations with the scripted expert, learn the motions, record nominal training runs (revert
+motions included) and train and calibrate a library, all cached under ``$REVERTIVE_CACHE``
+(default ``~/.cache/revertive``) so the next run starts at once.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import os
+from collections.abc import Sequence
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
+from revertive.events import Event
 from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import TrialSpec
-from revertive.experiments.pipeline import DEFAULT_MONITOR_PARAMS
+from revertive.experiments.pipeline import (
+    DEFAULT_MONITOR_PARAMS,
+    prepare_task,
+    record_demonstrations,
+)
 from revertive.experiments.scoring import DEFAULT_TOLERANCE_S
 from revertive.introspection import SkillLibrary
 from revertive.introspection.metrics import match_trial
 from revertive.skills.library import MotionLibrary
-from revertive.task import Executor, load_task
+from revertive.task import Episode, Executor, LearnedRevertPolicy, load_task
+from revertive.task.policies import POLICIES, make_policy
 
+__all__ = ["PREPARE_SEED", "cache_dir", "disturbance_schedule", "parse_disturbance",
+           "run_trial", "simulate_episode", "simulated_trial", "unjudged_time"]
+
+_KINDS = ("human", "tool")
+#: Seed of the artefacts `run_trial` trains and caches: fixed, so every trial seed reuses them.
+PREPARE_SEED = 0
 #: Reasons the executor logs for an execution the monitor does not judge -> the record's name.
 _UNJUDGED_REASONS = {"outside_coverage": "outside_coverage",
                      "monitor_reverts=False": "revert_unmonitored",
                      "no model for this skill": "no_model"}
 #: Physics parameters a trial spec may carry and the values this build simulates.
-PHYSICS_PARAMS = {"regime": ("paper",), "wrench": ("ft",)}
+PHYSICS_PARAMS = {"regime": ("paper",), "wrench": ("ft", "joint_torque")}
 
 
 @lru_cache(maxsize=8)
@@ -71,14 +93,14 @@ def disturbance_schedule(spec: TrialSpec, nodes: list[str], rng: np.random.Gener
 def _timeline(events: list[dict], t_end: float) -> list[dict]:
     segs, open_seg = [], None
     for e in events:
-        if e["type"] in ("node_start", "revert_start"):
+        if e["type"] in (Event.NODE_START, Event.REVERT_START):
             if open_seg is not None:
                 open_seg["t_end"] = e["t"]
                 segs.append(open_seg)
-            kind = "skill" if e["type"] == "node_start" else "revert"
+            kind = "skill" if e["type"] == Event.NODE_START else "revert"
             name = e["node"] if kind == "skill" else f"revert:{e.get('target', e['node'])}"
             open_seg = {"node": name, "t_start": e["t"], "kind": kind}
-        elif e["type"] in ("node_done", "revert_done", "anomaly") and open_seg is not None:
+        elif e["type"] in (Event.NODE_DONE, Event.REVERT_DONE, Event.ANOMALY) and open_seg is not None:
             open_seg["t_end"] = e["t"]
             segs.append(open_seg)
             open_seg = None
@@ -96,18 +118,16 @@ def unjudged_time(events: list[dict], timeline: list[dict], warmup_s: float) -> 
     """
     spans, whole = [], set()
     for e in events:
-        if e["type"] != "introspection_unavailable":
+        if e["type"] != Event.INTROSPECTION_UNAVAILABLE:
             continue
         t = float(e["t"])
         seg = next((i for i, s in enumerate(timeline) if s["t_start"] <= t <= s["t_end"]), None)
         t_end = timeline[seg]["t_end"] if seg is not None else t
         whole.add(seg)
-        reason = _UNJUDGED_REASONS.get(str(e.get("error")), "introspection_error")
-        span = {"node": e.get("skill") or e["node"], "reason": reason, "t_start": t,
-                "t_end": float(t_end), "duration_s": float(t_end) - t}
-        for key in ("start_distance", "goal_distance"):
-            if key in e:
-                span[key] = e[key]
+        span = {"node": e.get("skill") or e["node"],
+                "reason": _UNJUDGED_REASONS.get(str(e.get("error")), "introspection_error"),
+                "t_start": t, "t_end": float(t_end), "duration_s": float(t_end) - t}
+        span.update({k: e[k] for k in ("start_distance", "goal_distance") if k in e})
         spans.append(span)
     for i, s in enumerate(timeline):
         if i not in whole and warmup_s > 0:
@@ -127,26 +147,37 @@ def _unjudged_reason(t: float, spans: list[dict], timeline: list[dict]) -> str |
     return None
 
 
-def _check_physics(spec: TrialSpec) -> None:
+def _env_options(spec: TrialSpec) -> dict:
+    """The scene options of a spec's physics parameters; values this build lacks are refused."""
     for key, allowed in PHYSICS_PARAMS.items():
         value = spec.params.get(key, allowed[0])
         if value not in allowed:
             raise ValidationError(f"trial {spec.trial_id}: {key} {value!r} is not simulated by "
                                   f"this build; allowed values: {', '.join(allowed)}")
+    wrench = spec.params.get("wrench", "ft")
+    return {} if wrench == "ft" else {"wrench_source": wrench}
+
+
+def simulate_episode(graph, task: str, seed: int, disturbances: list, monitor, policy,
+                     executor: Executor, rng: np.random.Generator,
+                     env_options: dict | None = None) -> tuple[Episode, object]:
+    """The one trial builder: a fresh simulated `task` scene of `seed` (built with
+    `env_options`) with `disturbances` scheduled, run through `executor` along `graph`; returns the
+    episode and the scene (for its ground truth and physical outcome)."""
+    from revertive.sim import make
+
+    env = make(task, seed=seed, **(env_options or {}))
+    env.set_disturbances(disturbances)
+    return executor.run(graph, env, monitor, policy, rng), env
 
 
 def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     """Run one campaign trial in the simulator; `context["prepared"][task]` from `prepare_task`."""
-    from revertive.sim import make
-    from revertive.task.policies import make_policy
-
-    _check_physics(spec)
+    env_options = _env_options(spec)
     prepared = context["prepared"][spec.task]
     graph = _graph(spec.task, str(prepared["motions"]))
     rng = spec.rng()
-    env = make(spec.task, seed=spec.seed())
-    nodes = [n.name for n in graph]
-    env.set_disturbances(disturbance_schedule(spec, nodes, rng))
+    schedule = disturbance_schedule(spec, [n.name for n in graph], rng)
     library = _library(str(prepared["libraries"][spec.model]))
     monitor_params = context.get("monitor_params", DEFAULT_MONITOR_PARAMS)
     monitor = library.monitor(**monitor_params, coverage=spec.params.get("coverage"))
@@ -154,16 +185,22 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     executor = Executor(
         max_recoveries_per_node=max(5, 2 * n_per_node),
         max_recoveries=max(20, 4 * n_per_node),
-        recovery=spec.condition != "no_recovery" and spec.policy != "stop",
+        recovery=spec.condition != "no_recovery",
         max_duration=float(context.get("max_duration", 120.0)),
         monitor_reverts=bool(spec.params.get("monitor_reverts", False)),
         escalate_after=spec.params.get("escalate_after"),
     )
-    episode = executor.run(graph, env, monitor, make_policy(spec.policy), rng)
+    episode, env = simulate_episode(graph, spec.task, spec.seed(), schedule, monitor,
+                                    make_policy(spec.policy), executor, rng, env_options)
+    return trial_result(episode, env, int(monitor_params.get("warmup", 0)),
+                        float(context.get("tolerance", DEFAULT_TOLERANCE_S)), spec.policy)
+
+
+def trial_result(episode: Episode, env, warmup: int, tolerance: float, policy: str) -> dict:
+    """A campaign trial's record: outcome, ground truth, flags, reverts, timeline, unjudged time."""
     t_end = float(episode.t[-1]) if episode.t else 0.0
     timeline = _timeline(episode.events, t_end)
-    unjudged = unjudged_time(episode.events, timeline,
-                             int(monitor_params.get("warmup", 0)) / float(env.rate_hz))
+    unjudged = unjudged_time(episode.events, timeline, warmup / float(env.rate_hz))
     truth = [
         {"t": float(d["onset"]), "node": d["node"], "kind": d["kind"],
          "magnitude": float(d["magnitude"]), "link": d.get("link"), "duration": float(d["duration"]),
@@ -172,11 +209,9 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     ]
     flags = [{"t": float(a["t"]), "node": a["node"], "skill": a.get("skill", a["node"])}
              for a in episode.anomalies if a.get("reason") != "skill_failed"]
-    tol = float(context.get("tolerance", DEFAULT_TOLERANCE_S))
-    match = match_trial([d["t"] for d in truth], [f["t"] for f in flags], tol)
+    match = match_trial([d["t"] for d in truth], [f["t"] for f in flags], tolerance)
     return {
         "success": bool(env.success()),
-        "policy": spec.policy,
         "outcome": episode.outcome,
         "reason": episode.reason,
         "disturbances": truth,
@@ -189,3 +224,164 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         "unjudged": unjudged,
         "physical": env.outcome(),
     }
+
+
+def cache_dir() -> Path:
+    """Where `run_trial` caches trained artefacts: $REVERTIVE_CACHE or ~/.cache/revertive."""
+    return Path(os.environ.get("REVERTIVE_CACHE") or Path.home() / ".cache" / "revertive")
+
+
+#: `--disturb` kinds -> the simulator's disturbance class names (`revertive.sim.disturbances`).
+_DISTURBANCE_CLASSES = {"human": "HumanCollision", "tool": "ToolCollision"}
+
+
+def parse_disturbance(text: str, nodes: Sequence[str]):
+    """Parse "NODE:KIND[:field=value,...]" into a `HumanCollision` or `ToolCollision`.
+
+    KIND is "human" (fields at, force, duration, link, direction as x/y/z) or "tool" (at, speed,
+    link); fields left out are drawn by the simulator. The error names the bad part and the
+    allowed values.
+    """
+    from revertive.sim import disturbances as dist
+
+    node, sep, rest = text.partition(":")
+    kind, _, fields_text = rest.partition(":")
+    if not sep or kind not in _DISTURBANCE_CLASSES:
+        raise ValidationError(f"disturbance {text!r}: expected NODE:KIND[:field=value,...] with "
+                              f"KIND one of {', '.join(_DISTURBANCE_CLASSES)}")
+    if node not in nodes:
+        raise ValidationError(f"disturbance {text!r}: unknown node {node!r} (nodes: {list(nodes)})")
+    cls = getattr(dist, _DISTURBANCE_CLASSES[kind])
+    allowed = [f.name for f in dataclasses.fields(cls) if f.name != "node"]
+    values = {}
+    for item in filter(None, (s.strip() for s in fields_text.split(","))):
+        key, eq, raw = item.partition("=")
+        if not eq or key not in allowed:
+            raise ValidationError(f"disturbance {text!r}: unknown field {key!r} for a {kind} "
+                                  f"disturbance; allowed fields: {', '.join(allowed)}")
+        values[key] = _disturbance_value(text, key, raw.strip())
+    try:
+        return cls(node=node, **values)
+    except ValidationError as exc:
+        raise ValidationError(f"disturbance {text!r}: {exc}") from None
+
+
+def _disturbance_value(text: str, key: str, raw: str):
+    from revertive.sim._assets import ARM_BODIES
+
+    if key == "link":
+        link = raw if raw in ARM_BODIES else f"panda0_{raw}"
+        if link not in ARM_BODIES:
+            raise ValidationError(f"disturbance {text!r}: link {raw!r} is not an arm body; "
+                                  f"allowed values: {', '.join(ARM_BODIES)}")
+        return link
+    try:
+        numbers = tuple(float(v) for v in raw.split("/"))
+    except ValueError:
+        what = "three numbers x/y/z" if key == "direction" else "a number"
+        raise ValidationError(f"disturbance {text!r}: field {key!r} must be {what}, "
+                              f"got {raw!r}") from None
+    if key == "direction":
+        return numbers
+    if len(numbers) != 1:
+        raise ValidationError(f"disturbance {text!r}: field {key!r} must be a number, got {raw!r}")
+    return numbers[0]
+
+
+def _trial_artefacts(task: str, base, root: Path, library, model: str, detector: str,
+                     n_demos: int) -> tuple[Path, Path]:
+    """(library, motions) paths for `run_trial`: trained and cached under `root` when missing."""
+    if library is None:
+        prepared = prepare_task(task, root, models=(model,), n_demos=n_demos, seed=PREPARE_SEED,
+                                detector=detector)
+        return prepared.libraries[model], prepared.motions
+    # The motions come from the demonstrations cached for this task (recorded if missing).
+    motions = root / task / "motions.json"
+    if not motions.is_file():
+        demos = record_demonstrations(task, root / task / "demos", n_demos, PREPARE_SEED)
+        motions.parent.mkdir(parents=True, exist_ok=True)
+        MotionLibrary.from_recordings(demos, kinds={n.name: n.motion for n in base}).save(motions)
+    return Path(library), motions
+
+
+def _check_run_choices(policy: str, wrench: str) -> None:
+    if policy not in POLICIES:
+        make_policy(policy)  # the error names the allowed policies
+    if wrench not in PHYSICS_PARAMS["wrench"]:
+        raise ValidationError(f"wrench: {wrench!r} is not allowed; allowed values: "
+                              f"{', '.join(PHYSICS_PARAMS['wrench'])}")
+
+
+def run_trial(
+    task: str,
+    *,
+    library: str | Path | None = None,
+    seed: int = 0,
+    disturb: Sequence[str] = (),
+    policy: str = "revert",
+    wrench: str = "ft",
+    model: str = "hmm",
+    detector: str = "f2",
+    n_demos: int = 6,
+    recovery: bool = True,
+    max_recoveries_per_node: int = 5,
+    max_recoveries: int = 20,
+    monitor_params: dict | None = None,
+    monitor_reverts: bool = True,
+    cache: str | Path | None = None,
+) -> Episode:
+    """Run one episode of `task` in the simulator and return its `Episode`.
+
+    Parameters
+    ----------
+    library : path, optional
+        A saved `SkillLibrary` directory; default: the cached one (trained on first use).
+    seed : int
+        Trial seed (scene layout, noise, disturbance fields, policy sampling).
+    disturb : list of "NODE:KIND[:field=value,...]"
+        One collision each (`parse_disturbance`), e.g. "pre_place:human:force=150,link=hand,
+        at=0.4,duration=0.4" or "pick:tool:speed=0.9,link=hand"; fields left out are drawn by
+        the simulator (`revertive.sim.disturbances`); repeat a node for several.
+    policy : one of `revertive.task.policies.POLICIES`
+        none, stop, retry, restart, revert or learned; "learned" loads and saves its beliefs in
+        the cache (it learns across runs).
+    wrench : {"ft", "joint_torque"}
+        The scene's wrench source: the wrist F/T site, or the estimate from joint torques.
+    model, detector, n_demos : training settings of the cached library (ignored with `library`).
+    monitor_params : dict, optional
+        Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts).
+    monitor_reverts : bool
+        Introspect the revert motions too (see `Executor`).
+
+    The episode's metadata holds the seed, the artefacts' paths, the disturbances as given, the
+    ground truth of those that fired and the physical outcome.
+    """
+    _check_run_choices(policy, wrench)
+    root = Path(cache) if cache is not None else cache_dir()
+    base = load_task(task)
+    schedule = [parse_disturbance(d, [n.name for n in base]) for d in disturb]
+    if library is not None and not Path(library).is_dir():
+        raise ValidationError(f"library directory {library} does not exist")
+    library_path, motions_path = _trial_artefacts(task, base, root, library, model, detector, n_demos)
+    graph = base.with_motions(MotionLibrary.load(motions_path))
+    monitor = SkillLibrary.load(library_path).monitor(**(monitor_params or {}))
+    policy_path = root / task / "learned_policy.json"
+    if policy == "learned":
+        chosen = LearnedRevertPolicy.load(policy_path) if policy_path.is_file() else LearnedRevertPolicy()
+    else:
+        chosen = make_policy(policy)
+    executor = Executor(max_recoveries_per_node=max_recoveries_per_node, max_recoveries=max_recoveries,
+                        recovery=recovery, monitor_reverts=monitor_reverts)
+    episode, env = simulate_episode(graph, task, seed, schedule, monitor, chosen, executor,
+                                    np.random.default_rng(seed),
+                                    {} if wrench == "ft" else {"wrench_source": wrench})
+    episode.metadata.update({
+        "seed": seed, "library": str(library_path), "motions": str(motions_path),
+        "disturbances": list(disturb), "wrench": wrench,
+        "ground_truth": env.disturbance_log(), "physical": env.outcome(),
+    })
+    if policy == "learned":
+        chosen.update(episode)
+        policy_path.parent.mkdir(parents=True, exist_ok=True)
+        chosen.save(policy_path)
+    return episode
