@@ -174,3 +174,54 @@ def test_training_sequences_keep_revert_motions_only_when_asked():
     capped, capped_goals = training_sequences([rec] * 3, 4, min_revert=3)
     assert len(capped["pick"]) == 4 and len(capped["revert:pick"]) == 3
     assert len(capped_goals["pick"]) == 4
+
+
+_KILLABLE = """
+import sys, time
+from revertive.experiments.campaign import run_campaign
+from revertive.experiments.conditions import CampaignPlan
+
+def slow_trial(spec, context):
+    time.sleep(0.15)  # long enough for the kill to land mid-campaign
+    draws = spec.rng().normal(size=6)
+    return {"draws": draws.tolist(), "success": bool(draws[0] > 0)}
+
+plan = CampaignPlan(tasks=("pick_and_place",), models=("hmm", "shdp"), seed=5,
+                    trials={("pick_and_place", "human", "one_per_node"): 4})
+run_campaign(plan.specs(), slow_trial, sys.argv[1], n_workers=1, progress=False)
+"""
+
+
+def _n_records(out) -> int:
+    return len(list((out / "trials").glob("*.json"))) if (out / "trials").is_dir() else 0
+
+
+@pytest.mark.slow  # three interpreters start: about 35 s on 2 busy cores
+def test_killed_twice_then_resumed_gives_the_records_of_an_uninterrupted_run(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import time
+
+    def start(out):
+        return subprocess.Popen([sys.executable, "-c", _KILLABLE, str(out)], env=os.environ.copy())
+
+    straight = tmp_path / "straight"
+    assert start(straight).wait(timeout=300) == 0
+    total = _n_records(straight)
+    assert total == 2 * 2 * 4
+    out = tmp_path / "killed"
+    for _ in range(2):
+        proc, before = start(out), _n_records(out)
+        deadline = time.monotonic() + 300
+        while _n_records(out) < before + 3 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert proc.poll() is None, "the campaign ended before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        assert before < _n_records(out) < total
+    assert start(out).wait(timeout=300) == 0
+    names = sorted(p.name for p in (straight / "trials").glob("*.json"))
+    assert names == sorted(p.name for p in (out / "trials").glob("*.json"))
+    for name in names:
+        assert (out / "trials" / name).read_bytes() == (straight / "trials" / name).read_bytes()

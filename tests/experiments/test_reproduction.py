@@ -79,3 +79,42 @@ def test_tool_strike_training_runs_are_recorded_and_get_their_own_libraries(prep
     assert struck.libraries["hmm"] != prepared.libraries["hmm"]
     assert "-struck1-m" in struck.libraries["hmm"].name  # then the model parameters' hash
     assert CampaignPlan().strike_training_runs is False  # the committed campaigns' setting
+
+
+def test_paired_policies_see_the_same_trial_until_the_first_flag(prepared):
+    """`none` and `revert` on one spec: same layout, noise and disturbance draws until revert acts."""
+    import numpy as np
+
+    from revertive.experiments import trial as trial_module
+    from revertive.task import Executor
+    from revertive.task.policies import make_policy
+
+    plan = CampaignPlan(tasks=("pick_and_place",), models=("hmm",), seed=11,
+                        policies=("none", "revert"),
+                        trials={("pick_and_place", "human", "one_per_node"): 1})
+    specs = {s.policy: s for s in plan.specs()}
+    graph = prepared.graph()
+    library = trial_module._library(str(prepared.libraries["hmm"]))
+    runs = {}
+    for policy, spec in specs.items():
+        rng = spec.rng()
+        schedule = trial_module.disturbance_schedule(spec, [n.name for n in graph], rng)
+        episode, env = trial_module.simulate_episode(
+            graph, spec.task, spec.seed(), schedule, library.monitor(debounce=10, warmup=5),
+            make_policy(policy), Executor(), rng)
+        runs[policy] = (episode, env)
+    (blind, blind_env), (revert, revert_env) = runs["none"], runs["revert"]
+    for a, b in zip(blind_env._schedule, revert_env._schedule, strict=True):  # drawn at reset
+        assert (a.node, a.at, a.link, a.magnitude, a.duration) == (b.node, b.at, b.link,
+                                                                   b.magnitude, b.duration)
+        assert np.array_equal(a.direction, b.direction) and np.array_equal(a.miss, b.miss)
+    assert revert.anomalies, "the push was not flagged: nothing to compare after"
+    first = revert.anomalies[0]["t"]
+    assert blind.anomalies[0]["t"] == first  # the counterfactual records the same flag
+    n = int(np.searchsorted(np.asarray(revert.t), first))
+    assert n > 100 and np.array_equal(np.asarray(blind.t)[:n], np.asarray(revert.t)[:n])
+    assert np.array_equal(np.asarray(blind.X)[:n], np.asarray(revert.X)[:n])  # bit for bit
+    before = lambda log: [(d["onset"], d["node"], d["link"], d["magnitude"], d["duration"])  # noqa: E731
+                          for d in log if d["onset"] <= first]
+    assert before(blind_env.disturbance_log()) == before(revert_env.disturbance_log())
+    assert blind.reverts == [] and revert.reverts

@@ -36,22 +36,8 @@ from revertive.skills.library import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
 from revertive.verdict import Verdict
 
-#: Default model hyperparameters per model kind used by the campaigns (documented, not tuned per seed).
-#: Measured in docs/sim_introspection.md (benchmarks/sim_introspection.py). Diagonal covariances:
-#: the pose channels of a skill are nearly collinear and the quaternion has a constant component,
-#: so full covariances of 10 executions come out singular or over-confident. A covariance floor of
-#: 0.1 (sHDP-HMM) or 0.01 (HMM), in standardised units, stops held-out executions from exploding
-#: the L-curves; 5-6 states and 20 iterations fit a skill in about 0.2 s, which the leave-one-out
-#: refits multiply by the number of executions.
-#: The noise floor (raw units; `noise_floor` of both models) on the orientation: 0.005 per
-#: quaternion component (about 0.6 degrees). The simulator's repeatable executions gave states a
-#: spread of 0.0002-0.001 in the quaternion (0.05 degrees), and in the seed-1 campaign the models
-#: flagged every pre_pick_again after a tool strike had left the grasp 0.2 degrees askew (the
-#: quaternion channels alone made the flag: with a training execution's quaternion the peak fell
-#: from 12-14 to 4-5, threshold 10.3), a loop no revert ends. Floors on position (2 mm), force
-#: (0.25 N) and torque (0.025 N m) as well cost recall on seed 1 (drawer grip: 21 pushes of 20-146 N
-#: missed by the HMM; micro recall 0.85-0.91 in three rows): a push on a hand that holds a handle
-#: moves it by a millimetre or two.
+#: The campaigns' model, detector and monitor settings; why each is what it is (the measurements
+#: behind them): docs/campaign_config.md.
 SENSOR_NOISE_FLOOR = per_channel(position=0.0, orientation=5e-3, force=0.0, torque=0.0)
 DEFAULT_MODEL_PARAMS: dict[str, dict] = {
     "hmm": {"n_states": 5, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-2,
@@ -59,19 +45,9 @@ DEFAULT_MODEL_PARAMS: dict[str, dict] = {
     "shdp": {"observation": "diagonal", "n_max_states": 6, "n_laps": 20, "min_covar": 0.1,
              "noise_floor": SENSOR_NOISE_FLOOR},
 }
-#: Default detector parameters per detector kind (see docs/sim_introspection.md). A derivative
-#: over 5 samples (25 ms at 200 Hz) instead of 1 smooths the per-sample jitter of the L-curve.
 DEFAULT_DETECTOR_PARAMS: dict[str, dict] = {
     "f2": {"window": 5}, "f1": {}, "gradient": {"window": 5}, "envelope": {},
 }
-#: Default `SkillLibrary.monitor` options for the simulated campaigns: 10 consecutive samples
-#: (50 ms at 200 Hz, a fraction of the 100-500 ms a push lasts) over the threshold before a flag,
-#: so a short stray excursion does not trigger a revert; no flag in the first 5 samples, where
-#: F2's derivative window is still filling. 3 samples (15 ms) was chosen first, on single-
-#: disturbance expert trials (docs/sim_introspection.md); in the quick campaign (seed 0) most false
-#: alarms after a recovery were short excursions, and 10 raised recovery there (HMM 83 -> 100 % in
-#: drawer many-per-node, sHDP 60 -> 100 % in pick-and-place one-per-node); a campaign on seed 1,
-#: not used for the choice, checks it (docs/results/README.md).
 DEFAULT_MONITOR_PARAMS: dict = {"debounce": 10, "warmup": 5}
 
 
@@ -248,10 +224,8 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
     return recs
 
 
-#: A revert motion gets its own model only with at least this many training executions: with
-#: fewer, leave-one-out thresholds are unreliable (in a quick campaign, 74 of 96 false alarms came
-#: from revert models fitted on 2-4 executions) and the revert runs unmonitored (the executor logs
-#: "introspection_unavailable").
+#: A revert motion gets its own model only with at least this many training executions
+#: (docs/campaign_config.md); with fewer it runs unmonitored ("introspection_unavailable").
 MIN_REVERT_EXECUTIONS = 6
 
 

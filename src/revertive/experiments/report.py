@@ -15,7 +15,7 @@ import numpy as np
 
 from revertive.experiments.campaign import load_records, write_json_atomic
 from revertive.experiments.conditions import CONDITIONS, COUNTERFACTUAL_POLICY, STOP_POLICY
-from revertive.experiments.scoring import CellScores, score_campaign
+from revertive.experiments.scoring import CellScores, score_campaign, spec_policy
 
 #: Table I of the paper: (disturbance, task, condition) -> model -> (F, micro R, micro P, macro R,
 #: macro P), in percent.
@@ -85,7 +85,7 @@ def trial_rows(records: Sequence[dict]) -> list[dict]:
                 "model": s["model"],
                 "disturbance": s["disturbance"],
                 "condition": s["condition"],
-                "policy": s.get("policy", "revert"),
+                "policy": spec_policy(s),
                 "index": s["index"],
                 "seed": int(
                     np.random.SeedSequence(

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from revertive.experiments.conditions import COUNTERFACTUAL_POLICY
+from revertive.experiments.conditions import COUNTERFACTUAL_POLICY, STOP_POLICY
 from revertive.introspection.metrics import false_alarms_per_minute, score_detections
 
 DEFAULT_TOLERANCE_S = 1.0
@@ -132,6 +132,11 @@ def _unjudged_counts(records: list[dict]) -> dict:
             "disturbances_unjudged": dict(sorted(onsets.items()))}
 
 
+def spec_policy(spec: dict) -> str:
+    """A record's policy; records made before policies were paired ran the chart, or stopped."""
+    return spec.get("policy") or (STOP_POLICY if spec["condition"] == "no_recovery" else "revert")
+
+
 def _pair_key(spec: dict) -> tuple:
     return (spec["task"], spec["disturbance"], spec["condition"], spec["model"], spec["index"])
 
@@ -172,7 +177,7 @@ def score_cell(records: list[dict], tolerance: float = DEFAULT_TOLERANCE_S,
     completion = [float(r["result"].get("duration_s", np.nan)) for r in records
                   if r["result"].get("success")]
     extra = {
-        "policy": spec.get("policy", "revert"),
+        "policy": spec_policy(spec),
         "recovery_ci": wilson_interval(sum(successes), len(successes)),
         "median_completion_s": float(np.median(completion)) if completion else float("nan"),
         "reverts_per_trial": float(np.mean([len(r["result"].get("reverts", [])) for r in records])),
@@ -218,7 +223,7 @@ def score_campaign(
         if rec.get("status") != "ok":
             continue
         s = rec["spec"]
-        policy = s.get("policy", "revert")
+        policy = spec_policy(s)
         cells.setdefault((s["task"], s["disturbance"], s["condition"], s["model"], policy),
                          []).append(rec)
         if policy == COUNTERFACTUAL_POLICY:
