@@ -121,7 +121,9 @@ def unjudged_time(events: list[dict], timeline: list[dict], warmup_s: float) -> 
         if e["type"] != Event.INTROSPECTION_UNAVAILABLE:
             continue
         t = float(e["t"])
-        seg = next((i for i, s in enumerate(timeline) if s["t_start"] <= t <= s["t_end"]), None)
+        # the last segment holding t: an execution's event comes at its start, its predecessor's end
+        seg = next((i for i in reversed(range(len(timeline)))
+                    if timeline[i]["t_start"] <= t <= timeline[i]["t_end"]), None)
         t_end = timeline[seg]["t_end"] if seg is not None else t
         whole.add(seg)
         span = {"node": e.get("skill") or e["node"],

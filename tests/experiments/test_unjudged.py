@@ -1,0 +1,44 @@
+"""Unjudged time in trial records: executions the monitor left unjudged, warmups, and the
+disturbances whose onset fell in them."""
+
+from __future__ import annotations
+
+import pytest
+
+from revertive.experiments.trial import _timeline, _unjudged_reason, unjudged_time
+
+
+def _events():
+    return [
+        {"t": 0.0, "type": "node_start", "node": "pre_pick"},
+        {"t": 2.0, "type": "node_done", "node": "pre_pick"},
+        {"t": 2.0, "type": "node_start", "node": "pick"},
+        {"t": 2.0, "type": "introspection_unavailable", "node": "pick", "skill": "pick",
+         "error": "outside_coverage", "start_distance": 0.3, "goal_distance": 0.01},
+        {"t": 3.0, "type": "anomaly", "node": "pick"},
+        {"t": 3.5, "type": "revert_start", "node": "pick", "target": "pre_pick"},
+        {"t": 3.5, "type": "introspection_unavailable", "node": "pick", "skill": "revert:pre_pick",
+         "error": "monitor_reverts=False"},
+        {"t": 4.5, "type": "revert_done", "node": "pick"},
+        {"t": 4.5, "type": "node_start", "node": "pre_pick"},
+    ]
+
+
+def test_unjudged_spans_have_their_reason_and_duration():
+    timeline = _timeline(_events(), 6.0)
+    spans = unjudged_time(_events(), timeline, warmup_s=0.025)
+    by_reason = {}
+    for s in spans:
+        by_reason.setdefault(s["reason"], []).append(s)
+    assert [s["node"] for s in by_reason["warmup"]] == ["pre_pick", "pre_pick"]
+    assert all(s["duration_s"] == pytest.approx(0.025) for s in by_reason["warmup"])
+    (gated,) = by_reason["outside_coverage"]
+    assert (gated["node"], gated["t_start"], gated["duration_s"]) == ("pick", 2.0, 1.0)
+    assert gated["start_distance"] == 0.3 and gated["goal_distance"] == 0.01
+    (revert,) = by_reason["revert_unmonitored"]
+    assert revert["node"] == "revert:pre_pick" and revert["duration_s"] == pytest.approx(1.0)
+    reason = lambda t: _unjudged_reason(t, spans, timeline)  # noqa: E731
+    assert reason(1.0) is None  # judged
+    assert reason(0.01) == "warmup" and reason(2.5) == "outside_coverage"
+    assert reason(3.2) == "between_executions"  # the hold after the anomaly
+    assert reason(4.0) == "revert_unmonitored"
