@@ -264,6 +264,37 @@ def plot_success_per_policy(cells: Sequence[CellScores], path: Path) -> bool:
     return True
 
 
+def plot_recovery_per_node(cells: Sequence[CellScores], path: Path) -> bool:
+    """Bars of the recovery rate per disturbed node, for the cells of Table I."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    disturbed = [c for c in table_one_cells(cells)
+                 if c.condition in ("one_per_node", "many_per_node")]
+    if not disturbed:
+        return False
+    fig, axes = plt.subplots(1, len({c.task for c in disturbed}), figsize=(11, 3.6), squeeze=False)
+    for ax, task in zip(axes[0], sorted({c.task for c in disturbed}), strict=True):
+        sub = [c for c in disturbed if c.task == task]
+        nodes = sorted({n for c in sub for n in c.per_node_recovery})
+        width = 0.8 / max(1, len(sub))
+        for j, c in enumerate(sub):
+            ax.bar(np.arange(len(nodes)) + j * width,
+                   [100 * c.per_node_recovery.get(n, np.nan) for n in nodes], width,
+                   label=f"{MODEL_LABEL.get(c.model, c.model)} {c.disturbance} {COND_SHORT[c.condition]}")
+        ax.set_xticks(np.arange(len(nodes)) + 0.4 - width / 2, nodes, rotation=20, fontsize=8)
+        ax.set_ylim(0, 105)
+        ax.set_ylabel("recovery rate (%)")
+        ax.set_title(f"{TASK_LABEL[task]}: recovery by disturbed node")
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
 def _figures(
     records: Sequence[dict], cells: Sequence[CellScores], fig_dir: Path
 ) -> list[tuple[str, Path]]:
@@ -277,32 +308,8 @@ def _figures(
     p = fig_dir / "success_per_policy.png"
     if plot_success_per_policy(cells, p):
         out.append(("Success per policy (95 % Wilson intervals)", p))
-    disturbed = [c for c in table_one_cells(cells)
-                 if c.condition in ("one_per_node", "many_per_node")]
-    if disturbed:
-        fig, axes = plt.subplots(
-            1, len({c.task for c in disturbed}), figsize=(11, 3.6), squeeze=False
-        )
-        for ax, task in zip(axes[0], sorted({c.task for c in disturbed}), strict=True):
-            sub = [c for c in disturbed if c.task == task]
-            nodes = sorted({n for c in sub for n in c.per_node_recovery})
-            width = 0.8 / max(1, len(sub))
-            for j, c in enumerate(sub):
-                ax.bar(
-                    np.arange(len(nodes)) + j * width,
-                    [100 * c.per_node_recovery.get(n, np.nan) for n in nodes],
-                    width,
-                    label=f"{MODEL_LABEL.get(c.model, c.model)} {c.disturbance} {COND_SHORT[c.condition]}",
-                )
-            ax.set_xticks(np.arange(len(nodes)) + 0.4 - width / 2, nodes, rotation=20, fontsize=8)
-            ax.set_ylim(0, 105)
-            ax.set_ylabel("recovery rate (%)")
-            ax.set_title(f"{TASK_LABEL[task]}: recovery by disturbed node")
-            ax.legend(fontsize=6)
-        fig.tight_layout()
-        p = fig_dir / "recovery_per_node.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+    p = fig_dir / "recovery_per_node.png"
+    if plot_recovery_per_node(cells, p):
         out.append(("Recovery rate per disturbed node", p))
     delays = {}
     for r in records:
