@@ -30,12 +30,12 @@ def test_parse_disturbance_full_specs():
     ("pick", "expected NODE:KIND"),
     ("place:human", "unknown node 'place'"),
     ("pick:human:forse=100", "unknown field 'forse' for a human disturbance; allowed fields: "
-                             "at, force, duration, link, direction"),
+                             "at, force, duration, link, direction, follows"),
     ("pick:tool:force=100", "unknown field 'force' for a tool disturbance; allowed fields: "
-                            "at, speed, link"),
+                            "at, speed, link, follows"),
     ("pick:human:force=strong", "field 'force' must be a number, got 'strong'"),
     ("pick:human:direction=1/0", "HumanCollision.direction must be 3 finite numbers"),
-    ("pick:human:link=elbow", "link 'elbow' is not an arm body; allowed values: panda0_link1"),
+    ("pick:human:link=elbow", "link 'elbow' is not an arm body or the object; allowed values: panda0_link1"),
     ("pick:tool:speed=-1", "ToolCollision.speed"),
     ("pick:human:force", "unknown field 'force'"),
 ])

@@ -20,7 +20,7 @@ def run(
     seed: int = typer.Option(0, help="Trial seed."),
     disturb: Annotated[list[str] | None, typer.Option(
         "--disturb", help="NODE:KIND[:field=value,...], KIND human (fields at, force, duration, "
-                          "link, direction=x/y/z) or tool (at, speed, link), e.g. "
+                          "link, direction=x/y/z, follows) or tool (at, speed, link, follows), e.g. "
                           "pre_place:human:force=150,link=hand,at=0.4,duration=0.4; fields left "
                           "out are drawn at random (repeatable).")] = None,
     policy: str = typer.Option("revert", help="Recovery policy: none, stop, retry, restart, revert or learned."),

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, fields, replace
 from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import TrialSpec
+from revertive.experiments.regimes import REGIMES, WRENCH_SOURCES
 from revertive.task.policies import POLICIES
 
 #: Condition key -> the paper's label.
@@ -44,10 +45,6 @@ PAPER_TRIALS: dict[tuple[str, str, str], int] = {
 
 #: Recovery policies a campaign can pair on every disturbed trial.
 POLICY_NAMES = tuple(POLICIES)
-#: Physics regimes (`revertive.experiments.regimes`): the paper's, and the hard one of issue 17.
-REGIMES = ("paper", "hard")
-#: Where the scenes' wrench comes from: the wrist F/T site, or an estimate from joint torques.
-WRENCH_SOURCES = ("ft", "joint_torque")
 #: The policy of condition (ii), "anomalies without recovery": stop at the first flag.
 STOP_POLICY = "stop"
 #: The counterfactual every rescue and harm rate is measured against.

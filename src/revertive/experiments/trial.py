@@ -13,6 +13,8 @@ stream whatever the policy: the layout, the physics and every disturbance's rand
 from it before the first action (the simulator resolves them at reset), so two policies see the
 same trial until their actions differ. A campaign's "learned" policy starts from its prior in
 every trial (a trial is a function of its spec alone).
+`TrialSpec.params["regime"]` = "hard" replaces these schedules and the simulator's physics
+(`revertive.experiments.regimes`); `params["wrench"]` chooses the wrench source.
 
 The record keeps the time the monitor left unjudged (`unjudged`): executions it did not judge
 (outside the training coverage, no model, revert motions unmonitored) and the warmup at the start
@@ -43,6 +45,7 @@ from revertive.experiments.pipeline import (
     prepare_task,
     record_demonstrations,
 )
+from revertive.experiments.regimes import WRENCH_SOURCES, hard_schedule, trial_settings
 from revertive.experiments.scoring import DEFAULT_TOLERANCE_S
 from revertive.introspection import SkillLibrary
 from revertive.introspection.metrics import match_trial
@@ -60,8 +63,6 @@ PREPARE_SEED = 0
 _UNJUDGED_REASONS = {"outside_coverage": "outside_coverage",
                      "monitor_reverts=False": "revert_unmonitored",
                      "no model for this skill": "no_model"}
-#: Physics parameters a trial spec may carry and the values this build simulates.
-PHYSICS_PARAMS = {"regime": ("paper",), "wrench": ("ft", "joint_torque")}
 
 
 @lru_cache(maxsize=8)
@@ -149,17 +150,6 @@ def _unjudged_reason(t: float, spans: list[dict], timeline: list[dict]) -> str |
     return None
 
 
-def _env_options(spec: TrialSpec) -> dict:
-    """The scene options of a spec's physics parameters; values this build lacks are refused."""
-    for key, allowed in PHYSICS_PARAMS.items():
-        value = spec.params.get(key, allowed[0])
-        if value not in allowed:
-            raise ValidationError(f"trial {spec.trial_id}: {key} {value!r} is not simulated by "
-                                  f"this build; allowed values: {', '.join(allowed)}")
-    wrench = spec.params.get("wrench", "ft")
-    return {} if wrench == "ft" else {"wrench_source": wrench}
-
-
 def simulate_episode(graph, task: str, seed: int, disturbances: list, monitor, policy,
                      executor: Executor, rng: np.random.Generator,
                      env_options: dict | None = None) -> tuple[Episode, object]:
@@ -175,11 +165,11 @@ def simulate_episode(graph, task: str, seed: int, disturbances: list, monitor, p
 
 def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     """Run one campaign trial in the simulator; `context["prepared"][task]` from `prepare_task`."""
-    env_options = _env_options(spec)
+    regime, env_options = trial_settings(spec.params)
     prepared = context["prepared"][spec.task]
     graph = _graph(spec.task, str(prepared["motions"]))
     rng = spec.rng()
-    schedule = disturbance_schedule(spec, [n.name for n in graph], rng)
+    schedule = _schedule(spec, regime.uses_hard_schedule, graph, rng)
     library = _library(str(prepared["libraries"][spec.model]))
     monitor_params = context.get("monitor_params", DEFAULT_MONITOR_PARAMS)
     monitor = library.monitor(**monitor_params, coverage=spec.params.get("coverage"))
@@ -194,11 +184,27 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     )
     episode, env = simulate_episode(graph, spec.task, spec.seed(), schedule, monitor,
                                     make_policy(spec.policy), executor, rng, env_options)
-    return trial_result(episode, env, int(monitor_params.get("warmup", 0)),
-                        float(context.get("tolerance", DEFAULT_TOLERANCE_S)), spec.policy)
+    record = trial_result(episode, env, int(monitor_params.get("warmup", 0)),
+                          float(context.get("tolerance", DEFAULT_TOLERANCE_S)))
+    if regime.uses_hard_schedule:
+        record["physics"] = env.drawn_physics
+        record["reflexes"] = env.reflex_log()
+    return record
 
 
-def trial_result(episode: Episode, env, warmup: int, tolerance: float, policy: str) -> dict:
+def _schedule(spec: TrialSpec, hard: bool, graph, rng: np.random.Generator) -> list:
+    nodes = [n.name for n in graph]
+    if not hard:
+        return disturbance_schedule(spec, nodes, rng)
+    # Its own stream (a child key of the trial's): the executor's draws stay as they were.
+    draws = np.random.default_rng(
+        np.random.SeedSequence(spec.campaign_seed, spawn_key=(*spec.seed_key, 17)))
+    return hard_schedule(spec.task, spec.condition, spec.disturbance, spec.index,
+                         int(spec.params.get("anomalies_per_node", 5)),
+                         {n.name: n.duration for n in graph}, draws)
+
+
+def trial_result(episode: Episode, env, warmup: int, tolerance: float) -> dict:
     """A campaign trial's record: outcome, ground truth, flags, reverts, timeline, unjudged time."""
     t_end = float(episode.t[-1]) if episode.t else 0.0
     timeline = _timeline(episode.events, t_end)
@@ -240,8 +246,9 @@ _DISTURBANCE_CLASSES = {"human": "HumanCollision", "tool": "ToolCollision"}
 def parse_disturbance(text: str, nodes: Sequence[str]):
     """Parse "NODE:KIND[:field=value,...]" into a `HumanCollision` or `ToolCollision`.
 
-    KIND is "human" (fields at, force, duration, link, direction as x/y/z) or "tool" (at, speed,
-    link); fields left out are drawn by the simulator. The error names the bad part and the
+    KIND is "human" (fields at, force, duration, link, direction as x/y/z, follows) or "tool"
+    (at, speed, link, follows); the fields are those of the simulator's classes, and those left
+    out are drawn by the simulator. The error names the bad part and the
     allowed values.
     """
     from revertive.sim import disturbances as dist
@@ -269,13 +276,13 @@ def parse_disturbance(text: str, nodes: Sequence[str]):
 
 
 def _disturbance_value(text: str, key: str, raw: str):
-    from revertive.sim._assets import ARM_BODIES
+    from revertive.sim.disturbances import TARGETS
 
     if key == "link":
-        link = raw if raw in ARM_BODIES else f"panda0_{raw}"
-        if link not in ARM_BODIES:
-            raise ValidationError(f"disturbance {text!r}: link {raw!r} is not an arm body; "
-                                  f"allowed values: {', '.join(ARM_BODIES)}")
+        link = raw if raw in TARGETS else f"panda0_{raw}"
+        if link not in TARGETS:
+            raise ValidationError(f"disturbance {text!r}: link {raw!r} is not an arm body or the "
+                                  f"object; allowed values: {', '.join(TARGETS)}")
         return link
     try:
         numbers = tuple(float(v) for v in raw.split("/"))
@@ -309,9 +316,9 @@ def _trial_artefacts(task: str, base, root: Path, library, model: str, detector:
 def _check_run_choices(policy: str, wrench: str) -> None:
     if policy not in POLICIES:
         make_policy(policy)  # the error names the allowed policies
-    if wrench not in PHYSICS_PARAMS["wrench"]:
+    if wrench not in WRENCH_SOURCES:
         raise ValidationError(f"wrench: {wrench!r} is not allowed; allowed values: "
-                              f"{', '.join(PHYSICS_PARAMS['wrench'])}")
+                              f"{', '.join(WRENCH_SOURCES)}")
 
 
 def run_trial(
