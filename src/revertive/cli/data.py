@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -10,6 +11,19 @@ from typing import Annotated
 import typer
 
 from revertive.cli import app
+from revertive.cli._options import (
+    DetectorKind,
+    DuplicateStamps,
+    FrameKind,
+    ModelKind,
+    NonFinite,
+    NonMonotonic,
+    PresetName,
+    Stale,
+    UnknownLabel,
+    progress_bar,
+    value,
+)
 from revertive.exceptions import RevertiveError
 
 
@@ -33,43 +47,55 @@ def import_(
         ),
     ] = None,
     stale: Annotated[
-        str | None, typer.Option(help="Stale samples: keep | drop | interpolate.")
+        Stale | None, typer.Option(help="Stale samples (default: the mapping's, else keep).")
     ] = None,
     nan: Annotated[
-        str | None, typer.Option(help="Non-finite values: error | drop | interpolate.")
+        NonFinite | None,
+        typer.Option(help="Non-finite values (default: the mapping's, else error)."),
     ] = None,
     duplicate_stamps: Annotated[
-        str | None, typer.Option(help="keep_last | keep_first | error.")
+        DuplicateStamps | None,
+        typer.Option(help="Repeated stamps (default: the mapping's, else keep_last)."),
     ] = None,
     non_monotonic: Annotated[
-        str | None, typer.Option(help="Stamps going backwards: error | sort.")
+        NonMonotonic | None,
+        typer.Option(help="Stamps going backwards (default: the mapping's, else error)."),
     ] = None,
     unknown_label: Annotated[
-        str | None, typer.Option(help="Skill values not in the mapping: error | keep.")
+        UnknownLabel | None,
+        typer.Option(help="Skill values not in the mapping (default: the mapping's, else error)."),
     ] = None,
     resample_hz: Annotated[
         float | None, typer.Option(help="Resample to this fixed rate (Hz).")
     ] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace trials of the same name.")] = False,
+    skip_existing: Annotated[
+        bool, typer.Option(help="Import only files whose trial the dataset does not have yet.")
+    ] = False,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print the import reports as JSON.")
     ] = False,
 ) -> None:
     """Import recordings into a dataset; prints what was read, written, dropped and repaired."""
-    from revertive.io import ImportPolicy, import_source, load_mapping
+    from revertive.io import ImportPolicy, find_sources, import_source, load_mapping
 
+    if overwrite and skip_existing:
+        raise _fail(ValueError("--overwrite and --skip-existing exclude each other"))
     try:
         m = load_mapping(mapping) if mapping is not None else None
         base = ImportPolicy.from_dict(m.policy, m.source) if m is not None else ImportPolicy()
         policy = base.updated(
-            stale=stale,
-            nan=nan,
-            duplicate_stamps=duplicate_stamps,
-            non_monotonic=non_monotonic,
-            unknown_label=unknown_label,
+            stale=value(stale),
+            nan=value(nan),
+            duplicate_stamps=value(duplicate_stamps),
+            non_monotonic=value(non_monotonic),
+            unknown_label=value(unknown_label),
             resample_hz=resample_hz,
         )
-        results = import_source(source, out, m, policy, overwrite=overwrite)
+        existing = "overwrite" if overwrite else ("skip" if skip_existing else "error")
+        with progress_bar("reading", len(find_sources(source))) as advance:
+            results = import_source(source, out, m, policy, existing=existing,
+                                    progress=lambda p: advance(p.name))
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     if as_json:
@@ -100,41 +126,73 @@ def _params(items: list[str] | None, what: str) -> dict:
     """key=value pairs (values parsed as JSON when they can be, else kept as text)."""
     out = {}
     for item in items or []:
-        key, sep, value = item.partition("=")
+        key, sep, val = item.partition("=")
         if not sep or not key:
             raise typer.BadParameter(f"{what} {item!r} is not key=value")
         try:
-            out[key] = json.loads(value)
+            out[key] = json.loads(val)
         except json.JSONDecodeError:
-            out[key] = value
+            out[key] = val
     return out
+
+
+def _library_params(preset: PresetName, **given) -> dict:
+    from revertive.introspection.presets import get_preset
+
+    monitor = {k: given.pop(k) for k in ("debounce", "warmup") if given.get(k) is not None}
+    params = get_preset(value(preset)).library_params(**given)
+    params["monitor_params"] = {**(params["monitor_params"] or {}), **monitor} or None
+    return params
+
+
+_PRESET_HELP = "Settings to start from (`revertive presets` lists them); options given override."
 
 
 @app.command()
 def train(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
     out: Annotated[Path, typer.Option("--out", help="Library folder to write.")],
-    model: Annotated[str, typer.Option(help="Per-skill model: shdp | hmm.")] = "shdp",
-    detector: Annotated[str, typer.Option(help="Detector: f2 | f1 | gradient | envelope.")] = "f2",
+    preset: Annotated[PresetName, typer.Option(help=_PRESET_HELP)] = PresetName.real_robot,
+    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model (default: the preset's).")] = None,
+    detector: Annotated[DetectorKind | None, typer.Option(help="Detector (default: the preset's).")] = None,
     target_false_alarm: Annotated[
-        float, typer.Option(help="Target false-alarm rate per execution.")
-    ] = 0.01,
+        float | None, typer.Option(help="Target false-alarm rate per execution (default: the preset's).")
+    ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     trial: Annotated[
         list[str] | None, typer.Option(help="Train on these trials only (repeatable).")
     ] = None,
     nominal_only: Annotated[bool, typer.Option(help="Skip trials with anomaly labels.")] = True,
     model_param: Annotated[
-        list[str] | None, typer.Option(help="Model hyperparameter key=value.")
+        list[str] | None, typer.Option(help="Model hyperparameter key=value (over the preset's).")
     ] = None,
     detector_param: Annotated[
-        list[str] | None, typer.Option(help="Detector parameter key=value.")
+        list[str] | None, typer.Option(help="Detector parameter key=value (over the preset's).")
     ] = None,
     frame: Annotated[
-        str, typer.Option(help="Position frame: world | goal (needs the executor's goal events).")
-    ] = "world",
+        FrameKind | None,
+        typer.Option(help="Position frame; goal needs the executor's goal events (default: the preset's)."),
+    ] = None,
+    cv_folds: Annotated[
+        int | None, typer.Option(help="Calibration folds (default: the preset's; 0: leave-one-out).")
+    ] = None,
+    threshold_confidence: Annotated[
+        float | None, typer.Option(help="Tolerance-bound confidence of the thresholds.")
+    ] = None,
+    tare_samples: Annotated[
+        int | None,
+        typer.Option(help="Tare the wrench on each execution's first N samples (default: the "
+                          "preset's; 0: no tare)."),
+    ] = None,
+    debounce: Annotated[
+        int | None, typer.Option(help="Monitors' debounce, recorded in the library (default: the preset's).")
+    ] = None,
+    warmup: Annotated[
+        int | None, typer.Option(help="Monitors' warmup, recorded in the library (default: the preset's).")
+    ] = None,
+    n_jobs: Annotated[int, typer.Option(help="Processes for the calibration refits.")] = 1,
 ) -> None:
-    """Train per-skill models with leave-one-out calibrated thresholds; save the library."""
+    """Train per-skill models with cross-validated thresholds; save the library."""
     from revertive.introspection import SkillLibrary
     from revertive.io import Dataset
 
@@ -147,26 +205,52 @@ def train(
                 f"skipping {len(chosen) - len(names)} trials with anomaly labels "
                 "(--no-nominal-only to keep them)"
             )
-        library = SkillLibrary(
-            model=model,
-            detector=detector,
-            target_false_alarm=target_false_alarm,
-            random_state=seed,
-            model_params=_params(model_param, "model parameter") or None,
-            detector_params=_params(detector_param, "detector parameter") or None,
-            frame=frame,
+        params = _library_params(
+            preset, model=value(model), detector=value(detector),
+            target_false_alarm=target_false_alarm, frame=value(frame),
+            cv_folds=cv_folds, threshold_confidence=threshold_confidence,
+            tare_samples=tare_samples, debounce=debounce, warmup=warmup,
+            model_params=_params(model_param, "model parameter"),
+            detector_params=_params(detector_param, "detector parameter"),
         )
-        library.fit([ds.load(n) for n in names])  # Recordings carry the goals frame="goal" needs
+        for key in ("cv_folds", "tare_samples"):  # 0: leave-one-out, no tare
+            if params[key] == 0:
+                params[key] = None
+        library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
+        recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
+        with progress_bar("training", len(ds.skills(names))) as advance:
+            library.fit(recordings, trial_names=names, dataset=str(dataset), progress=advance)
         library.save(out)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
-    typer.echo(f"trained {len(library)} skills on {len(names)} trials -> {out}")
+    typer.echo(f"trained {len(library)} skills on {len(names)} trials (preset {value(preset)}) -> {out}")
     for skill, cal in library.calibration_.items():
-        typer.echo(
-            f"  {skill:<20} executions {cal['n_sequences']:>3}  threshold "
-            f"{cal['threshold']:.4g}  leave-one-out false alarms "
+        fa = "-" if cal["warnings"] and "by construction" in cal["warnings"][0] else \
             f"{cal['loo_false_alarm_rate']:.3f}"
+        typer.echo(
+            f"  {skill:<20} executions {cal['n_sequences']:>3}  folds {cal['n_folds']:>3}  "
+            f"threshold {cal['threshold']:.4g}  held-out false alarms {fa}"
         )
+
+
+def _check_against_training(lib, ds, names: list[str]) -> None:
+    """Warn (stderr) about trials the library was trained on and trials at another rate."""
+    rate = lib.sample_rate_hz
+    shared, off_rate = [], []
+    for name in names:
+        rec = ds.load(name)
+        if lib.trained_on(rec):
+            shared.append(name)
+        r = rec.sample_rate()
+        if rate is not None and r is not None and abs(r - rate) > 0.05 * rate:
+            off_rate.append(f"{name} ({r:.4g} Hz)")
+    if shared:
+        typer.echo(f"warning: the library was trained on trials {shared}: their false alarms "
+                   "are in-sample, not an estimate for new recordings", err=True)
+    if off_rate:
+        typer.echo(f"warning: the library was trained at {rate:.4g} Hz; trials "
+                   f"{', '.join(off_rate)} are at another rate (resample them on import)",
+                   err=True)
 
 
 @app.command()
@@ -177,40 +261,63 @@ def evaluate(
         list[str] | None, typer.Option(help="Evaluate on these trials only (repeatable).")
     ] = None,
     tolerance: Annotated[float, typer.Option(help="Detection window after an onset (s).")] = 1.0,
-    debounce: Annotated[int, typer.Option(help="Consecutive samples over threshold to flag.")] = 1,
+    debounce: Annotated[
+        int | None,
+        typer.Option(help="Consecutive samples over threshold to flag (default: the library's).")
+    ] = None,
+    warmup: Annotated[
+        int | None, typer.Option(help="Samples after a skill starts that never flag (default: the library's).")
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+    html: Annotated[
+        Path | None, typer.Option(help="Also write an HTML report here (tables and the curves "
+                                       "of every execution; PNGs in <name>_figures/).")
+    ] = None,
 ) -> None:
-    """False alarms on nominal trials and detection on labelled anomalous ones, per skill."""
+    """False alarms on nominal trials; detections, misses and delays on labelled ones, per skill."""
     from revertive.introspection import SkillLibrary
     from revertive.introspection.evaluation import evaluate_library, format_evaluation
     from revertive.io import Dataset
 
     try:
         lib = SkillLibrary.load(library)
-        result = evaluate_library(
-            lib,
-            Dataset.open(dataset),
-            list(trial) if trial else None,
-            tolerance=tolerance,
-            debounce=debounce,
-        )
+        ds = Dataset.open(dataset)
+        names = list(trial) if trial else ds.names
+        _check_against_training(lib, ds, names)
+        result = evaluate_library(lib, ds, names, tolerance=tolerance, debounce=debounce,
+                                  warmup=warmup)
+        if html is not None:
+            _evaluation_report(html, result, lib, library, ds, names, debounce, warmup)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     typer.echo(json.dumps(result, indent=1) if as_json else format_evaluation(result))
 
 
+def _evaluation_report(path: Path, result: dict, lib, library: Path, ds, names: list[str],
+                       debounce: int | None, warmup: int | None) -> None:
+    from revertive.cli.view import metric_names
+    from revertive.introspection.curves import library_curves, write_evaluation_report
+
+    curves = library_curves(lib, ds, names, debounce=debounce, warmup=warmup)
+    monitor = lib.monitor(debounce=debounce, warmup=warmup)
+    write_evaluation_report(result, curves, path, metric_names=metric_names(lib),
+                            provenance={"library": str(library), "dataset": str(ds.path),
+                                        "debounce": monitor.debounce, "warmup": monitor.warmup})
+
+
 @app.command()
 def crossval(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
-    model: Annotated[str, typer.Option(help="Per-skill model: shdp | hmm.")] = "shdp",
-    detector: Annotated[str, typer.Option(help="Detector: f2 | f1 | gradient | envelope.")] = "f2",
+    preset: Annotated[PresetName, typer.Option(help=_PRESET_HELP)] = PresetName.real_robot,
+    model: Annotated[ModelKind | None, typer.Option(help="Per-skill model (default: the preset's).")] = None,
+    detector: Annotated[DetectorKind | None, typer.Option(help="Detector (default: the preset's).")] = None,
     target_false_alarm: Annotated[
-        float, typer.Option(help="Target false-alarm rate per execution.")
-    ] = 0.01,
+        float | None, typer.Option(help="Target false-alarm rate per execution (default: the preset's).")
+    ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     trial: Annotated[list[str] | None, typer.Option(help="Use these trials only.")] = None,
     model_param: Annotated[
-        list[str] | None, typer.Option(help="Model hyperparameter key=value.")
+        list[str] | None, typer.Option(help="Model hyperparameter key=value (over the preset's).")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
@@ -219,15 +326,14 @@ def crossval(
     from revertive.io import Dataset
 
     try:
-        result = leave_one_out_evaluation(
-            Dataset.open(dataset),
-            list(trial) if trial else None,
-            model=model,
-            detector=detector,
-            target_false_alarm=target_false_alarm,
-            random_state=seed,
-            model_params=_params(model_param, "model parameter") or None,
-        )
+        ds = Dataset.open(dataset)
+        params = _library_params(preset, model=value(model), detector=value(detector),
+                                 target_false_alarm=target_false_alarm,
+                                 model_params=_params(model_param, "model parameter"))
+        names = list(trial) if trial else None
+        with progress_bar("folds", len(ds.leave_one_out(names))) as advance:
+            result = leave_one_out_evaluation(ds, names, progress=advance, random_state=seed,
+                                              **params)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     if as_json:
@@ -246,50 +352,187 @@ def crossval(
 
 
 @app.command()
+def presets(
+    as_json: Annotated[bool, typer.Option("--json", help="Print the presets as JSON.")] = False,
+) -> None:
+    """The named settings `train`, `crossval`, `evaluate` and `monitor` start from."""
+    from revertive.introspection.presets import DEFAULT_PRESET, PRESETS
+
+    if as_json:
+        typer.echo(json.dumps({k: p.as_dict() for k, p in PRESETS.items()}, indent=1))
+        return
+    for name, p in PRESETS.items():
+        d = p.as_dict()
+        typer.echo(f"{name}{' (default)' if name == DEFAULT_PRESET else ''}: {p.purpose}")
+        typer.echo(f"  validated on: {p.validated_on}")
+        for key in ("model", "detector", "target_false_alarm", "frame", "cv_folds",
+                    "threshold_confidence", "outlier_ratio", "tare_samples", "sign_continuity"):
+            typer.echo(f"  {key:<21} {d[key]}")
+        typer.echo(f"  {'model_params':<21} {json.dumps(d['model_params'].get(p.model, {}))}")
+        typer.echo(f"  {'detector_params':<21} "
+                   f"{json.dumps(d['detector_params'].get(p.detector, {}))}")
+        typer.echo(f"  {'monitor_params':<21} {json.dumps(d['monitor_params'])}")
+
+
+@contextlib.contextmanager
+def _sigterm_stops():
+    """Within: SIGTERM ends a long-running command like Ctrl-C, so its files are closed
+    properly (the previous handler is restored after; nothing changes off the main thread)."""
+    import signal
+    import threading
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@app.command()
 def monitor(
     library: Annotated[Path, typer.Argument(help="Library folder (from `revertive train`).")],
     udp: Annotated[
         int | None, typer.Option(help="Read datagrams on 127.0.0.1:PORT instead of stdin.")
     ] = None,
+    replay: Annotated[
+        Path | None, typer.Option(help="Replay the samples of an MCAP log (from --mcap) "
+                                       "instead of reading stdin.")
+    ] = None,
     idle_timeout: Annotated[
-        float, typer.Option(help="With --udp: stop after this many idle s.")
-    ] = 2.0,
-    debounce: Annotated[int, typer.Option(help="Consecutive samples over threshold to flag.")] = 1,
-    warmup: Annotated[int, typer.Option(help="Samples after a skill starts that never flag.")] = 0,
+        float | None, typer.Option(help="Stop after this many s without input; 0: run until "
+                                        "stopped (Ctrl-C, SIGTERM). Default: 2 with --udp, "
+                                        "none on stdin (it ends at end of input).")
+    ] = None,
+    heartbeat: Annotated[
+        float, typer.Option(help="Write a heartbeat line after every this many s without "
+                                 "input; 0: none.")
+    ] = 1.0,
+    resample: Annotated[
+        bool, typer.Option(help="Resample a stream at another rate than the library's onto "
+                                "the library's (else such a stream is refused).")
+    ] = False,
+    verdicts: Annotated[
+        bool, typer.Option(help="Write a verdict line per sample (--no-verdicts: alarm, "
+                                "error and heartbeat lines only).")
+    ] = True,
+    mcap: Annotated[
+        Path | None, typer.Option(help="Log the session to this MCAP file (opens in "
+                                       "Foxglove; replay with --replay).")
+    ] = None,
+    foxglove: Annotated[
+        str | None, typer.Option(help=LIVE_VIEW_HELP)
+    ] = None,
+    debounce: Annotated[
+        int | None,
+        typer.Option(help="Consecutive samples over threshold to flag (default: the library's).")
+    ] = None,
+    warmup: Annotated[
+        int | None, typer.Option(help="Samples after a skill starts that never flag (default: the library's).")
+    ] = None,
     on_error: Annotated[
         str, typer.Option(help="Bad input line: report (an error line) | raise.")
     ] = "report",
 ) -> None:
-    """Stream samples (JSON lines: t, x or pose+wrench, skill) in, verdicts (JSON lines) out.
+    """Stream samples (JSON lines: t, x or pose+wrench, skill, goal) in; verdicts, alarm onsets
+    and offsets and heartbeats (JSON lines) out.
 
-    Per-sample latency (p50, p99) is printed to stderr at the end.
+    UDP input listens on 127.0.0.1 only. Per-line latency (p50, p99) is printed to stderr at the
+    end. Format, alarms, rates and logs: docs/streaming.md.
     """
     from revertive.introspection import SkillLibrary
-    from revertive.io.stream import StreamMonitor, udp_lines
+    from revertive.introspection.alarms import AlarmTracker
+    from revertive.io.stream import StreamMonitor
 
+    stream = None
     try:
         lib = SkillLibrary.load(library)
-        stream = StreamMonitor(lib.monitor(debounce=debounce, warmup=warmup))
+        sinks = [s for s in (_session_log(mcap, library, lib), live_view(foxglove)) if s]
+        stream = StreamMonitor(lib.monitor(debounce=debounce, warmup=warmup),
+                               sample_rate_hz=_library_rate(lib), resample=resample,
+                               alarms=AlarmTracker(), observers=sinks)
         stream.warm_up(lib.skills, lib.monitor())
-        if udp is not None:
-            lines = udp_lines(
-                udp,
-                idle_timeout=idle_timeout,
-                ready=lambda addr: typer.echo(f"listening on udp {addr[0]}:{addr[1]}", err=True),
-            )
-        else:
-            lines = sys.stdin
-        stream.run_jsonl(lines, sys.stdout, on_error=on_error)
+        try:
+            with _sigterm_stops():
+                stream.run_jsonl(_monitor_input(udp, replay, idle_timeout, heartbeat),
+                                 sys.stdout, on_error=on_error, verdicts=verdicts)
+        except KeyboardInterrupt:
+            typer.echo("stopped", err=True)
+        finally:
+            for sink in sinks:
+                sink.close()
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
-    s = stream.latency_summary()
-    if s["n_samples"]:
-        rate = s["samples_per_s"]
-        typer.echo(
-            f"{s['n_samples']} samples, {s['n_errors']} errors, latency p50 "
-            f"{s['p50_ms']:.3f} ms, p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.3f} ms, "
-            f"{'-' if rate is None else f'{rate:.0f}'} samples/s",
-            err=True,
+    _print_latency(stream.latency_summary())
+
+
+LIVE_VIEW_HELP = ("Serve a live Foxglove view (WebSocket) on PORT, bound to 127.0.0.1 only, or on "
+                  "HOST:PORT to listen on another address; 0 picks a free port (printed).")
+
+
+def live_view(address: str | None):
+    """A `LiveView` on `address` ("PORT" or "HOST:PORT"), its URL printed on stderr; or None."""
+    if address is None:
+        return None
+    from revertive.io.live_view import LiveView, parse_address
+
+    host, port = parse_address(address)
+    view = LiveView(host, port)
+    typer.echo(f"live view on ws://{host}:{view.port}", err=True)
+    return view
+
+
+def _library_rate(lib) -> float | None:
+    """The library's sample rate (Hz) as it records it; None for a library that records none."""
+    rate = getattr(lib, "sample_rate_hz", None)
+    return None if rate is None else float(rate)
+
+
+def _session_log(path: Path | None, library: Path, lib):
+    if path is None:
+        return None
+    from revertive import __version__
+    from revertive.io.mcap_log import McapLog
+
+    return McapLog(path, metadata={"source": "revertive monitor", "library": str(library),
+                                   "skills": list(lib.skills), "revertive": __version__})
+
+
+def _monitor_input(udp: int | None, replay: Path | None, idle_timeout: float | None,
+                   heartbeat: float):
+    from revertive.io.stream import fd_lines, udp_lines
+
+    if udp is not None and replay is not None:
+        raise RevertiveError("--udp and --replay are two inputs: give one")
+    if replay is not None:
+        from revertive.io.mcap_log import replay_lines
+
+        return replay_lines(replay)
+    if udp is not None:
+        return udp_lines(
+            udp, idle_timeout=2.0 if idle_timeout is None else idle_timeout, heartbeat=heartbeat,
+            ready=lambda addr: typer.echo(f"listening on udp {addr[0]}:{addr[1]}", err=True),
         )
-    else:
+    try:
+        fd = sys.stdin.fileno()
+    except (AttributeError, OSError, ValueError):  # a stdin without a descriptor (tests)
+        return sys.stdin
+    return fd_lines(fd, idle_timeout=idle_timeout, heartbeat=heartbeat)
+
+
+def _print_latency(s: dict) -> None:
+    if not s["n_samples"]:
         typer.echo("no samples received", err=True)
+        return
+    rate = s["samples_per_s"]
+    typer.echo(
+        f"{s['n_samples']} samples, {s['n_errors']} errors, latency p50 "
+        f"{s['p50_ms']:.3f} ms, p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.3f} ms, "
+        f"{'-' if rate is None else f'{rate:.0f}'} samples/s",
+        err=True,
+    )

@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from revertive.cli import app
+from revertive.cli.data import LIVE_VIEW_HELP, live_view
 
 
 @app.command()
@@ -35,19 +36,40 @@ def run(
     episode_json: bool = typer.Option(False, "--episode-json", help="Print the whole episode "
                                                                     "as JSON instead."),
     samples: bool = typer.Option(False, help="With --episode-json: include the sample stream."),
+    mcap: Annotated[Path | None, typer.Option(
+        help="Log the episode to this MCAP file (samples, verdicts, alarms, task nodes; opens "
+             "in Foxglove).")] = None,
+    foxglove: Annotated[str | None, typer.Option(
+        help="Live Foxglove view of the monitored samples while the episode runs. "
+             + LIVE_VIEW_HELP)] = None,
 ) -> None:
     """Run one episode and print its log."""
     from revertive.exceptions import RevertiveError
     from revertive.experiments.trial import run_trial
+    from revertive.io.mcap_log import ObservedMonitor
+
+    observed: list[ObservedMonitor] = []
+    view = None
+
+    def wrap(monitor):
+        observed.append(ObservedMonitor(monitor, [view] if view is not None else []))
+        return observed[-1]
 
     try:
+        view = live_view(foxglove)
         episode = run_trial(task, library=library, seed=seed, disturb=disturb or (), policy=policy,
                             wrench=wrench, model=model, recovery=not no_recovery,
                             monitor_params={"warmup": warmup, "debounce": debounce},
-                            monitor_reverts=revert_monitoring)
-    except RevertiveError as exc:
+                            monitor_reverts=revert_monitoring,
+                            wrap_monitor=wrap if mcap or view else None)
+        if mcap is not None:
+            _episode_log(mcap, episode, observed[0].verdicts)
+    except (RevertiveError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+    finally:
+        if view is not None:
+            view.close()
     if episode_json:
         typer.echo(episode.to_json(samples=samples))
         return
@@ -74,3 +96,14 @@ def run_summary(episode) -> dict:
         "disturbance_log": meta.get("ground_truth", []),
         "anomalies": d.get("anomalies", []), "reverts": d.get("reverts", []),
     }
+
+
+def _episode_log(path: Path, episode, verdicts: list) -> None:
+    from revertive.introspection.alarms import AlarmTracker
+    from revertive.io.mcap_log import write_episode
+
+    tracker = AlarmTracker()
+    alarms = [e for v in verdicts for e in tracker.update(v)] + tracker.close()
+    write_episode(path, episode.recording, verdicts, alarms,
+                  metadata={"source": "revertive run", **episode.summary(),
+                            "metadata": episode.metadata})

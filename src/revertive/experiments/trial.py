@@ -337,6 +337,7 @@ def run_trial(
     max_recoveries: int = 20,
     monitor_params: dict | None = None,
     monitor_reverts: bool = True,
+    wrap_monitor=None,
     cache: str | Path | None = None,
 ) -> Episode:
     """Run one episode of `task` in the simulator and return its `Episode`.
@@ -364,6 +365,9 @@ def run_trial(
 
     The episode's metadata holds the seed, the artefacts' paths, the disturbances as given, the
     ground truth of those that fired and the physical outcome.
+    wrap_monitor : callable, optional
+        Called with the monitor; the executor gets what it returns (e.g. an
+        `revertive.io.mcap_log.ObservedMonitor` that keeps the verdicts for an episode log).
     """
     _check_run_choices(policy, wrench)
     root = Path(cache) if cache is not None else cache_dir()
@@ -374,6 +378,8 @@ def run_trial(
     library_path, motions_path = _trial_artefacts(task, base, root, library, model, detector, n_demos)
     graph = base.with_motions(MotionLibrary.load(motions_path))
     monitor = SkillLibrary.load(library_path).monitor(**(monitor_params or {}))
+    if wrap_monitor is not None:
+        monitor = wrap_monitor(monitor)
     policy_path = root / task / "learned_policy.json"
     if policy == "learned":
         chosen = LearnedRevertPolicy.load(policy_path) if policy_path.is_file() else LearnedRevertPolicy()

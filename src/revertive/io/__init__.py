@@ -5,8 +5,12 @@ A `Dataset` is a folder of trials (Parquet, one file per `Recording`, plus a JSO
 `Mapping` (topics and fields -> channels and skill label) under an `ImportPolicy`, and return
 an `ImportReport` that accounts for every message. `import_source` fills a dataset from files.
 
-`StreamMonitor` (`parse_sample`, `udp_lines`) feeds live samples to any `revertive.verdict.Monitor`.
-Scoring a `SkillLibrary` on a dataset is introspection's job (`revertive.introspection.evaluation`).
+`revertive.io.stream` (`StreamMonitor`, `parse_sample`, `udp_lines`, `fd_lines`) feeds live
+samples to any `revertive.verdict.Monitor` and writes verdicts (and alarm events, given an
+`AlarmTracker`); `revertive.io.mcap_log` (`McapLog`, `write_episode`, `read_log`,
+`replay_lines`) logs sessions and episodes as MCAP, and `revertive.io.live_view` serves them to
+Foxglove live. Scoring a `SkillLibrary` on a dataset is introspection's job
+(`revertive.introspection.evaluation`).
 """
 
 from revertive.io.csvfile import read_csv, write_csv
@@ -19,9 +23,18 @@ from revertive.io.dataset import (
 )
 from revertive.io.importer import find_sources, import_source, read_recording
 from revertive.io.mapping import Mapping, SkillField, TopicMapping, load_mapping, shipped_mappings
+from revertive.io.mcap_log import McapLog, read_log, replay_lines, write_episode
 from revertive.io.report import ImportPolicy, ImportReport
 from revertive.io.rosbag import read_bag
-from revertive.io.stream import StreamMonitor, StreamSample, parse_sample, udp_lines, verdict_json
+from revertive.io.stream import (
+    StreamMonitor,
+    StreamRateError,
+    StreamSample,
+    fd_lines,
+    parse_sample,
+    udp_lines,
+    verdict_json,
+)
 from revertive.io.summary import format_summary, summarize
 
 __all__ = [
@@ -45,9 +58,15 @@ __all__ = [
     "shipped_mappings",
     "summarize",
     "write_csv",
+    "McapLog",
     "StreamMonitor",
+    "StreamRateError",
     "StreamSample",
+    "fd_lines",
     "parse_sample",
+    "read_log",
+    "replay_lines",
     "udp_lines",
     "verdict_json",
+    "write_episode",
 ]
