@@ -30,7 +30,7 @@ GRIP_NODES = {
 
 # Ranges (uniform) of the hard regime's disturbances; see docs/hard_regime.md.
 #: A knock on the held cylinder: force (N), duration (s), elevation below horizontal (rad).
-KNOCK_FORCE, KNOCK_DURATION, KNOCK_ELEVATION = (20.0, 30.0), (0.1, 0.2), (0.7, 1.0)
+KNOCK_FORCE, KNOCK_DURATION, KNOCK_ELEVATION = (20.0, 30.0), (0.1, 0.2), (1.3, 1.45)
 #: A push lifting the hand off the drawer handle: force (N), duration (s), elevation (rad) and
 #: onset as a fraction of the node's duration (early: before the drawer is open far enough).
 LIFT_FORCE, LIFT_DURATION, LIFT_ELEVATION, LIFT_AT = (130.0, 150.0), (0.4, 0.5), (1.2, 1.4), (0.1, 0.35)
@@ -135,11 +135,11 @@ def _hard_options() -> dict:
 
     return {
         "physics": PhysicsRanges(
-            object_mass=(0.3, 0.55), object_friction=(0.4, 0.7), object_radius=(0.027, 0.033),
+            object_mass=(0.35, 0.45), object_friction=(0.4, 0.7), object_radius=(0.027, 0.033),
             object_half_height=(0.045, 0.055), grip_force=(5.5, 8.0), stiffness=(650.0, 950.0),
             drawer_friction=(0.5, 2.0), drawer_damping=(5.0, 12.0)),
         "reflex": CollisionReflex(force_threshold=45.0, torque_threshold=12.0),
-        "drift": SensorDrift(force_rate=0.1, torque_rate=0.01),
+        "drift": SensorDrift(force_rate=0.02, torque_rate=0.002),
     }
 
 

@@ -153,9 +153,9 @@ def _unjudged_reason(t: float, spans: list[dict], timeline: list[dict]) -> str |
 def simulate_episode(graph, task: str, seed: int, disturbances: list, monitor, policy,
                      executor: Executor, rng: np.random.Generator,
                      env_options: dict | None = None) -> tuple[Episode, object]:
-    """The one trial builder: a fresh simulated `task` scene of `seed` (built with
-    `env_options`) with `disturbances` scheduled, run through `executor` along `graph`; returns the
-    episode and the scene (for its ground truth and physical outcome)."""
+    """The one trial builder: a fresh simulated `task` scene of `seed` (`env_options` go to
+    `revertive.sim.make`) with `disturbances` scheduled, run through `executor` along `graph`;
+    returns the episode and the scene (for its ground truth and physical outcome)."""
     from revertive.sim import make
 
     env = make(task, seed=seed, **(env_options or {}))
