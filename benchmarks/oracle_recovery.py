@@ -68,7 +68,8 @@ def main() -> None:
                 for t in tasks}
     cells = {k: n for k, n in PAPER_TRIALS.items()
              if k[0] in tasks and k[2] in ("one_per_node", "many_per_node")}
-    plan = CampaignPlan(tasks=tuple(tasks), models=("hmm",), trials=cells, seed=args.seed)
+    plan = CampaignPlan(tasks=tuple(tasks), models=("hmm",), trials=cells, seed=args.seed,
+                        policies=("revert",))
 
     import revertive.sim as sim
 
