@@ -11,8 +11,8 @@ Executions of skills the library does not know are counted as unmonitored, never
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -39,6 +39,95 @@ def _pooled(rows: list[dict]) -> dict:
     }
 
 
+def _summary(rows: list[dict], tolerance: float) -> dict:
+    """`_pooled` plus detection scores of the labelled executions among `rows`."""
+    from revertive.introspection.metrics import score_detections
+
+    labelled = [r for r in rows if not r["nominal"]]
+    out = _pooled(rows)
+    if labelled:
+        rep = score_detections([(r["onsets"], r["flags"]) for r in labelled], tolerance)
+        m = rep.micro
+        out.update(
+            n_tp=m.n_tp,
+            n_fp=m.n_fp,
+            n_fn=m.n_fn,
+            precision=m.precision,
+            recall=m.recall,
+            f=m.f,
+            median_delay=None if np.isnan(m.median_delay) else m.median_delay,
+        )
+    else:
+        out.update(
+            n_tp=0, n_fp=0, n_fn=0, precision=None, recall=None, f=None, median_delay=None
+        )
+    return out
+
+
+class ReplayedExecution(NamedTuple):
+    """One execution replayed through a monitor: its trial, skill, times (n,), verdicts, the
+    labelled anomaly onsets inside it, and whether its trial has no anomaly labels at all."""
+
+    trial: str
+    skill: str
+    t: np.ndarray
+    verdicts: list
+    onsets: list[float]
+    nominal_trial: bool
+
+
+def replay_executions(library: Any, dataset: Dataset, names: Sequence[str], monitor: Any,
+                      unmonitored: dict[str, int] | None = None) -> Iterator[ReplayedExecution]:
+    """Every execution in trials `names` of a skill the library knows, replayed through
+    `monitor`, in the dataset's order. The executions of other skills are counted per skill in
+    `unmonitored`; no execution at all is an error (raised once the trials are exhausted)."""
+    n_replayed = 0
+    for name in names:
+        rec = dataset.load(name)
+        onsets = [_onset(e) for e in anomaly_labels(rec)]
+        for (skill, a, b), goal in zip(rec.segments(), rec.segment_goals(), strict=True):
+            if skill not in library:
+                if unmonitored is not None:
+                    unmonitored[skill] = unmonitored.get(skill, 0) + 1
+                continue
+            verdicts = monitor.run(skill, rec.X[a:b], goal if monitor.uses_goal else None)
+            t = np.asarray(rec.t[a:b], dtype=float)
+            n_replayed += 1
+            yield ReplayedExecution(name, skill, t, verdicts,
+                                    [o for o in onsets if t[0] <= o <= t[-1]], not onsets)
+    if not n_replayed:
+        raise ValidationError(
+            f"no execution of a skill the library knows ({list(library)}) in "
+            f"trials {list(names)}; skills there: {dataset.skills(list(names))}"
+        )
+
+
+def _replay(library: Any, monitor: Any, dataset: Dataset, chosen: list[str]
+            ) -> tuple[list[dict], dict[str, int]]:
+    """Every execution of `chosen` replayed through `monitor`: one row each (flags, onsets), and
+    the executions of skills the library does not know, counted per skill."""
+    from revertive.introspection.metrics import flag_times
+
+    executions, unmonitored = [], {}
+    for ex in replay_executions(library, dataset, chosen, monitor, unmonitored):
+        flags = flag_times([v.anomalous for v in ex.verdicts], ex.t)
+        executions.append(
+            {
+                "trial": ex.trial,
+                "skill": ex.skill,
+                "start": float(ex.t[0]),
+                "stop": float(ex.t[-1]),
+                "nominal": ex.nominal_trial,
+                "n_samples": int(ex.t.size),
+                "n_flags": int(len(flags)),
+                "first_flag_t": float(flags[0]) if len(flags) else None,
+                "flags": [float(f) for f in flags],
+                "onsets": ex.onsets,
+            }
+        )
+    return executions, unmonitored
+
+
 def evaluate_library(
     library: Any,
     dataset: Dataset,
@@ -56,69 +145,16 @@ def evaluate_library(
     "unmonitored" {skill: executions}, "trials" (per execution: trial, skill, start, stop,
     n_flags, first_flag_t, onsets).
     """
-    from revertive.introspection.metrics import flag_times, score_detections
-
     if tolerance <= 0:
         raise ValidationError(f"tolerance must be > 0 seconds, got {tolerance!r}")
     chosen = dataset.names if names is None else list(names)
     monitor = library.monitor(debounce=debounce, warmup=warmup)
-    executions, unmonitored = [], {}
-    for name in chosen:
-        rec = dataset.load(name)
-        anomalies = anomaly_labels(rec)
-        for (skill, a, b), goal in zip(rec.segments(), rec.segment_goals(), strict=True):
-            if skill not in library:
-                unmonitored[skill] = unmonitored.get(skill, 0) + 1
-                continue
-            verdicts = monitor.run(skill, rec.X[a:b], goal if monitor.uses_goal else None)
-            flags = flag_times([v.anomalous for v in verdicts], rec.t[a:b])
-            t0, t1 = float(rec.t[a]), float(rec.t[b - 1])
-            onsets = [_onset(e) for e in anomalies if t0 <= _onset(e) <= t1]
-            executions.append(
-                {
-                    "trial": name,
-                    "skill": skill,
-                    "start": t0,
-                    "stop": t1,
-                    "nominal": not anomalies,
-                    "n_samples": b - a,
-                    "n_flags": int(len(flags)),
-                    "first_flag_t": float(flags[0]) if len(flags) else None,
-                    "flags": [float(f) for f in flags],
-                    "onsets": onsets,
-                }
-            )
-    if not executions:
-        raise ValidationError(
-            f"no execution of a skill the library knows ({list(library)}) in "
-            f"trials {chosen}; skills there: {dataset.skills(chosen)}"
-        )
-
-    def summarize(rows: list[dict]) -> dict:
-        labelled = [r for r in rows if not r["nominal"]]
-        out = _pooled(rows)
-        if labelled:
-            rep = score_detections([(r["onsets"], r["flags"]) for r in labelled], tolerance)
-            m = rep.micro
-            out.update(
-                n_tp=m.n_tp,
-                n_fp=m.n_fp,
-                n_fn=m.n_fn,
-                precision=m.precision,
-                recall=m.recall,
-                f=m.f,
-                median_delay=None if np.isnan(m.median_delay) else m.median_delay,
-            )
-        else:
-            out.update(
-                n_tp=0, n_fp=0, n_fn=0, precision=None, recall=None, f=None, median_delay=None
-            )
-        return out
-
+    executions, unmonitored = _replay(library, monitor, dataset, chosen)
     skills = list(dict.fromkeys(r["skill"] for r in executions))
     return {
-        "per_skill": {s: summarize([r for r in executions if r["skill"] == s]) for s in skills},
-        "overall": summarize(executions),
+        "per_skill": {s: _summary([r for r in executions if r["skill"] == s], tolerance)
+                      for s in skills},
+        "overall": _summary(executions, tolerance),
         "unmonitored": unmonitored,
         "trials": executions,
         "tolerance": tolerance,
