@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated
 
@@ -19,15 +20,22 @@ def run(
              "$REVERTIVE_CACHE or ~/.cache/revertive).")] = None,
     seed: int = typer.Option(0, help="Trial seed."),
     disturb: Annotated[list[str] | None, typer.Option(
-        "--disturb", help="NODE:human or NODE:tool (repeatable).")] = None,
+        "--disturb", help="NODE:KIND[:field=value,...], KIND human (fields at, force, duration, "
+                          "link, direction=x/y/z, follows) or tool (at, speed, link, follows), e.g. "
+                          "pre_place:human:force=150,link=hand,at=0.4,duration=0.4; fields left "
+                          "out are drawn at random (repeatable).")] = None,
     policy: str = typer.Option("revert", help="Recovery policy: none, stop, retry, restart, revert or learned."),
+    wrench: str = typer.Option("ft", help="Wrench source: ft (wrist sensor) or joint_torque."),
     model: str = typer.Option("hmm", help="Model of the cached library: hmm or shdp."),
     warmup: int = typer.Option(0, help="Samples after each skill start that the monitor never flags."),
     debounce: int = typer.Option(1, help="Consecutive over-threshold samples needed to flag."),
     revert_monitoring: bool = typer.Option(True, help="Introspect revert motions too."),
     no_recovery: bool = typer.Option(False, "--no-recovery", help="Stop at the first anomaly."),
-    as_json: bool = typer.Option(False, "--json", help="Print the episode as JSON."),
-    samples: bool = typer.Option(False, help="With --json: include the full sample stream."),
+    as_json: bool = typer.Option(False, "--json", help="Print success, policy, the disturbance "
+                                                      "log, anomalies and reverts as JSON."),
+    episode_json: bool = typer.Option(False, "--episode-json", help="Print the whole episode "
+                                                                    "as JSON instead."),
+    samples: bool = typer.Option(False, help="With --episode-json: include the sample stream."),
     mcap: Annotated[Path | None, typer.Option(
         help="Log the episode to this MCAP file (samples, verdicts, alarms, task nodes; opens "
              "in Foxglove).")] = None,
@@ -50,7 +58,7 @@ def run(
     try:
         view = live_view(foxglove)
         episode = run_trial(task, library=library, seed=seed, disturb=disturb or (), policy=policy,
-                            model=model, recovery=not no_recovery,
+                            wrench=wrench, model=model, recovery=not no_recovery,
                             monitor_params={"warmup": warmup, "debounce": debounce},
                             monitor_reverts=revert_monitoring,
                             wrap_monitor=wrap if mcap or view else None)
@@ -62,8 +70,11 @@ def run(
     finally:
         if view is not None:
             view.close()
-    if as_json:
+    if episode_json:
         typer.echo(episode.to_json(samples=samples))
+        return
+    if as_json:
+        typer.echo(json.dumps(run_summary(episode), indent=1))
         return
     for e in episode.events:
         extra = {k: v for k, v in e.items() if k not in ("t", "type", "node", "goal", "revert_pose")}
@@ -72,6 +83,19 @@ def run(
     s = episode.summary()
     typer.echo(f"\n{s['task']}: {s['outcome']} (success={s['success']}), {s['anomalies']} anomalies, "
                f"{s['reverts']} reverts ({s['recovered']} recovered), {s['duration']:.1f} s simulated")
+
+
+def run_summary(episode) -> dict:
+    """What `revertive run --json` prints: the outcome, the policy, ground truth and responses."""
+    d = json.loads(episode.to_json(samples=False))  # plain JSON values (arrays as lists)
+    meta = d.get("metadata", {})
+    return {
+        "success": d["success"], "outcome": d["outcome"], "reason": d.get("reason"),
+        "policy": d["policy"], "seed": meta.get("seed"), "wrench": meta.get("wrench"),
+        "disturbances": meta.get("disturbances", []),
+        "disturbance_log": meta.get("ground_truth", []),
+        "anomalies": d.get("anomalies", []), "reverts": d.get("reverts", []),
+    }
 
 
 def _episode_log(path: Path, episode, verdicts: list) -> None:

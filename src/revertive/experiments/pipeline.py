@@ -127,7 +127,7 @@ def record_demonstrations(task: str, out: Path, n: int, seed: int,
     for attempt in range(3 * n):
         if len(recs) == n:
             break
-        name = f"demo_{attempt:03d}"  # named by seed index: a failed attempt leaves a gap
+        name = f"demo_s{seed}_{attempt:03d}"  # by seed and attempt: a failed attempt leaves a gap
         if name in ds:
             recs.append(ds.load(name))
             progress(f"{task}: demonstrations", len(recs), n)
@@ -206,7 +206,7 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
     total, done = sum(counts.values()), 0
     for kind, key0 in _RUN_KINDS:
         for i in range(counts[kind]):
-            name = f"{kind}_{i:03d}"
+            name = f"{kind}_s{seed}_{i:03d}"
             done += 1
             progress(f"{task}: training runs", done, total)
             if name in have:
@@ -235,10 +235,8 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
     return recs
 
 
-#: A revert motion gets its own model only with at least this many training executions: with
-#: fewer, leave-one-out thresholds are unreliable (in a quick campaign, 74 of 96 false alarms came
-#: from revert models fitted on 2-4 executions) and the revert runs unmonitored (the executor logs
-#: "introspection_unavailable").
+#: A revert motion gets its own model only with at least this many training executions
+#: (docs/campaign_config.md); with fewer it runs unmonitored ("introspection_unavailable").
 MIN_REVERT_EXECUTIONS = 6
 
 

@@ -7,9 +7,19 @@ Disturbance schedules per condition (section VII of the paper):
 - "many_per_node": `anomalies_per_node` (default 5) disturbances on one node, the node chosen
   round-robin by trial index; each fires the next time that node runs (after each recovery), so
   the robot is hit several times in a row.
-With "no_recovery" the executor stops at the first anomaly (the paper's baseline (ii)).
+With "no_recovery" the executor stops at the first anomaly (the paper's baseline (ii), policy
+"stop"). Every other trial runs under its spec's `policy`; trials of one index share their seed
+stream whatever the policy: the layout, the physics and every disturbance's random fields are drawn
+from it before the first action (the simulator resolves them at reset), so two policies see the
+same trial until their actions differ. A campaign's "learned" policy starts from its prior in
+every trial (a trial is a function of its spec alone).
 `TrialSpec.params["regime"]` = "hard" replaces these schedules and the simulator's physics
 (`revertive.experiments.regimes`); `params["wrench"]` chooses the wrench source.
+
+The record keeps the time the monitor left unjudged (`unjudged`): executions it did not judge
+(outside the training coverage, no model, revert motions unmonitored) and the warmup at the start
+of each judged execution, each with its reason and duration; every disturbance says whether its
+onset fell in such time (`unjudged`: the reason, or None when it was judged).
 
 `run_trial` without a library directory has the experiments pipeline (`prepare_task`) record
 demonstrations with the scripted expert, learn the motions, record nominal training runs (revert
@@ -19,6 +29,7 @@ motions included) and train and calibrate a library, all cached under ``$REVERTI
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Sequence
 from functools import lru_cache
@@ -34,26 +45,24 @@ from revertive.experiments.pipeline import (
     prepare_task,
     record_demonstrations,
 )
-from revertive.experiments.regimes import hard_schedule, trial_settings
+from revertive.experiments.regimes import WRENCH_SOURCES, hard_schedule, trial_settings
 from revertive.experiments.scoring import DEFAULT_TOLERANCE_S
 from revertive.introspection import SkillLibrary
 from revertive.introspection.metrics import match_trial
 from revertive.skills.library import MotionLibrary
-from revertive.task import (
-    Episode,
-    Executor,
-    LearnedRevertPolicy,
-    RevertPolicy,
-    load_task,
-)
+from revertive.task import Episode, Executor, LearnedRevertPolicy, load_task
 from revertive.task.policies import POLICIES, make_policy
 
 __all__ = ["PREPARE_SEED", "cache_dir", "disturbance_schedule", "parse_disturbance",
-           "run_trial", "simulate_episode", "simulated_trial"]
+           "run_trial", "simulate_episode", "simulated_trial", "unjudged_time"]
 
 _KINDS = ("human", "tool")
 #: Seed of the artefacts `run_trial` trains and caches: fixed, so every trial seed reuses them.
 PREPARE_SEED = 0
+#: Reasons the executor logs for an execution the monitor does not judge -> the record's name.
+_UNJUDGED_REASONS = {"outside_coverage": "outside_coverage",
+                     "monitor_reverts=False": "revert_unmonitored",
+                     "no model for this skill": "no_model"}
 
 
 @lru_cache(maxsize=8)
@@ -102,6 +111,45 @@ def _timeline(events: list[dict], t_end: float) -> list[dict]:
     return segs
 
 
+def unjudged_time(events: list[dict], timeline: list[dict], warmup_s: float) -> list[dict]:
+    """Spans of an episode that the monitor did not judge: whole executions, and warmups.
+
+    An execution the executor logged as "introspection_unavailable" is unjudged from that event to
+    the end of its timeline segment; every other execution is unjudged for its first `warmup_s`.
+    """
+    spans, whole = [], set()
+    for e in events:
+        if e["type"] != Event.INTROSPECTION_UNAVAILABLE:
+            continue
+        t = float(e["t"])
+        # the last segment holding t: an execution's event comes at its start, its predecessor's end
+        seg = next((i for i in reversed(range(len(timeline)))
+                    if timeline[i]["t_start"] <= t <= timeline[i]["t_end"]), None)
+        t_end = timeline[seg]["t_end"] if seg is not None else t
+        whole.add(seg)
+        span = {"node": e.get("skill") or e["node"],
+                "reason": _UNJUDGED_REASONS.get(str(e.get("error")), "introspection_error"),
+                "t_start": t, "t_end": float(t_end), "duration_s": float(t_end) - t}
+        span.update({k: e[k] for k in ("start_distance", "goal_distance") if k in e})
+        spans.append(span)
+    for i, s in enumerate(timeline):
+        if i not in whole and warmup_s > 0:
+            t_end = min(s["t_start"] + warmup_s, s["t_end"])
+            spans.append({"node": s["node"], "reason": "warmup", "t_start": s["t_start"],
+                          "t_end": t_end, "duration_s": t_end - s["t_start"]})
+    return sorted(spans, key=lambda x: (x["t_start"], x["reason"]))
+
+
+def _unjudged_reason(t: float, spans: list[dict], timeline: list[dict]) -> str | None:
+    """Why the moment `t` went unjudged (None: the monitor judged it)."""
+    for s in spans:
+        if s["t_start"] <= t < s["t_end"] or (s["reason"] != "warmup" and t == s["t_end"]):
+            return s["reason"]
+    if not any(s["t_start"] <= t <= s["t_end"] for s in timeline):
+        return "between_executions"  # a hold, a settle or a stand-up: no monitored motion runs
+    return None
+
+
 def simulate_episode(graph, task: str, seed: int, disturbances: list, monitor, policy,
                      executor: Executor, rng: np.random.Generator,
                      env_options: dict | None = None) -> tuple[Episode, object]:
@@ -117,14 +165,14 @@ def simulate_episode(graph, task: str, seed: int, disturbances: list, monitor, p
 
 def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     """Run one campaign trial in the simulator; `context["prepared"][task]` from `prepare_task`."""
+    regime, env_options = trial_settings(spec.params)
     prepared = context["prepared"][spec.task]
     graph = _graph(spec.task, str(prepared["motions"]))
     rng = spec.rng()
-    regime, env_options = trial_settings(spec.params)
     schedule = _schedule(spec, regime.uses_hard_schedule, graph, rng)
     library = _library(str(prepared["libraries"][spec.model]))
-    monitor = library.monitor(**context.get("monitor_params", DEFAULT_MONITOR_PARAMS),
-                              coverage=spec.params.get("coverage"))
+    monitor_params = context.get("monitor_params", DEFAULT_MONITOR_PARAMS)
+    monitor = library.monitor(**monitor_params, coverage=spec.params.get("coverage"))
     n_per_node = int(spec.params.get("anomalies_per_node", 5))
     executor = Executor(
         max_recoveries_per_node=max(5, 2 * n_per_node),
@@ -134,31 +182,10 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         monitor_reverts=bool(spec.params.get("monitor_reverts", False)),
         escalate_after=spec.params.get("escalate_after"),
     )
-    episode, env = simulate_episode(graph, spec.task, spec.seed(), schedule, monitor, RevertPolicy(),
-                                    executor, rng, env_options)
-    truth = [
-        {"t": float(d["onset"]), "node": d["node"], "kind": d["kind"],
-         "magnitude": float(d["magnitude"]), "link": d.get("link"), "duration": float(d["duration"])}
-        for d in env.disturbance_log()
-    ]
-    flags = [{"t": float(a["t"]), "node": a["node"], "skill": a.get("skill", a["node"])}
-             for a in episode.anomalies if a.get("reason") != "skill_failed"]
-    tol = float(context.get("tolerance", DEFAULT_TOLERANCE_S))
-    match = match_trial([d["t"] for d in truth], [f["t"] for f in flags], tol)
-    t_end = float(episode.t[-1]) if episode.t else 0.0
-    record = {
-        "success": bool(env.success()),
-        "outcome": episode.outcome,
-        "reason": episode.reason,
-        "disturbances": truth,
-        "flags": flags,
-        "skill_failures": [a for a in episode.anomalies if a.get("reason") == "skill_failed"],
-        "reverts": [{k: r.get(k) for k in ("t", "node", "target", "outcome")} for r in episode.reverts],
-        "detections": list(match.delays),
-        "duration_s": t_end,
-        "timeline": _timeline(episode.events, t_end),
-        "physical": env.outcome(),
-    }
+    episode, env = simulate_episode(graph, spec.task, spec.seed(), schedule, monitor,
+                                    make_policy(spec.policy), executor, rng, env_options)
+    record = trial_result(episode, env, int(monitor_params.get("warmup", 0)),
+                          float(context.get("tolerance", DEFAULT_TOLERANCE_S)))
     if regime.uses_hard_schedule:
         record["physics"] = env.drawn_physics
         record["reflexes"] = env.reflex_log()
@@ -177,19 +204,97 @@ def _schedule(spec: TrialSpec, hard: bool, graph, rng: np.random.Generator) -> l
                          {n.name: n.duration for n in graph}, draws)
 
 
+def trial_result(episode: Episode, env, warmup: int, tolerance: float) -> dict:
+    """A campaign trial's record: outcome, ground truth, flags, reverts, timeline, unjudged time."""
+    t_end = float(episode.t[-1]) if episode.t else 0.0
+    timeline = _timeline(episode.events, t_end)
+    unjudged = unjudged_time(episode.events, timeline, warmup / float(env.rate_hz))
+    truth = [
+        {"t": float(d["onset"]), "node": d["node"], "kind": d["kind"],
+         "magnitude": float(d["magnitude"]), "link": d.get("link"), "duration": float(d["duration"]),
+         "unjudged": _unjudged_reason(float(d["onset"]), unjudged, timeline)}
+        for d in env.disturbance_log()
+    ]
+    flags = [{"t": float(a["t"]), "node": a["node"], "skill": a.get("skill", a["node"])}
+             for a in episode.anomalies if a.get("reason") != "skill_failed"]
+    match = match_trial([d["t"] for d in truth], [f["t"] for f in flags], tolerance)
+    return {
+        "success": bool(env.success()),
+        "outcome": episode.outcome,
+        "reason": episode.reason,
+        "disturbances": truth,
+        "flags": flags,
+        "skill_failures": [a for a in episode.anomalies if a.get("reason") == "skill_failed"],
+        "reverts": [{k: r.get(k) for k in ("t", "node", "target", "outcome")} for r in episode.reverts],
+        "detections": list(match.delays),
+        "duration_s": t_end,
+        "timeline": timeline,
+        "unjudged": unjudged,
+        "physical": env.outcome(),
+    }
+
+
 def cache_dir() -> Path:
     """Where `run_trial` caches trained artefacts: $REVERTIVE_CACHE or ~/.cache/revertive."""
     return Path(os.environ.get("REVERTIVE_CACHE") or Path.home() / ".cache" / "revertive")
 
 
-def parse_disturbance(text: str, nodes: Sequence[str]) -> tuple[str, str]:
-    """Parse "NODE:human" / "NODE:tool"; the error names the bad part and the choices."""
-    node, sep, kind = text.partition(":")
-    if not sep or kind not in _KINDS:
-        raise ValidationError(f"disturbance {text!r}: expected NODE:human or NODE:tool")
+#: `--disturb` kinds -> the simulator's disturbance class names (`revertive.sim.disturbances`).
+_DISTURBANCE_CLASSES = {"human": "HumanCollision", "tool": "ToolCollision"}
+
+
+def parse_disturbance(text: str, nodes: Sequence[str]):
+    """Parse "NODE:KIND[:field=value,...]" into a `HumanCollision` or `ToolCollision`.
+
+    KIND is "human" (fields at, force, duration, link, direction as x/y/z, follows) or "tool"
+    (at, speed, link, follows); the fields are those of the simulator's classes, and those left
+    out are drawn by the simulator. The error names the bad part and the
+    allowed values.
+    """
+    from revertive.sim import disturbances as dist
+
+    node, sep, rest = text.partition(":")
+    kind, _, fields_text = rest.partition(":")
+    if not sep or kind not in _DISTURBANCE_CLASSES:
+        raise ValidationError(f"disturbance {text!r}: expected NODE:KIND[:field=value,...] with "
+                              f"KIND one of {', '.join(_DISTURBANCE_CLASSES)}")
     if node not in nodes:
         raise ValidationError(f"disturbance {text!r}: unknown node {node!r} (nodes: {list(nodes)})")
-    return node, kind
+    cls = getattr(dist, _DISTURBANCE_CLASSES[kind])
+    allowed = [f.name for f in dataclasses.fields(cls) if f.name != "node"]
+    values = {}
+    for item in filter(None, (s.strip() for s in fields_text.split(","))):
+        key, eq, raw = item.partition("=")
+        if not eq or key not in allowed:
+            raise ValidationError(f"disturbance {text!r}: unknown field {key!r} for a {kind} "
+                                  f"disturbance; allowed fields: {', '.join(allowed)}")
+        values[key] = _disturbance_value(text, key, raw.strip())
+    try:
+        return cls(node=node, **values)
+    except ValidationError as exc:
+        raise ValidationError(f"disturbance {text!r}: {exc}") from None
+
+
+def _disturbance_value(text: str, key: str, raw: str):
+    from revertive.sim.disturbances import TARGETS
+
+    if key == "link":
+        link = raw if raw in TARGETS else f"panda0_{raw}"
+        if link not in TARGETS:
+            raise ValidationError(f"disturbance {text!r}: link {raw!r} is not an arm body or the "
+                                  f"object; allowed values: {', '.join(TARGETS)}")
+        return link
+    try:
+        numbers = tuple(float(v) for v in raw.split("/"))
+    except ValueError:
+        what = "three numbers x/y/z" if key == "direction" else "a number"
+        raise ValidationError(f"disturbance {text!r}: field {key!r} must be {what}, "
+                              f"got {raw!r}") from None
+    if key == "direction":
+        return numbers
+    if len(numbers) != 1:
+        raise ValidationError(f"disturbance {text!r}: field {key!r} must be a number, got {raw!r}")
+    return numbers[0]
 
 
 def _trial_artefacts(task: str, base, root: Path, library, model: str, detector: str,
@@ -208,6 +313,14 @@ def _trial_artefacts(task: str, base, root: Path, library, model: str, detector:
     return Path(library), motions
 
 
+def _check_run_choices(policy: str, wrench: str) -> None:
+    if policy not in POLICIES:
+        make_policy(policy)  # the error names the allowed policies
+    if wrench not in WRENCH_SOURCES:
+        raise ValidationError(f"wrench: {wrench!r} is not allowed; allowed values: "
+                              f"{', '.join(WRENCH_SOURCES)}")
+
+
 def run_trial(
     task: str,
     *,
@@ -215,6 +328,7 @@ def run_trial(
     seed: int = 0,
     disturb: Sequence[str] = (),
     policy: str = "revert",
+    wrench: str = "ft",
     model: str = "hmm",
     detector: str = "f2",
     n_demos: int = 6,
@@ -234,28 +348,31 @@ def run_trial(
         A saved `SkillLibrary` directory; default: the cached one (trained on first use).
     seed : int
         Trial seed (scene layout, noise, disturbance fields, policy sampling).
-    disturb : list of "NODE:human" / "NODE:tool"
-        One collision in the named node each (its onset and force drawn by the simulator, see
-        `revertive.sim.disturbances`); repeat a node for several.
-    policy : {"none", "stop", "retry", "restart", "revert", "learned"}
-        Recovery policy (`revertive.task.policies.POLICIES`); "learned" loads and saves its
-        beliefs in the cache (it learns across runs).
+    disturb : list of "NODE:KIND[:field=value,...]"
+        One collision each (`parse_disturbance`), e.g. "pre_place:human:force=150,link=hand,
+        at=0.4,duration=0.4" or "pick:tool:speed=0.9,link=hand"; fields left out are drawn by
+        the simulator (`revertive.sim.disturbances`); repeat a node for several.
+    policy : one of `revertive.task.policies.POLICIES`
+        none, stop, retry, restart, revert or learned; "learned" loads and saves its beliefs in
+        the cache (it learns across runs).
+    wrench : {"ft", "joint_torque"}
+        The scene's wrench source: the wrist F/T site, or the estimate from joint torques.
     model, detector, n_demos : training settings of the cached library (ignored with `library`).
     monitor_params : dict, optional
         Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts).
     monitor_reverts : bool
         Introspect the revert motions too (see `Executor`).
+
+    The episode's metadata holds the seed, the artefacts' paths, the disturbances as given, the
+    ground truth of those that fired and the physical outcome.
     wrap_monitor : callable, optional
         Called with the monitor; the executor gets what it returns (e.g. an
         `revertive.io.mcap_log.ObservedMonitor` that keeps the verdicts for an episode log).
     """
-    from revertive.sim import HumanCollision, ToolCollision
-
-    if policy not in POLICIES:
-        make_policy(policy)  # the error names the allowed policies
+    _check_run_choices(policy, wrench)
     root = Path(cache) if cache is not None else cache_dir()
     base = load_task(task)
-    disturbances = [parse_disturbance(d, [n.name for n in base]) for d in disturb]
+    schedule = [parse_disturbance(d, [n.name for n in base]) for d in disturb]
     if library is not None and not Path(library).is_dir():
         raise ValidationError(f"library directory {library} does not exist")
     library_path, motions_path = _trial_artefacts(task, base, root, library, model, detector, n_demos)
@@ -270,13 +387,12 @@ def run_trial(
         chosen = make_policy(policy)
     executor = Executor(max_recoveries_per_node=max_recoveries_per_node, max_recoveries=max_recoveries,
                         recovery=recovery, monitor_reverts=monitor_reverts)
-    schedule = [(HumanCollision if kind == "human" else ToolCollision)(node=node)
-                for node, kind in disturbances]
     episode, env = simulate_episode(graph, task, seed, schedule, monitor, chosen, executor,
-                                    np.random.default_rng(seed))
+                                    np.random.default_rng(seed),
+                                    {} if wrench == "ft" else {"wrench_source": wrench})
     episode.metadata.update({
         "seed": seed, "library": str(library_path), "motions": str(motions_path),
-        "disturbances": [f"{n}:{k}" for n, k in disturbances],
+        "disturbances": list(disturb), "wrench": wrench,
         "ground_truth": env.disturbance_log(), "physical": env.outcome(),
     })
     if policy == "learned":
