@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from revertive.introspection.alarms import AlarmKind, AlarmTracker
-from revertive.introspection.verdict import Verdict
+from revertive.verdict import Verdict
 
 
 def _v(t, skill, anomalous, metric=0.0, threshold=1.0, reason=None):

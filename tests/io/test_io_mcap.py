@@ -90,7 +90,7 @@ class _ForceMonitor:
         self.skill = skill
 
     def update(self, obs):
-        from revertive.introspection.verdict import Verdict
+        from revertive.verdict import Verdict
 
         f = float(np.linalg.norm(obs.wrench[:3]))
         return Verdict(obs.t, self.skill, f > 10.0, f, 10.0, 0.0, "threshold" if f > 10 else "nominal")

@@ -170,6 +170,9 @@ def _as_float(value: object, topic: str, field: str, source: str, i: int) -> flo
 
 
 def _read_topic(reader: AnyReader, conns: list, tm: TopicMapping, source: str) -> TopicColumns:
+    """One topic's stamps, channel values and skill labels, read in a single pass over its
+    messages (kept in one function: the per-message loop is the import's hot path and its damage
+    counters are shared by every branch)."""
     n_indexed = sum(c.msgcount for c in conns)
     stamps = np.empty(n_indexed, dtype=np.int64)
     values = np.empty((n_indexed, len(tm.channels)), dtype=np.float64)

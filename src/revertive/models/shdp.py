@@ -578,6 +578,8 @@ class StickyHDPHMM(BaseHMM):
         return caches, total, g, vb.bound(total, g)
 
     def _moves(self, vb: _VB, caches, total, g, elbo, lap, counts):
+        """Birth, merge and delete proposals of one lap, each kept only if it raises the ELBO
+        (one function: every proposal shares and updates the same accepted state via `attempt`)."""
         moves = tuple(self.moves)
         accepted = 0
         labels_backup = [lab.copy() for lab in vb.labels]

@@ -65,7 +65,8 @@ def make_synthetic(
     self_transition: float = 0.97,
     random_state: None | int | np.random.Generator = 0,
 ) -> SyntheticData:
-    """Generate one variant of the synthetic benchmark data (see the module docstring)."""
+    """Generate one variant of the synthetic benchmark data (see the module docstring); one
+    function because each variant is a few lines of the same draw, kept side by side to compare."""
     if variant not in VARIANTS:
         raise ValidationError(f"variant must be one of {VARIANTS}, got {variant!r}")
     for name, value in (("n_train", n_train), ("n_test", n_test), ("n_samples", n_samples),

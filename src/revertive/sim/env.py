@@ -187,6 +187,8 @@ class SimEnv:
 
     # ------------------------------------------------------------------ construction
     def _build(self) -> None:
+        """Compile the scene: robot, table, task objects, sensors and actuators (one sequential
+        MjSpec recipe; splitting it would scatter the order MuJoCo's compile depends on)."""
         spec = mujoco.MjSpec.from_string(robot_xml())
         spec.option.timestep = self.timestep
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST

@@ -39,7 +39,6 @@ import numpy as np
 from revertive._validation import check_random_state, check_scalar
 from revertive.events import Event
 from revertive.exceptions import ValidationError
-from revertive.introspection.verdict import Monitor, Verdict
 from revertive.robot import (
     Observation,
     Robot,
@@ -65,6 +64,7 @@ from revertive.task.recovery import (
     StraightRevert,
     revert_skill_name,
 )
+from revertive.verdict import Monitor, Verdict
 
 __all__ = ["Executor", "Phase", "REVERT_PREFIX", "revert_skill_name"]
 
