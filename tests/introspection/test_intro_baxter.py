@@ -63,7 +63,8 @@ def test_a_force_burst_in_a_held_out_real_execution_is_flagged_during_the_burst(
 
     trials = baxter.load_trials(baxter.data_dir(), step=4)  # about 25 Hz
     train = {s: [trials[0][s], trials[1][s]] for s in trials[0]}
-    lib = SkillLibrary(model="hmm", detector="f2", random_state=0,
+    # two executions per skill are below the library's safe minimum: allowed here on purpose
+    lib = SkillLibrary(model="hmm", detector="f2", random_state=0, min_executions=2,
                        model_params=baxter.MODEL_PARAMS["hmm"]).fit(train)
     X = trials[2]["pick"]
     onset, n_burst = len(X) // 2, 10

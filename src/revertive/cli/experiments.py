@@ -86,8 +86,9 @@ def plan_options(base: Callable[[], CampaignPlan]) -> Callable:
 
         @functools.wraps(fn)
         def wrapper(*args, **kwargs):
-            ctx = next((a for a in [*args, *kwargs.values()] if isinstance(a, typer.Context)),
-                       None)
+            # typer may hand over its bundled click's context, not a `typer.Context` instance
+            ctx = next((a for a in [*args, *kwargs.values()]
+                        if hasattr(a, "get_parameter_source")), None)
             config = {f.name: _to_plan_value(f, kwargs.pop(f.name)) for f in plan_fields}
             given = tuple(n for n in names if ctx is not None and _given(ctx, n))
             return fn(*args, plan_config=config, given=given, **kwargs)

@@ -127,7 +127,7 @@ def sim_serve(
     ros: Annotated[bool, typer.Option("--ros", help="Serve on ROS 1 topics (the only transport).")] = False,
     seed: Annotated[int, typer.Option(help="Trial seed (layout, noise, disturbances).")] = 0,
     disturb: Annotated[
-        list[str] | None, typer.Option("--disturb", help="NODE:human or NODE:tool (repeatable).")
+        list[str] | None, typer.Option("--disturb", help="NODE:human|tool[:field=value,...], as `revertive run` (repeatable).")
     ] = None,
     duration: Annotated[
         float | None, typer.Option(help="Stop after this many simulated seconds (default: never).")
@@ -146,15 +146,14 @@ def sim_serve(
     from revertive.experiments.trial import parse_disturbance
     from revertive.ros.rospy_env import import_rospy
     from revertive.ros.rospy_robot import RobotServer
-    from revertive.sim import HumanCollision, ToolCollision, make
+    from revertive.sim import make
     from revertive.task.graph import load_task
 
     try:
         nodes = [n.name for n in load_task(task)]
         chosen = [parse_disturbance(d, nodes) for d in disturb or ()]
         env = make(task, seed=seed)
-        env.set_disturbances([(HumanCollision if kind == "human" else ToolCollision)(node=node)
-                              for node, kind in chosen])
+        env.set_disturbances(chosen)
         first = env.reset(np.random.default_rng(seed))  # as `revertive run` seeds its trial
         rospy = import_rospy()
         rospy.init_node("revertive_sim", argv=["revertive", *ctx.args])

@@ -250,7 +250,7 @@ def plot_success_per_policy(cells: Sequence[CellScores], path: Path) -> bool:
             rate = [100 * c.recovery_rate if c else np.nan for c in got]
             err = np.array([[100 * (c.recovery_rate - c.recovery_ci[0]),
                              100 * (c.recovery_ci[1] - c.recovery_rate)] if c else [0.0, 0.0]
-                            for c in got]).T
+                            for c in got]).T.clip(min=0.0)
             ax.bar(np.arange(len(rows)) + j * width, rate, width, yerr=err, capsize=2,
                    label=policy)
         ax.set_xticks(np.arange(len(rows)) + 0.4 - width / 2,

@@ -38,7 +38,10 @@ def wilson_interval(k: int, n: int, z: float = _Z95) -> tuple[float, float]:
     p, z2 = k / n, z * z
     centre = (p + z2 / (2 * n)) / (1 + z2 / n)
     half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # at k = 0 and k = n the bounds are exactly 0 and 1 (rounding would leave them a hair inside)
+    lo = 0.0 if k == 0 else max(0.0, centre - half)
+    hi = 1.0 if k == n else min(1.0, centre + half)
+    return (lo, hi)
 
 
 @dataclass(frozen=True)
@@ -163,7 +166,8 @@ def score_cell(records: list[dict], tolerance: float = DEFAULT_TOLERANCE_S,
         if not res.get("disturbances"):
             fa_total += trial.micro.n_fp
             nominal_s += float(res.get("duration_s", 0.0))
-        for node in {d["node"] for d in res.get("disturbances", [])}:
+        # a follow-up disturbance (hard regime) is tied to a time, not a node: no node row
+        for node in {d["node"] for d in res.get("disturbances", []) if d.get("node")}:
             node_success.setdefault(node, []).append(bool(res.get("success")))
     rep = score_detections(pairs or [([], [])], tolerance, groups or ["all"])
     per_node_recall = {str(g): s.recall for g, s in rep.groups.items() if s.n_tp + s.n_fn > 0}
