@@ -7,7 +7,6 @@ from numbers import Real
 
 import numpy as np
 
-from revertive._persist import read_versioned_json  # noqa: F401  (kept importable from here)
 from revertive.exceptions import NotFittedError, ParameterError, ValidationError
 
 

@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from revertive._validation import read_versioned_json
+from revertive._persist import read_versioned_json
 from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import run_campaign, write_json_atomic
 from revertive.experiments.conditions import CampaignPlan, demo_plan, quick_plan

@@ -12,7 +12,6 @@ returns the world, perceived at the first call only, since perception is noisy);
 from __future__ import annotations
 
 import inspect
-import json
 from collections.abc import Callable, Mapping
 from enum import Enum
 from pathlib import Path
@@ -20,7 +19,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from revertive._validation import check_scalar, read_versioned_json
+from revertive._persist import atomic_write_json, header, read_versioned_json
+from revertive._validation import check_scalar
 from revertive.exceptions import FileFormatError, ValidationError
 from revertive.task.episode import Episode
 from revertive.task.graph import TaskGraph
@@ -216,14 +216,12 @@ class LearnedRevertPolicy(Policy):
 
     # --- persistence ---------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(json.dumps({
-            "format": _FORMAT, "version": _VERSION,
+        return atomic_write_json(path, {
+            **header(_FORMAT, _VERSION),
             "params": {"prior": self.prior, "prior_strength": self.prior_strength,
                        "use_conditions": self.use_conditions},
             "counts": self.counts_, "prior_applied": sorted(self.prior_applied_),
-        }, indent=1))
-        return path
+        }, indent=1)
 
     @classmethod
     def load(cls, path: str | Path) -> LearnedRevertPolicy:
