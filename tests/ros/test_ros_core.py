@@ -183,3 +183,33 @@ def test_without_rospy_the_error_names_the_debian_packages(monkeypatch, tmp_path
         rospy_env.import_rospy()
     assert "apt-get install ros-core" in str(info.value)
     assert str(tmp_path) in sys.path  # it looked in the Debian folder
+
+
+def test_robot_halves_without_their_pair_are_dropped_counted_and_never_pile_up():
+    """A pose whose wrench never comes (or the reverse) is dropped once a later sample completes,
+    and counted; the pending pairs stay bounded."""
+    import queue
+    import threading
+    from types import SimpleNamespace as NS
+
+    from revertive.ros.rospy_robot import RosRobot
+
+    robot = RosRobot.__new__(RosRobot)  # the pairing only: no ROS graph needed
+    robot._halves, robot._lock, robot._samples = {}, threading.Lock(), queue.Queue()
+    robot.n_unmatched_halves = 0
+
+    def msg(stamp_ns, kind):
+        header = NS(stamp=NS(to_nsec=lambda: stamp_ns))
+        if kind == "pose":
+            return NS(header=header, pose=NS(position=NS(x=0.1, y=0.2, z=0.3),
+                                             orientation=NS(x=0.0, y=0.0, z=0.0, w=1.0)))
+        vec = NS(x=1.0, y=2.0, z=3.0)
+        return NS(header=header, wrench=NS(force=vec, torque=vec))
+
+    for i in range(100):
+        robot._half(msg(i, "pose"), "pose")
+        if i % 10 != 3:  # every tenth wrench is lost
+            robot._half(msg(i, "wrench"), "wrench")
+    assert robot._samples.qsize() == 90
+    assert robot.n_unmatched_halves == 10
+    assert robot._halves == {}

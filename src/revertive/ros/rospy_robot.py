@@ -32,6 +32,7 @@ simulator was reset with its trial's seed when it started).
 from __future__ import annotations
 
 import json
+import logging
 import queue
 import threading
 import time
@@ -43,6 +44,8 @@ import numpy as np
 from revertive.exceptions import RevertiveError
 from revertive.robot import Command, Observation
 from revertive.ros.rospy_env import import_rospy
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["RobotServer", "RobotTopics", "RosRobot"]
 
@@ -102,6 +105,9 @@ class RosRobot:
         self._n_sent = 0
         self._samples: queue.Queue[Observation] = queue.Queue()
         self._halves: dict[int, dict[str, np.ndarray]] = {}
+        #: Pose or wrench messages whose other half never came with the same stamp (dropped once a
+        #: later sample completes; counted, and logged on the first).
+        self.n_unmatched_halves = 0
         self._lock = threading.Lock()
         self._objects: dict[str, np.ndarray] = {}
         self._gripper = np.array([np.nan, 0.0])
@@ -142,7 +148,16 @@ class RosRobot:
             halves[kind] = value
             if len(halves) == 2:
                 del self._halves[stamp]
+                self._drop_unmatched_before(stamp)
                 self._samples.put(Observation(stamp * 1e-9, halves["pose"], halves["wrench"]))
+
+    def _drop_unmatched_before(self, stamp: int) -> None:
+        stale = [k for k in self._halves if k < stamp]
+        for k in stale:
+            if self.n_unmatched_halves == 0:
+                _log.warning("robot sample at stamp %d ns has only %s; dropped (later ones are "
+                             "counted in n_unmatched_halves)", k, sorted(self._halves[k]))
+            self.n_unmatched_halves += len(self._halves.pop(k))
 
     def _on_gripper(self, msg: Any) -> None:
         with self._lock:
