@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import shutil
-import subprocess
 
 import numpy as np
 import pytest
 
+from helpers.browser import chromium, render, screenshot_ink
 from revertive.experiments.campaign import TrialSpec, record_path, write_json_atomic
 from revertive.experiments.report import write_report
 from revertive.experiments.scoring import score_campaign
@@ -136,44 +135,15 @@ def test_report_files(tmp_path):
     assert {c["condition"] for c in scores["cells"]} == {"one_per_node", "nominal"}
 
 
-def _chromium() -> str | None:
-    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
-
-
 def test_html_report_renders_in_headless_browser(tmp_path):
-    browser = _chromium()
-    if browser is None:
-        pytest.skip("no chromium on PATH (.ci/run installs Debian's chromium)")
+    chromium()
     for r in _records() + _paired_records():
         write_json_atomic(record_path(tmp_path, r["spec"]["trial_id"]), r)
     write_report(tmp_path)
     page = (tmp_path / "report.html").read_text()
-    # A probe script: records script errors and images that failed to decode into the DOM.
-    probe = (
-        "<script>window.__errors=[];window.onerror=function(m){window.__errors.push(m)};"
-        "window.addEventListener('load',function(){var bad=[].filter.call(document.images,"
-        "function(i){return !(i.complete&&i.naturalWidth>0)}).length;"
-        "document.body.setAttribute('data-probe','images='+document.images.length+';broken='+bad+"
-        "';errors='+window.__errors.length);});</script>"
-    )
-    probe_page = tmp_path / "probe.html"
-    probe_page.write_text(page.replace("<head>", "<head>" + probe, 1))
-    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-             "--disable-background-networking", "--disable-component-update", "--disable-sync",
-             f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=5000"]
-    dom = subprocess.run([browser, *flags, "--dump-dom", probe_page.as_uri()], capture_output=True,
-                         text=True, timeout=120).stdout
-    assert 'data-probe="images=' in dom, dom[:500]
-    probe_val = dom.split('data-probe="', 1)[1].split('"', 1)[0]
-    counts = dict(kv.split("=") for kv in probe_val.split(";"))
+    counts, dom = render(page, tmp_path)
     assert int(counts["images"]) >= 3 and counts["broken"] == "0" and counts["errors"] == "0"
     assert "<table>" in dom and "Table I" in dom and "Table II" in dom
     assert dom.count("<table>") >= 3 and "Success per policy" in dom
-    shot = tmp_path / "shot.png"
-    subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1280,2000",
-                    (tmp_path / "report.html").as_uri()], capture_output=True, timeout=120)
-    import matplotlib.image
-
-    img = matplotlib.image.imread(shot)
-    ink = np.mean(np.any(img[..., :3] < 0.5, axis=-1))
+    ink = screenshot_ink(tmp_path / "report.html", tmp_path)
     assert 0.01 < ink < 0.9, f"screenshot looks blank or black (ink fraction {ink:.3f})"

@@ -2,24 +2,17 @@
 
 from __future__ import annotations
 
-import re
-import shutil
-import subprocess
-
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from helpers.browser import render, screenshot_ink
 from helpers.recordings import smooth_trial
 from revertive.cli import app
 from revertive.introspection.curves import library_curves
 from revertive.io import anomaly_event
 
 runner = CliRunner()
-
-
-def _chromium() -> str | None:
-    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
 
 
 @pytest.fixture(scope="module")
@@ -73,34 +66,8 @@ def test_evaluate_html_report_renders_in_headless_browser(bumped_dataset, tmp_pa
     assert res.exit_code == 0, res.output
     page = report.read_text()
     assert "Per skill" in page and "(all)" in page and (tmp_path / "eval_figures" / "grasp.png").is_file()
-    browser = _chromium()
-    if browser is None:
-        pytest.skip("no chromium on PATH (.ci/run installs Debian's chromium)")
-    probe = (
-        "<script>window.__errors=[];window.onerror=function(m){window.__errors.push(m)};"
-        "window.addEventListener('load',function(){var bad=[].filter.call(document.images,"
-        "function(i){return !(i.complete&&i.naturalWidth>0)}).length;"
-        "document.body.setAttribute('data-probe','images='+document.images.length+';broken='+bad+"
-        "';errors='+window.__errors.length+';rows='+document.querySelectorAll('tr').length);});"
-        "</script>"
-    )
-    probe_page = tmp_path / "probe.html"
-    probe_page.write_text(page.replace("<head>", "<head>" + probe, 1))
-    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-             "--disable-background-networking", "--disable-component-update", "--disable-sync",
-             f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=5000"]
-    dom = subprocess.run([browser, *flags, "--dump-dom", probe_page.as_uri()], capture_output=True,
-                         text=True, timeout=120).stdout
-    found = re.search(r'data-probe="([^"]*)"', dom)
-    assert found, dom[:500]
-    counts = dict(kv.split("=") for kv in found.group(1).split(";"))
+    counts, _ = render(page, tmp_path)
     # 2 skills + overall in the skill table, 8 executions, two header rows
     assert counts == {"images": "2", "broken": "0", "errors": "0", "rows": str(2 + 3 + 8)}
-    shot = tmp_path / "shot.png"
-    subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1280,2000",
-                    report.as_uri()], capture_output=True, timeout=120)
-    import matplotlib.image
-
-    img = matplotlib.image.imread(shot)
-    ink = np.mean(np.any(img[..., :3] < 0.5, axis=-1))
+    ink = screenshot_ink(report, tmp_path)
     assert 0.01 < ink < 0.9, f"screenshot looks blank or black (ink fraction {ink:.3f})"
