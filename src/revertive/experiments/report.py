@@ -228,6 +228,16 @@ def all_cells_markdown(cells: Sequence[CellScores]) -> str:
     return "\n".join(lines)
 
 
+def _dress_bars(ax, labels: Sequence[str], width: float, ylabel: str, title: str, *,
+                tick_kw: dict, legend_size: int) -> None:
+    """Ticks under each bar group, a 0-105 % axis, labels and a legend."""
+    ax.set_xticks(np.arange(len(labels)) + 0.4 - width / 2, labels, **tick_kw)
+    ax.set_ylim(0, 105)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=legend_size)
+
+
 def plot_success_per_policy(cells: Sequence[CellScores], path: Path) -> bool:
     """Bars of the success rate (95 % Wilson interval) per disturbed cell, policy and model."""
     import matplotlib
@@ -253,12 +263,9 @@ def plot_success_per_policy(cells: Sequence[CellScores], path: Path) -> bool:
                             for c in got]).T.clip(min=0.0)
             ax.bar(np.arange(len(rows)) + j * width, rate, width, yerr=err, capsize=2,
                    label=policy)
-        ax.set_xticks(np.arange(len(rows)) + 0.4 - width / 2,
-                      [f"{TASK_LABEL[t]}\n{d} {COND_SHORT[c]}" for t, d, c in rows], fontsize=7)
-        ax.set_ylim(0, 105)
-        ax.set_ylabel("success (%)")
-        ax.set_title(f"{MODEL_LABEL.get(model, model)}: success per policy")
-        ax.legend(fontsize=7)
+        _dress_bars(ax, [f"{TASK_LABEL[t]}\n{d} {COND_SHORT[c]}" for t, d, c in rows], width,
+                    "success (%)", f"{MODEL_LABEL.get(model, model)}: success per policy",
+                    tick_kw={"fontsize": 7}, legend_size=7)
     fig.tight_layout()
     atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
@@ -285,11 +292,9 @@ def plot_recovery_per_node(cells: Sequence[CellScores], path: Path) -> bool:
             ax.bar(np.arange(len(nodes)) + j * width,
                    [100 * c.per_node_recovery.get(n, np.nan) for n in nodes], width,
                    label=f"{MODEL_LABEL.get(c.model, c.model)} {c.disturbance} {COND_SHORT[c.condition]}")
-        ax.set_xticks(np.arange(len(nodes)) + 0.4 - width / 2, nodes, rotation=20, fontsize=8)
-        ax.set_ylim(0, 105)
-        ax.set_ylabel("recovery rate (%)")
-        ax.set_title(f"{TASK_LABEL[task]}: recovery by disturbed node")
-        ax.legend(fontsize=6)
+        _dress_bars(ax, nodes, width, "recovery rate (%)",
+                    f"{TASK_LABEL[task]}: recovery by disturbed node",
+                    tick_kw={"rotation": 20, "fontsize": 8}, legend_size=6)
     fig.tight_layout()
     atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
