@@ -38,3 +38,27 @@ def test_hard_schedules_aim_at_the_grip_and_follow_the_seed(task):
     many = hard_schedule(task, "many_per_node", "tool", 1, 4, durations, np.random.default_rng(9))
     assert [d.node for d in many[2:-1]] == [GRIP_NODES[task][1 % len(GRIP_NODES[task])]] * 3
     assert hard_schedule(task, "nominal", "human", 0, 5, durations, np.random.default_rng(9)) == []
+
+
+def test_training_is_recorded_with_the_trials_physics_and_wrench_but_no_reflex():
+    from revertive.experiments.pipeline import training_env_options
+
+    assert training_env_options() == {}
+    assert training_env_options("paper", "joint_torque") == {"wrench_source": "joint_torque"}
+    hard = training_env_options("hard", "ft")
+    assert {"physics", "drift"} <= set(hard) and "reflex" not in hard
+    with pytest.raises(ValidationError, match="unknown regime 'easy'"):
+        training_env_options("easy")
+
+
+@pytest.mark.parametrize("task", ["pick_and_place", "drawer"])
+def test_hard_training_runs_meet_the_hard_regimes_knocks(task):
+    from revertive.experiments.pipeline import _training_disturbances
+
+    durations = _durations(task)
+    paper = _training_disturbances(task, "disturbed", "paper", 0, durations, np.random.default_rng(1))
+    assert [d.node for d in paper] == list(durations) and all(d.link is None for d in paper)
+    hard = _training_disturbances(task, "struck", "hard", 0, durations, np.random.default_rng(1))
+    assert hard == hard_schedule(task, "one_per_node", "tool", 0, 1, durations,
+                                 np.random.default_rng(1))
+    assert {d.node for d in hard} >= set(GRIP_NODES[task])

@@ -117,9 +117,25 @@ def _noop(stage: str, done: int, total: int) -> None:
     pass
 
 
+def training_env_options(regime: str = "paper", wrench: str = "ft") -> dict:
+    """The simulator options demonstrations and training runs of `regime` are recorded with.
+
+    A library must see the physics and the wrench source its trials will run with (drawn masses,
+    frictions and stiffness, sensor drift, joint-torque estimates); the collision reflex is left
+    out because teaching and training runs are not meant to be stopped by it.
+    """
+    from revertive.experiments.regimes import trial_settings
+
+    _, options = trial_settings({"regime": regime, "wrench": wrench})
+    options.pop("reflex", None)
+    return options
+
+
 def record_demonstrations(task: str, out: Path, n: int, seed: int,
-                          progress: PrepareProgress = _noop) -> list[Recording]:
-    """`n` successful expert demonstrations (failed ones are retried with the next seed, counted)."""
+                          progress: PrepareProgress = _noop, env_options: dict | None = None,
+                          ) -> list[Recording]:
+    """`n` successful expert demonstrations (failed ones are retried with the next seed, counted);
+    `env_options` go to `revertive.sim.make`."""
     from revertive.sim import make
 
     ds = _dataset(out, task)
@@ -132,7 +148,7 @@ def record_demonstrations(task: str, out: Path, n: int, seed: int,
             recs.append(ds.load(name))
             progress(f"{task}: demonstrations", len(recs), n)
             continue
-        env = make(task, seed=_seed(seed, 0, attempt))
+        env = make(task, seed=_seed(seed, 0, attempt), **(env_options or {}))
         rec = env.demonstrate()
         if env.success():
             ds.add(rec, name=name)
@@ -185,18 +201,37 @@ def blank_disturbed_segments(rec: Recording, disturbances: list[dict], margin: f
 _RUN_KINDS = (("nominal", 1), ("revert", 2), ("disturbed", 3), ("struck", 4))
 
 
+def _training_disturbances(task: str, kind: str, regime: str, index: int,
+                           durations: dict[str, float], rng: np.random.Generator) -> list:
+    """A disturbed training run's disturbances: the paper regime's push (or strike) in every
+    node, or the hard regime's schedule of a one-per-node trial (knocks that drop the object or
+    break the grip, leans, a follow-up and a push during the revert), so that re-executions after
+    such knocks (towards a dropped object, a half-open drawer) are in the training data."""
+    from revertive.sim.disturbances import HumanCollision, ToolCollision
+
+    disturbance = "human" if kind == "disturbed" else "tool"
+    if regime == "hard":
+        from revertive.experiments.regimes import hard_schedule
+
+        return hard_schedule(task, "one_per_node", disturbance, index, 1, durations, rng)
+    make_disturbance = HumanCollision if disturbance == "human" else ToolCollision
+    return [make_disturbance(node=n) for n in durations]
+
+
 def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int, n_revert: int,
-                         seed: int, n_struck: int = 0, progress: PrepareProgress = _noop
+                         seed: int, n_struck: int = 0, progress: PrepareProgress = _noop,
+                         regime: str = "paper", env_options: dict | None = None,
                          ) -> list[Recording]:
     """Executions of the learned skills and of revert motions, for training introspection.
 
     "nominal": undisturbed runs; "revert": a scripted flag in every node (no physical contact);
-    "disturbed": a human push in every node with flags at the true onsets, the segments touched
-    by a push blanked; "struck" (`n_struck` runs): the same with tool strikes. Runs whose task fails physically are left out (and so are redone, with the
-    same result, on a resumed preparation).
+    "disturbed": a human push in every node (the hard regime's disturbances with
+    `regime="hard"`) with flags at the true onsets, the segments touched by a disturbance
+    blanked; "struck" (`n_struck` runs): the same with tool strikes. Runs whose task fails
+    physically are left out (and so are redone, with the same result, on a resumed preparation).
+    `env_options` go to `revertive.sim.make` (`training_env_options`).
     """
     from revertive.sim import make
-    from revertive.sim.disturbances import HumanCollision, ToolCollision
 
     ds = _dataset(out, task)
     have = set(ds.names)
@@ -212,14 +247,14 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
             if name in have:
                 recs.append(ds.load(name))
                 continue
-            env = make(task, seed=_seed(seed, key0, i))
+            env = make(task, seed=_seed(seed, key0, i), **(env_options or {}))
             rng = np.random.default_rng(_seed(seed, key0, i, 1))
             monitor = None
             if kind == "revert":
                 monitor = ScheduledFlagMonitor(durations, rng)
             elif kind in ("disturbed", "struck"):
-                make_disturbance = HumanCollision if kind == "disturbed" else ToolCollision
-                env.set_disturbances([make_disturbance(node=n) for n in durations])
+                draws = rng if regime == "paper" else np.random.default_rng(_seed(seed, key0, i, 2))
+                env.set_disturbances(_training_disturbances(task, kind, regime, i, durations, draws))
                 monitor = GroundTruthMonitor(env)
             episode = Executor(max_recoveries_per_node=3, max_recoveries=3 * len(durations)).run(
                 graph, env, monitor, rng=rng)
@@ -294,6 +329,8 @@ def prepare_task(
     outlier_ratio: float | None = None,
     cv_folds: int | None = None,
     n_struck_runs: int = 0,
+    regime: str = "paper",
+    wrench: str = "ft",
     progress: PrepareProgress = _noop,
 ) -> PreparedTask:
     """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`.
@@ -302,26 +339,33 @@ def prepare_task(
     `progress(stage, done, total)` is called as demonstrations, training runs and libraries are
     made or found. `frame`: the libraries' position frame (`SkillLibrary`); "goal" by default, because a skill
     re-executed after a collision moved its object (or left the drawer half open) heads for a
-    goal no nominal execution had.
+    goal no nominal execution had. `regime` and `wrench`: the simulator settings of the trials
+    the libraries are for (`training_env_options`); demonstrations and training runs are
+    recorded with them, under `root/<task>` for the paper regime with the F/T site and under
+    `root/<task>-<regime>-<wrench>` otherwise.
     """
-    root = Path(root) / task
+    env_options = training_env_options(regime, wrench)
+    default_sim = (regime, wrench) == ("paper", "ft")
+    root = Path(root) / (task if default_sim else f"{task}-{regime}-{wrench}")
     root.mkdir(parents=True, exist_ok=True)
     if n_demos < 3:
         raise ValidationError(f"n_demos must be >= 3 (leave-one-out calibration), got {n_demos}")
     n_revert_runs = n_demos if n_revert_runs is None else n_revert_runs
-    demos = record_demonstrations(task, root / "demos", n_demos, seed, progress)
+    demos = record_demonstrations(task, root / "demos", n_demos, seed, progress, env_options)
     motions_path = root / "motions.json"
     base = load_task(task)
     if not motions_path.is_file():
         MotionLibrary.from_recordings(demos, kinds={n.name: n.motion for n in base}).save(motions_path)
     graph = base.with_motions(MotionLibrary.load(motions_path))
     runs = record_training_runs(task, graph, root / "training", n_demos, n_revert_runs, seed,
-                                n_struck_runs, progress)
+                                n_struck_runs, progress, regime, env_options)
     libraries = {}
     params = {**DEFAULT_MODEL_PARAMS, **(model_params or {})}
     training = {"n_demos": n_demos, "n_revert_runs": n_revert_runs, "seed": seed,
                 "max_sequences_per_skill": max_sequences_per_skill, "revert_models": revert_models,
                 "n_struck_runs": n_struck_runs}
+    if not default_sim:  # (kept out otherwise: the paper regime's library names stay as they were)
+        training.update(regime=regime, wrench=wrench)
     for i_model, model in enumerate(models):
         progress(f"{task}: libraries", i_model, len(models))
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification

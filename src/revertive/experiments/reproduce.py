@@ -116,7 +116,8 @@ def _prepare(task: str, out: Path, plan: CampaignPlan, n_demos: int, n_workers: 
                         n_struck_runs=n_demos if plan.strike_training_runs and plan.strikes(task) else 0,
                         revert_models=plan.monitor_reverts,
                         threshold_confidence=plan.threshold_confidence,
-                        outlier_ratio=plan.outlier_ratio, progress=progress)
+                        outlier_ratio=plan.outlier_ratio, regime=plan.regime, wrench=plan.wrench,
+                        progress=progress)
 
 
 @contextlib.contextmanager

@@ -298,11 +298,12 @@ def _disturbance_value(text: str, key: str, raw: str):
 
 
 def _trial_artefacts(task: str, base, root: Path, library, model: str, detector: str,
-                     n_demos: int) -> tuple[Path, Path]:
-    """(library, motions) paths for `run_trial`: trained and cached under `root` when missing."""
+                     n_demos: int, wrench: str) -> tuple[Path, Path]:
+    """(library, motions) paths for `run_trial`: trained (on readings of `wrench`) and cached
+    under `root` when missing."""
     if library is None:
         prepared = prepare_task(task, root, models=(model,), n_demos=n_demos, seed=PREPARE_SEED,
-                                detector=detector)
+                                detector=detector, wrench=wrench)
         return prepared.libraries[model], prepared.motions
     # The motions come from the demonstrations cached for this task (recorded if missing).
     motions = root / task / "motions.json"
@@ -375,7 +376,8 @@ def run_trial(
     schedule = [parse_disturbance(d, [n.name for n in base]) for d in disturb]
     if library is not None and not Path(library).is_dir():
         raise ValidationError(f"library directory {library} does not exist")
-    library_path, motions_path = _trial_artefacts(task, base, root, library, model, detector, n_demos)
+    library_path, motions_path = _trial_artefacts(task, base, root, library, model, detector, n_demos,
+                                                   wrench)
     graph = base.with_motions(MotionLibrary.load(motions_path))
     monitor = SkillLibrary.load(library_path).monitor(**(monitor_params or {}))
     if wrap_monitor is not None:
