@@ -36,6 +36,7 @@ class Event(StrEnum):
     RECOVERY_FAILED = "recovery_failed"
     ANOMALY_STOPPED = "anomaly_stopped"
     REFLEX_STOP = "reflex_stop"  # the robot's collision reflex ended the episode
+    REFLEX_IN_HOLD = "reflex_in_hold"  # a reflex while the robot holds after an anomaly: the same incident
     TIMEOUT = "timeout"
     END = "end"
 

@@ -116,6 +116,25 @@ def test_a_reflex_is_recovered_then_handled_as_a_flag():
     assert rev["node"] == "pick" and rev["target"] == "pre_pick" and rev["outcome"] == "recovered"
 
 
+def test_a_reflex_during_the_hold_after_a_flag_is_part_of_that_anomaly():
+    flagged = WrenchBurst(node="pick", after=0.3, duration=0.05)
+    alone, _ = run("revert", WrenchMonitor(), [flagged])
+    t_flag = alone.anomalies[0]["t"]
+    # the flagged push goes on and trips the reflex 0.2 s into the 1 s hold
+    bursts = [WrenchBurst(node="pick", after=0.3, duration=0.05),
+              WrenchBurst(node=None, after=t_flag + 0.2, duration=0.05, wrench=(0.0,) * 6, reflex=True)]
+    ep, r = run("revert", WrenchMonitor(), bursts)
+    assert ep.success and r.n_reflex_recoveries == 1
+    assert [(a["node"], a["reason"]) for a in ep.anomalies] == [("pick", "threshold")]
+    (held,) = [e for e in ep.events if e["type"] == "reflex_in_hold"]
+    assert held["node"] == "pick" and held["t"] > t_flag
+    (rev,) = ep.reverts
+    assert rev["outcome"] == "recovered"
+    # the hold restarted at the reflex: the revert starts a full hold after it
+    (start,) = [e for e in ep.events if e["type"] == "revert_start"]
+    assert start["t"] >= held["t"] + 1.0 - 1e-9
+
+
 def test_under_stop_a_reflex_is_recovered_and_the_episode_stops():
     r = robot([WrenchBurst(node="pick", after=0.3, duration=0.05, reflex=True)])
     ep, _ = run("stop", None, r=r)

@@ -17,7 +17,9 @@ each run of consecutive anomalous verdicts is one "anomaly_ignored" event; skill
 stop the episode). A sample with `reflex_active` (the robot's collision reflex stopped it) is an
 anomaly of the current node, reason "reflex": the robot is told to recover
 (`SupportsReflexRecovery`) and the policy responds as to a flag; under IGNORE, or on a robot
-that cannot recover, the episode ends there ("reflex_stop"), as a real arm's task would.
+that cannot recover, the episode ends there ("reflex_stop"), as a real arm's task would. A reflex
+while the robot holds after an anomaly belongs to that anomaly: the robot recovers, the hold
+starts again ("reflex_in_hold"), no new anomaly is counted.
 
 Monitors whose `uses_goal` attribute is true get the segment's goal pose: `start(name, goal=...)`
 (the node's re-perceived goal, or the revert motion's target pose).
@@ -529,6 +531,12 @@ class _Run:
             return self._finish(obs.t, "reflex_stop", f"the collision reflex stopped the robot in {label!r} "
                                 f"at t={obs.t:.3f} s and {why}")
         self.robot.recover_from_reflex()
+        if self.phase is Phase.HOLD:
+            # The push that was just flagged (or a second one within the hold) set it off: part of
+            # the anomaly being handled, so no new one; the hold restarts so the push can end.
+            self.ep.log(obs.t, Event.REFLEX_IN_HOLD, node, skill=self.hold.skill)
+            self.hold.until = max(self.hold.until, obs.t + self.ex.hold_after_anomaly)
+            return None
         return self._interrupt(obs, None, None)
 
     def _interrupt(self, obs: Observation, verdict: Verdict | None, failure: str | None) -> Episode | None:
