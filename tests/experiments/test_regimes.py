@@ -58,7 +58,11 @@ def test_hard_training_runs_meet_the_hard_regimes_knocks(task):
     durations = _durations(task)
     paper = _training_disturbances(task, "disturbed", "paper", 0, durations, np.random.default_rng(1))
     assert [d.node for d in paper] == list(durations) and all(d.link is None for d in paper)
-    hard = _training_disturbances(task, "struck", "hard", 0, durations, np.random.default_rng(1))
-    assert hard == hard_schedule(task, "one_per_node", "tool", 0, 1, durations,
+    hard = _training_disturbances(task, "struck", "hard", 2, durations, np.random.default_rng(1))
+    assert hard == hard_schedule(task, "one_per_node", "tool", 1, 1, durations,
                                  np.random.default_rng(1))
     assert {d.node for d in hard} >= set(GRIP_NODES[task])
+    # odd runs: three knocks on one grip node (round-robin), as the many-per-node trials have
+    repeated = _training_disturbances(task, "disturbed", "hard", 3, durations, np.random.default_rng(1))
+    grip = GRIP_NODES[task][1 % len(GRIP_NODES[task])]
+    assert [d.node for d in repeated].count(grip) == 3 + (repeated[1].node == grip)

@@ -201,19 +201,27 @@ def blank_disturbed_segments(rec: Recording, disturbances: list[dict], margin: f
 _RUN_KINDS = (("nominal", 1), ("revert", 2), ("disturbed", 3), ("struck", 4))
 
 
+#: Knocks on one grip node in the hard regime's odd disturbed training runs.
+HARD_TRAINING_KNOCKS = 3
+
+
 def _training_disturbances(task: str, kind: str, regime: str, index: int,
                            durations: dict[str, float], rng: np.random.Generator) -> list:
     """A disturbed training run's disturbances: the paper regime's push (or strike) in every
-    node, or the hard regime's schedule of a one-per-node trial (knocks that drop the object or
-    break the grip, leans, a follow-up and a push during the revert), so that re-executions after
-    such knocks (towards a dropped object, a half-open drawer) are in the training data."""
+    node, or a hard-regime trial's schedule (knocks that drop the object or break the grip,
+    leans, a follow-up and a push during the revert): one-per-node in even runs, three on one
+    grip node (round-robin) in odd ones. So re-executions after such knocks are in the training
+    data: towards an object dropped once, or walked towards the place zone by repeated drops."""
     from revertive.sim.disturbances import HumanCollision, ToolCollision
 
     disturbance = "human" if kind == "disturbed" else "tool"
     if regime == "hard":
         from revertive.experiments.regimes import hard_schedule
 
-        return hard_schedule(task, "one_per_node", disturbance, index, 1, durations, rng)
+        if index % 2 == 0:
+            return hard_schedule(task, "one_per_node", disturbance, index // 2, 1, durations, rng)
+        return hard_schedule(task, "many_per_node", disturbance, index // 2,
+                             HARD_TRAINING_KNOCKS, durations, rng)
     make_disturbance = HumanCollision if disturbance == "human" else ToolCollision
     return [make_disturbance(node=n) for n in durations]
 
