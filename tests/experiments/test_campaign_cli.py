@@ -28,6 +28,7 @@ def test_every_plan_field_but_the_trial_counts_is_an_option():
     (["--regime", "soft"], "regime: 'soft' is not allowed; allowed values: paper, hard"),
     (["--wrench", "imu"], "wrench: 'imu' is not allowed; allowed values: ft, joint_torque"),
     (["--escalate-after", "-1"], "escalate_after"),
+    (["--revert-frame", "tool"], "revert_frame: 'tool' is not allowed; allowed values: goal, path"),
 ])
 def test_bad_options_name_the_field_and_the_allowed_values(tmp_path, args, message):
     result = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "r"), *args])
@@ -56,3 +57,16 @@ def test_a_directory_of_unrecorded_trials_is_refused(tmp_path):
     (tmp_path / "trials" / "old.json").write_text("{}")
     with pytest.raises(ValidationError, match="no config.json"):
         claim_results_dir(tmp_path, quick_plan())
+
+
+def test_the_revert_frame_is_part_of_the_configuration_only_when_reverts_are_monitored():
+    # unmonitored reverts have no models: the frame changes nothing, and configurations made
+    # before the option existed keep their hash (and their results directories)
+    plain = quick_plan(seed=0)
+    assert "revert_frame" not in plain.to_dict()
+    assert plain.config_hash() == quick_plan(seed=0, revert_frame="goal").config_hash()
+    path = quick_plan(seed=0, monitor_reverts=True)
+    goal = quick_plan(seed=0, monitor_reverts=True, revert_frame="goal")
+    assert path.to_dict()["revert_frame"] == "path"
+    assert path.config_hash() != goal.config_hash()
+    assert "revert_frame: 'goal' -> 'path'" in path.differences(goal.to_dict())

@@ -10,6 +10,7 @@ from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import TrialSpec
 from revertive.experiments.regimes import REGIMES, WRENCH_SOURCES
+from revertive.introspection.frames import FRAMES
 from revertive.task.policies import POLICIES
 
 #: Condition key -> the paper's label.
@@ -42,6 +43,10 @@ PAPER_TRIALS: dict[tuple[str, str, str], int] = {
     ("pick_and_place", "tool", "one_per_node"): 27,
 }
 
+
+#: Position frames of the revert motions' models (`SkillLibrary.skill_frames`): "path", from the
+#: revert's start to its goal, or "goal", as every other skill (docs/introspection.md).
+REVERT_FRAMES = tuple(f for f in FRAMES if f != "world")
 
 #: Recovery policies a campaign can pair on every disturbed trial.
 POLICY_NAMES = tuple(POLICIES)
@@ -85,6 +90,9 @@ class CampaignPlan:
         "Disturbances on one node in the multiple-anomalies condition."))
     monitor_reverts: bool = field(default=False, metadata=_opt(
         "Also introspect the revert motions (trains models of them)."))
+    revert_frame: str = field(default="path", metadata=_opt(
+        f"Position frame of the revert motions' models, with --monitor-reverts: "
+        f"{' or '.join(REVERT_FRAMES)}."))
     escalate_after: int | None = field(default=2, metadata=_opt(
         "Revert one chart step further per anomaly after this many in a row in one node "
         "(0: never, the paper's behaviour).", zero_is_none=True))
@@ -116,6 +124,7 @@ class CampaignPlan:
         _check_choices("policies", self.policies, POLICY_NAMES)
         _check_choices("regime", (self.regime,), REGIMES)
         _check_choices("wrench", (self.wrench,), WRENCH_SOURCES)
+        _check_choices("revert_frame", (self.revert_frame,), REVERT_FRAMES)
         for (task, dist, cond), n in self.trials.items():
             if task not in TASKS or dist not in DISTURBANCES or cond not in CONDITIONS:
                 raise ValidationError(
@@ -147,6 +156,8 @@ class CampaignPlan:
     def to_dict(self) -> dict:
         """Plain JSON values: tuples as lists, `trials` as sorted [task, disturbance, condition, n]."""
         d = {f.name: getattr(self, f.name) for f in fields(self)}
+        if not self.monitor_reverts:  # it changes nothing then: configurations keep their hash
+            del d["revert_frame"]
         d["trials"] = [[*k, n] for k, n in sorted(self.trials.items())]
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 

@@ -35,6 +35,7 @@ from revertive.recording import Recording
 from revertive.robot import Observation
 from revertive.skills.library import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
+from revertive.task.recovery import REVERT_PREFIX
 from revertive.verdict import Verdict
 
 #: The campaigns' model, detector and monitor settings: the "campaign" preset
@@ -256,7 +257,7 @@ def training_sequences(runs: list[Recording], max_per_skill: int | None,
         for name, X, goal in rec.executions():
             groups.setdefault(name, []).append((X, goal))
     groups = {n: s for n, s in groups.items()
-              if not n.startswith("revert:") or (reverts and len(s) >= min_revert)}
+              if not n.startswith(REVERT_PREFIX) or (reverts and len(s) >= min_revert)}
     if max_per_skill is not None:
         for name, items in groups.items():
             if len(items) > max_per_skill:
@@ -272,6 +273,8 @@ def _library_name(lib: SkillLibrary, training: dict) -> str:
     included, and the training data's settings), so libraries of two configurations never share
     a folder. Worker counts and cache folders change no result and are left out."""
     params = {k: v for k, v in lib.get_params(deep=False).items() if k not in ("n_jobs", "cache_dir")}
+    if params.get("skill_frames") is None:  # added later: unset, libraries keep their folders
+        params.pop("skill_frames", None)
     return f"{lib.model}-{lib.detector}-{lib.frame}-c{config_hash({'library': params, 'training': training})}"
 
 
@@ -290,6 +293,7 @@ def prepare_task(
     max_sequences_per_skill: int | None = 12,
     revert_models: bool = False,
     frame: str = "goal",
+    revert_frame: str | None = None,
     threshold_confidence: float | None = None,
     outlier_ratio: float | None = None,
     cv_folds: int | None = None,
@@ -298,7 +302,9 @@ def prepare_task(
 ) -> PreparedTask:
     """Run steps 1-4 (see the module docstring), reusing whatever is already under `root`.
 
-    `revert_models`: also train models of the revert motions (for campaigns that monitor them).
+    `revert_models`: also train models of the revert motions (for campaigns that monitor them);
+    `revert_frame`: their position frame (`SkillLibrary.skill_frames` for "revert:"; None: `frame`,
+    as every other skill), e.g. "path" (docs/introspection.md, "Revert motions").
     `progress(stage, done, total)` is called as demonstrations, training runs and libraries are
     made or found. `frame`: the libraries' position frame (`SkillLibrary`); "goal" by default, because a skill
     re-executed after a collision moved its object (or left the drawer half open) heads for a
@@ -322,6 +328,8 @@ def prepare_task(
     training = {"n_demos": n_demos, "n_revert_runs": n_revert_runs, "seed": seed,
                 "max_sequences_per_skill": max_sequences_per_skill, "revert_models": revert_models,
                 "n_struck_runs": n_struck_runs}
+    skill_frames = ({REVERT_PREFIX: revert_frame}
+                    if revert_models and revert_frame not in (None, frame) else None)
     for i_model, model in enumerate(models):
         progress(f"{task}: libraries", i_model, len(models))
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification
@@ -331,7 +339,8 @@ def prepare_task(
                            detector_params=DEFAULT_DETECTOR_PARAMS.get(det) or None,
                            n_jobs=n_jobs, cache_dir=root / "loo-cache", frame=frame,
                            threshold_confidence=threshold_confidence,
-                           outlier_ratio=outlier_ratio, cv_folds=cv_folds)
+                           outlier_ratio=outlier_ratio, cv_folds=cv_folds,
+                           skill_frames=skill_frames)
         path = root / "libraries" / _library_name(lib, training)
         if not (path / "manifest.json").is_file():
             lib.fit(*training_sequences(runs, max_sequences_per_skill, reverts=revert_models))

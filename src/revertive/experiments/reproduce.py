@@ -114,7 +114,7 @@ def _prepare(task: str, out: Path, plan: CampaignPlan, n_demos: int, n_workers: 
                         max_sequences_per_skill=plan.max_sequences_per_skill,
                         cv_folds=plan.cv_folds,
                         n_struck_runs=n_demos if plan.strike_training_runs and plan.strikes(task) else 0,
-                        revert_models=plan.monitor_reverts,
+                        revert_models=plan.monitor_reverts, revert_frame=plan.revert_frame,
                         threshold_confidence=plan.threshold_confidence,
                         outlier_ratio=plan.outlier_ratio, progress=progress)
 

@@ -20,7 +20,11 @@ skill was started with (the executor's re-perceived goal), so an execution towar
 that was pushed elsewhere looks like the nominal ones; fitting then needs each execution's goal
 (read from the executor's events in `Recording`s, or given as `goals`) and monitors need
 `start(skill, goal=...)`. The default `"world"` models the raw channels (recordings without goals,
-such as the Baxter bags).
+such as the Baxter bags). With `frame="path"` positions are the progress along the straight line
+from the execution's first sample to its goal and the offsets across it
+(`revertive.introspection.frames`). `skill_frames` gives some skills another frame than `frame`, by
+name prefix: `skill_frames={"revert:": "path"}` models every revert motion along its path, so a
+revert from wherever a collision left the arm looks like the training reverts from elsewhere.
 
 Unknown skills: `monitor().start(name)` raises `UnknownSkillError` for a skill the library does not
 know, unless the library was built with `unknown_skill="unmonitored"`: then the monitor runs and
@@ -56,9 +60,10 @@ from revertive.introspection.calibration import (
 from revertive.introspection.coverage import distinct_positions, distinct_starts
 from revertive.introspection.detector import DETECTORS, Detector
 from revertive.introspection.envelope import EnvelopeDetector
+from revertive.introspection.frames import FRAMES, frame_needs_goal, to_frame
 from revertive.introspection.thresholds import F1Threshold, F2Threshold, GradientThreshold
 from revertive.recording import Recording
-from revertive.robot import N_CHANNELS, to_goal_frame
+from revertive.robot import N_CHANNELS
 
 __all__ = ["DETECTORS", "FRAMES", "MIN_EXECUTIONS", "RECOMMENDED_EXECUTIONS", "SkillLibrary",
            "UnknownSkillError", "make_detector", "training_provenance"]
@@ -71,8 +76,6 @@ logger = logging.getLogger(__name__)
 FORMAT_NAME = "revertive-skill-library"
 FORMAT_VERSION = 1
 _UNKNOWN_POLICIES = ("raise", "unmonitored")
-#: Coordinates of the position channels: as recorded, or relative to the skill's goal.
-FRAMES = ("world", "goal")
 #: Fewest executions per skill a library trains on, and fewest it trains on without a warning.
 MIN_EXECUTIONS = 3
 RECOMMENDED_EXECUTIONS = 5
@@ -163,6 +166,8 @@ def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: s
                            "quaternion_sign_continuity": library.sign_continuity,
                            "sample_rate_hz": None, "channels": None, "units": None, "trials": [],
                            "package_versions": _versions()}
+    if getattr(library, "skill_frames", None):
+        out["skill_frames"] = dict(library.skill_frames)
     if isinstance(data, Mapping):
         return out
     recs = list(data)
@@ -208,8 +213,11 @@ class SkillLibrary(BaseEstimator):
         grows linearly, and a skill can be trained on every execution there is.
     unknown_skill : {"raise", "unmonitored"}, default "raise"
         What a monitor does when started on a skill the library does not know.
-    frame : {"world", "goal"}, default "world"
+    frame : {"world", "goal", "path"}, default "world"
         Coordinates of the position channels (see the module docstring).
+    skill_frames : dict or None, default None
+        {skill name prefix: frame}: the frame of the skills whose names start with a key (the
+        longest matching key wins), e.g. {"revert:": "path"}; every other skill uses `frame`.
     min_executions : int, default 3
         Fewest executions a skill may be trained on (`MIN_EXECUTIONS`); fewer is an error naming
         the skill. Below `RECOMMENDED_EXECUTIONS` a skill trains with a logged warning.
@@ -253,6 +261,7 @@ class SkillLibrary(BaseEstimator):
         cache_dir: str | os.PathLike | None = None,
         unknown_skill: str = "raise",
         frame: str = "world",
+        skill_frames: dict[str, str] | None = None,
         threshold_confidence: float | None = None,
         outlier_ratio: float | None = None,
         cv_folds: int | None = None,
@@ -272,6 +281,7 @@ class SkillLibrary(BaseEstimator):
         self.cache_dir = cache_dir
         self.unknown_skill = unknown_skill
         self.frame = frame
+        self.skill_frames = skill_frames
         self.threshold_confidence = threshold_confidence
         self.outlier_ratio = outlier_ratio
         self.cv_folds = cv_folds
@@ -311,6 +321,17 @@ class SkillLibrary(BaseEstimator):
             check_scalar(self.random_state, "random_state", kind=(int, np.integer))
         if self.frame not in FRAMES:
             raise ValidationError(f"frame must be one of {FRAMES}, got {self.frame!r}")
+        if self.skill_frames is not None:
+            if not isinstance(self.skill_frames, Mapping):
+                raise ValidationError("skill_frames must be a mapping {skill name prefix: frame}, "
+                                      f"got {type(self.skill_frames).__name__}")
+            for prefix, frame in self.skill_frames.items():
+                if not isinstance(prefix, str) or not prefix:
+                    raise ValidationError(f"skill_frames: keys are non-empty skill name prefixes, "
+                                          f"got {prefix!r}")
+                if frame not in FRAMES:
+                    raise ValidationError(f"skill_frames[{prefix!r}] must be one of {FRAMES}, "
+                                          f"got {frame!r}")
         check_scalar(self.min_executions, "min_executions", kind=(int, np.integer), min_val=2)
         if self.tare_samples is not None:
             check_scalar(self.tare_samples, "tare_samples", kind=(int, np.integer), min_val=1)
@@ -319,9 +340,26 @@ class SkillLibrary(BaseEstimator):
             raise ValidationError(f"unknown monitor parameters {sorted(unknown)}; expected some "
                                   f"of {list(_MONITOR_KEYS)}")
 
-    def prepare(self, X: np.ndarray, goal: Any = None, where: str = "X") -> np.ndarray:
-        """One whole execution as the models see it: goal frame, quaternion signs, wrench tare."""
-        X = self.to_model_frame(X, goal, where)
+    def frame_of(self, skill: str | None) -> str:
+        """The frame of `skill`'s position channels: its longest `skill_frames` prefix, else
+        `frame` (also for `skill=None`)."""
+        if skill is not None:
+            matches = [p for p in (getattr(self, "skill_frames", None) or {}) if skill.startswith(p)]
+            if matches:
+                return self.skill_frames[max(matches, key=len)]
+        return self.frame
+
+    @property
+    def needs_goal(self) -> bool:
+        """Whether some skill's frame is computed from its goal (monitors need `start(goal=)`)."""
+        frames = {self.frame, *(getattr(self, "skill_frames", None) or {}).values()}
+        return any(frame_needs_goal(f) for f in frames)
+
+    def prepare(self, X: np.ndarray, goal: Any = None, where: str = "X",
+                skill: str | None = None) -> np.ndarray:
+        """One whole execution of `skill` as its model sees it: its frame, quaternion signs,
+        wrench tare."""
+        X = self.to_model_frame(X, goal, where, skill)
         if getattr(self, "sign_continuity", False):
             X = X.copy()
             X[:, QUATERNION] = continuous_quaternions(X[:, QUATERNION])[0]
@@ -329,16 +367,16 @@ class SkillLibrary(BaseEstimator):
             X = tare_wrench(X, self.tare_samples)
         return X
 
-    def to_model_frame(self, X: np.ndarray, goal: Any = None, where: str = "X") -> np.ndarray:
-        """`X` in the library's coordinates (a no-op for frame="world")."""
-        if self.frame == "world":
-            return X
-        if goal is None:
+    def to_model_frame(self, X: np.ndarray, goal: Any = None, where: str = "X",
+                       skill: str | None = None) -> np.ndarray:
+        """`X`, one whole execution, in the coordinates of `skill`'s model (`frame_of`)."""
+        frame = self.frame_of(skill)
+        if frame_needs_goal(frame) and goal is None:
             raise ValidationError(
                 f"{where}: this library models positions relative to the skill's goal "
-                "(frame='goal'); give the goal pose the skill was started with"
+                f"(frame={frame!r}); give the goal pose the skill was started with"
             )
-        return to_goal_frame(X, goal)
+        return to_frame(X, frame, goal)
 
     def fit(self, data: Mapping[str, Sequence[np.ndarray]] | Sequence[Recording],
             goals: Mapping[str, Sequence[Any]] | None = None, *,
@@ -389,7 +427,7 @@ class SkillLibrary(BaseEstimator):
                                    name=f"skill {name!r}")
         except ValidationError as exc:
             raise ValidationError(f"skill {name!r}: {exc}") from None
-        seqs = [self.prepare(X, g, f"skill {name!r}, execution {i}")
+        seqs = [self.prepare(X, g, f"skill {name!r}, execution {i}", name)
                 for i, (X, g) in enumerate(zip(seqs, goals, strict=True))]
         seed = _skill_seed(base_seed, name)
         est, det = self._fit_skill(name, seqs, seed, model_params)
@@ -414,7 +452,7 @@ class SkillLibrary(BaseEstimator):
             # where its executions started (see `revertive.introspection.coverage`)
             "starts": distinct_starts([X for i, X in enumerate(seqs) if i not in excluded]).tolist(),
         }
-        if self.frame == "goal":  # where the arm worked (the starts are relative to the goal)
+        if frame_needs_goal(self.frame_of(name)):  # where the arm worked (starts are relative)
             calibration["goals"] = distinct_positions(
                 [g for i, g in enumerate(goals) if i not in excluded]).tolist()
         for message in calibration["warnings"]:
@@ -481,8 +519,8 @@ class SkillLibrary(BaseEstimator):
         """log p(X | model of each skill), one float per skill (`goal`: with frame="goal")."""
         check_is_fitted(self, "skills_")
         (X,) = check_sequences([X], n_features=N_CHANNELS, name="X")
-        X = self.to_model_frame(X, goal)
-        return {name: self.models_[name].score(X) for name in self.skills_}
+        return {name: self.models_[name].score(self.to_model_frame(X, goal, "X", name))
+                for name in self.skills_}
 
     def identify(self, X: np.ndarray, goal: Any = None) -> str:
         """The skill whose model explains the whole execution X (n, 13) best."""

@@ -20,8 +20,12 @@ Hygiene: with a library trained with `sign_continuity` or `tare_samples`, every 
 quaternion signs and wrench are treated as in training (`revertive.hygiene`), from its first
 valid sample.
 
+Frames: with a skill in the "goal" frame the goal's position is subtracted from every sample; in
+the "path" frame (`revertive.introspection.frames`) the path runs from the execution's first
+valid sample to its goal, as in training.
+
 Coverage (optional, `coverage`): an execution whose first valid sample starts outside the
-skill's training coverage (`revertive.introspection.coverage`), or, with frame="goal", whose
+skill's training coverage (`revertive.introspection.coverage`), or, with a goal or path frame, whose
 goal lies outside the coverage of the training goals, is not judged: every verdict says
 `anomalous=False, reason="outside_coverage"`; `start_distance` and `goal_distance` are its
 distances (m) to the nearest training start and goal (NaN when not compared).
@@ -38,6 +42,7 @@ from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
 from revertive.hygiene import QuaternionContinuity, WrenchTare
 from revertive.introspection.coverage import coverage_radius, start_distance
+from revertive.introspection.frames import PathFrame, frame_needs_goal
 from revertive.robot import N_CHANNELS, Observation, goal_position
 from revertive.verdict import Verdict
 
@@ -86,8 +91,9 @@ class OnlineMonitor:
 
     @property
     def uses_goal(self) -> bool:
-        """Whether `start` needs the skill's goal (a library with frame="goal")."""
-        return getattr(self.library, "frame", "world") == "goal"
+        """Whether `start` needs the skill's goal (a library with a goal or path frame)."""
+        needs = getattr(self.library, "needs_goal", None)
+        return bool(needs) if needs is not None else getattr(self.library, "frame", "world") == "goal"
 
     # -------------------------------------------------------------------------- lifecycle
     def start(self, skill: str, goal: np.ndarray | None = None) -> None:
@@ -110,16 +116,21 @@ class OnlineMonitor:
         if self._unmonitored:
             return
         self._offset = None  # subtracted from every sample: the goal's position, with frame="goal"
-        if self.uses_goal:
+        self._path_goal = self._path = None  # frame="path": built from the first valid sample
+        frame = lib.frame_of(skill) if hasattr(lib, "frame_of") else getattr(lib, "frame", "world")
+        if frame_needs_goal(frame):
             if goal is None:
                 raise ValidationError(
                     f"skill {skill!r}: the library models positions relative to the goal "
-                    "(frame='goal'); call start(skill, goal=pose)"
+                    f"(frame={frame!r}); call start(skill, goal=pose)"
                 )
-            self._offset = np.zeros(N_CHANNELS)
-            self._offset[:3] = goal_position(goal)
+            if frame == "goal":
+                self._offset = np.zeros(N_CHANNELS)
+                self._offset[:3] = goal_position(goal)
+            else:
+                self._path_goal = goal_position(goal)
             if self.coverage is not None:
-                self._check_goal_coverage(self._offset[:3])
+                self._check_goal_coverage(goal_position(goal))
         if skill not in self._filters:
             self._filters[skill] = lib.models_[skill].filter()
         self._hygiene = []  # the library's sign continuity and wrench tare, reset per execution
@@ -171,6 +182,10 @@ class OnlineMonitor:
         self._consecutive_missing = 0
         if self._offset is not None:
             x = x - self._offset  # a new array: the caller's sample is left as it was
+        elif self._path_goal is not None:
+            if self._path is None:  # the path starts at the execution's first valid sample
+                self._path = PathFrame(x[:3], self._path_goal)
+            x = self._path.apply(x)
         for step in self._hygiene:  # each returns a new array when it changes the sample
             x = step.update(x)
         if self._n_valid == 0 and self.coverage is not None:

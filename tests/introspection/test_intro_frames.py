@@ -1,0 +1,120 @@
+"""The position frames of a library's skills, and revert motions modelled along their path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from revertive.exceptions import ValidationError
+from revertive.introspection import SkillLibrary
+from revertive.introspection.frames import MIN_PATH_LENGTH, PathFrame, to_frame
+
+GOAL = np.array([0.5, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0])
+_PARAMS = {"n_states": 4, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-3}
+
+
+def _reach(start: np.ndarray, rng: np.random.Generator, n: int = 80) -> np.ndarray:
+    """A minimum-jerk straight reach from `start` to GOAL, with a settle and sensor noise."""
+    s = np.linspace(0.0, 1.0, n)
+    phase = np.r_[10 * s**3 - 15 * s**4 + 6 * s**5, np.ones(20)]
+    X = np.zeros((len(phase), 13))
+    X[:, :3] = start + phase[:, None] * (GOAL[:3] - start) + rng.normal(0, 5e-4, (len(phase), 3))
+    X[:, 3:7] = GOAL[3:7] + rng.normal(0, 1e-3, (len(phase), 4))
+    X[:, 7:] = rng.normal(0, 0.2, (len(phase), 6))
+    X[:, 9] += 4.0  # a held object's weight
+    return X
+
+
+def _start(rng: np.random.Generator, direction: np.ndarray, distance: float) -> np.ndarray:
+    return GOAL[:3] - distance * direction / np.linalg.norm(direction) + rng.normal(0, 0.002, 3)
+
+
+def test_path_frame_maps_start_to_origin_and_goal_to_unit_progress():
+    start = np.array([0.2, 0.3, 0.1])
+    frame = PathFrame(start, GOAL)
+    line = start + np.linspace(0, 1, 5)[:, None] * (GOAL[:3] - start)
+    X = np.zeros((5, 13))
+    X[:, :3] = line
+    X[:, 7:] = 3.0
+    out = frame.apply(X)
+    np.testing.assert_allclose(out[:, 0], np.linspace(0, 1, 5), atol=1e-12)
+    np.testing.assert_allclose(out[:, 1:3], 0.0, atol=1e-12)
+    np.testing.assert_array_equal(out[:, 3:], X[:, 3:])  # orientation and wrench as they are
+    np.testing.assert_allclose(frame.axes @ frame.axes.T, np.eye(3), atol=1e-12)
+    # 1 cm beside the line, horizontally: 1 cm on the first cross-track axis
+    side = frame.axes[1] * 0.01
+    assert frame.apply(np.r_[start + side, np.zeros(10)])[:3] == pytest.approx([0, 0.01, 0])
+    np.testing.assert_array_equal(to_frame(X, "path", GOAL), out)
+
+
+def test_path_frame_of_vertical_and_short_paths():
+    up = PathFrame(GOAL[:3] - [0, 0, 0.2], GOAL)  # straight up: still an orthonormal frame
+    np.testing.assert_allclose(up.axes @ up.axes.T, np.eye(3), atol=1e-12)
+    at_goal = PathFrame(GOAL[:3], GOAL)  # no displacement: progress in units of the minimum length
+    assert at_goal.length == MIN_PATH_LENGTH
+    x = np.r_[GOAL[:3] + [0.001, 0, 0], np.zeros(10)]
+    assert np.all(np.isfinite(at_goal.apply(x)))
+    with pytest.raises(ValidationError, match="finite position"):
+        PathFrame([np.nan, 0, 0], GOAL)
+    with pytest.raises(ValidationError, match="needs the goal"):
+        to_frame(np.zeros((3, 13)), "path", None)
+
+
+@pytest.fixture(scope="module")
+def reverts() -> list[np.ndarray]:
+    """Reverts to one goal from 5-35 cm away, all from the same side (+y), as in training."""
+    rng = np.random.default_rng(3)
+    return [_reach(_start(rng, np.array([0.1, 1.0, 0.0]), d), rng)
+            for d in np.linspace(0.05, 0.35, 8)]
+
+
+@pytest.fixture(scope="module")
+def libraries(reverts):
+    data, goals = {"revert:place": reverts}, {"revert:place": [GOAL] * len(reverts)}
+    common = {"model": "hmm", "detector": "f2", "model_params": _PARAMS, "random_state": 0}
+    goal = SkillLibrary(frame="goal", **common).fit(data, goals)
+    path = SkillLibrary(frame="goal", skill_frames={"revert:": "path"}, **common).fit(data, goals)
+    return goal, path
+
+
+def test_a_revert_from_an_unseen_start_looks_nominal_along_its_path(libraries):
+    goal_lib, path_lib = libraries
+    rng = np.random.default_rng(8)
+    # a collision left the arm 20 cm off to -x and below: a side no training revert started from
+    X = _reach(_start(rng, np.array([1.0, 0.0, 0.5]), 0.2), rng)
+    assert any(v.anomalous for v in goal_lib.monitor().run("revert:place", X, goal=GOAL))
+    assert not any(v.anomalous for v in path_lib.monitor().run("revert:place", X, goal=GOAL))
+    # the monitor's online frame is the one the models were trained in
+    assert path_lib.log_likelihoods(X, GOAL)["revert:place"] == pytest.approx(
+        path_lib.models_["revert:place"].score(to_frame(X, "path", GOAL)))
+
+
+def test_a_second_collision_during_a_revert_is_still_caught(libraries):
+    _, path_lib = libraries
+    rng = np.random.default_rng(9)
+    X = _reach(_start(rng, np.array([1.0, 0.0, 0.5]), 0.2), rng)
+    X[40:60, 7] += 25.0  # a push: the wrench is judged as it is
+    verdicts = path_lib.monitor().run("revert:place", X, goal=GOAL)
+    flagged = [i for i, v in enumerate(verdicts) if v.anomalous]
+    assert flagged and 40 <= flagged[0] < 60
+
+
+def test_skill_frames_pick_the_longest_prefix_round_trip_and_are_checked(libraries, tmp_path):
+    _, path_lib = libraries
+    lib = SkillLibrary(frame="goal", skill_frames={"revert:": "path", "revert:pick": "world"})
+    assert lib.frame_of("revert:place") == "path"
+    assert lib.frame_of("revert:pick/retrace") == "world"
+    assert lib.frame_of("pick") == "goal" and lib.frame_of(None) == "goal"
+    assert SkillLibrary(skill_frames={"revert:": "path"}).needs_goal
+    assert not SkillLibrary().needs_goal
+    again = SkillLibrary.load(path_lib.save(tmp_path / "lib"))
+    assert again.skill_frames == {"revert:": "path"} and again.monitor().uses_goal
+    assert again.training_["skill_frames"] == {"revert:": "path"}
+    with pytest.raises(ValidationError, match="frame='path'.*goal=pose"):
+        again.monitor().start("revert:place")
+    for bad, match in (({"revert:": "tool"}, r"skill_frames\['revert:'\] must be one of"),
+                       ({"": "path"}, "non-empty skill name prefixes"),
+                       (["revert:"], "must be a mapping")):
+        with pytest.raises(ValidationError, match=match):
+            SkillLibrary(model="hmm", model_params=_PARAMS, skill_frames=bad).fit(
+                {"revert:place": [np.zeros((10, 13))] * 3})
