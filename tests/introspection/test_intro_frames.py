@@ -4,22 +4,31 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from revertive.exceptions import ValidationError
 from revertive.introspection import SkillLibrary
 from revertive.introspection.frames import MIN_PATH_LENGTH, PathFrame, to_frame
+from revertive.robot import quaternion_slerp
 
 GOAL = np.array([0.5, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0])
 _PARAMS = {"n_states": 4, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-3}
 
 
-def _reach(start: np.ndarray, rng: np.random.Generator, n: int = 80) -> np.ndarray:
-    """A minimum-jerk straight reach from `start` to GOAL, with a settle and sensor noise."""
+def _tilted(angle: float) -> np.ndarray:
+    """GOAL's orientation turned by `angle` (rad) about the world x axis."""
+    return (Rotation.from_rotvec([angle, 0, 0]) * Rotation.from_quat(GOAL[3:7])).as_quat()
+
+
+def _reach(start: np.ndarray, rng: np.random.Generator, n: int = 80, tilt: float = 0.0
+           ) -> np.ndarray:
+    """A minimum-jerk straight reach from `start` (turned by `tilt`) to GOAL, with a settle and
+    sensor noise."""
     s = np.linspace(0.0, 1.0, n)
     phase = np.r_[10 * s**3 - 15 * s**4 + 6 * s**5, np.ones(20)]
     X = np.zeros((len(phase), 13))
     X[:, :3] = start + phase[:, None] * (GOAL[:3] - start) + rng.normal(0, 5e-4, (len(phase), 3))
-    X[:, 3:7] = GOAL[3:7] + rng.normal(0, 1e-3, (len(phase), 4))
+    X[:, 3:7] = quaternion_slerp(_tilted(tilt), GOAL[3:7], phase) + rng.normal(0, 1e-3, (len(phase), 4))
     X[:, 7:] = rng.normal(0, 0.2, (len(phase), 6))
     X[:, 9] += 4.0  # a held object's weight
     return X
@@ -30,21 +39,29 @@ def _start(rng: np.random.Generator, direction: np.ndarray, distance: float) -> 
 
 
 def test_path_frame_maps_start_to_origin_and_goal_to_unit_progress():
-    start = np.array([0.2, 0.3, 0.1])
+    start = np.r_[0.2, 0.3, 0.1, _tilted(0.3)]  # a start 30 cm away, turned by 0.3 rad
     frame = PathFrame(start, GOAL)
-    line = start + np.linspace(0, 1, 5)[:, None] * (GOAL[:3] - start)
+    u = np.linspace(0, 1, 5)
     X = np.zeros((5, 13))
-    X[:, :3] = line
+    X[:, :3] = start[:3] + u[:, None] * (GOAL[:3] - start[:3])
+    X[:, 3:7] = quaternion_slerp(start[3:], GOAL[3:7], u)  # the planned orientations
     X[:, 7:] = 3.0
     out = frame.apply(X)
-    np.testing.assert_allclose(out[:, 0], np.linspace(0, 1, 5), atol=1e-12)
+    np.testing.assert_allclose(out[:, 0], u, atol=1e-12)
     np.testing.assert_allclose(out[:, 1:3], 0.0, atol=1e-12)
-    np.testing.assert_array_equal(out[:, 3:], X[:, 3:])  # orientation and wrench as they are
+    np.testing.assert_allclose(out[:, 3:7], np.tile([0, 0, 0, 1.0], (5, 1)), atol=1e-9)
+    np.testing.assert_array_equal(out[:, 7:], X[:, 7:])  # the wrench as it is
     np.testing.assert_allclose(frame.axes @ frame.axes.T, np.eye(3), atol=1e-12)
-    # 1 cm beside the line, horizontally: 1 cm on the first cross-track axis
-    side = frame.axes[1] * 0.01
-    assert frame.apply(np.r_[start + side, np.zeros(10)])[:3] == pytest.approx([0, 0.01, 0])
-    np.testing.assert_array_equal(to_frame(X, "path", GOAL), out)
+    # 1 cm beside the line, horizontally, and turned 0.1 rad more: seen as just that
+    side = np.r_[start[:3] + frame.axes[1] * 0.01,
+                 (Rotation.from_rotvec([0.1, 0, 0]) * Rotation.from_quat(start[3:])).as_quat(),
+                 np.zeros(6)]
+    one = frame.apply(side)
+    assert one[:3] == pytest.approx([0, 0.01, 0])
+    assert Rotation.from_quat(one[3:7]).magnitude() == pytest.approx(0.1)
+    np.testing.assert_allclose(to_frame(X, "path", GOAL), out)
+    # a goal without orientation: the orientation channels stay as they are
+    np.testing.assert_array_equal(PathFrame(start, GOAL[:3]).apply(X)[:, 3:7], X[:, 3:7])
 
 
 def test_path_frame_of_vertical_and_short_paths():
@@ -52,10 +69,12 @@ def test_path_frame_of_vertical_and_short_paths():
     np.testing.assert_allclose(up.axes @ up.axes.T, np.eye(3), atol=1e-12)
     at_goal = PathFrame(GOAL[:3], GOAL)  # no displacement: progress in units of the minimum length
     assert at_goal.length == MIN_PATH_LENGTH
-    x = np.r_[GOAL[:3] + [0.001, 0, 0], np.zeros(10)]
+    x = np.r_[GOAL[:3] + [0.001, 0, 0], GOAL[3:7], np.zeros(6)]
     assert np.all(np.isfinite(at_goal.apply(x)))
     with pytest.raises(ValidationError, match="finite position"):
         PathFrame([np.nan, 0, 0], GOAL)
+    with pytest.raises(ValidationError, match="finite quaternions"):
+        PathFrame(np.r_[GOAL[:3], 0, 0, 0, 0], GOAL)
     with pytest.raises(ValidationError, match="needs the goal"):
         to_frame(np.zeros((3, 13)), "path", None)
 
@@ -80,8 +99,9 @@ def libraries(reverts):
 def test_a_revert_from_an_unseen_start_looks_nominal_along_its_path(libraries):
     goal_lib, path_lib = libraries
     rng = np.random.default_rng(8)
-    # a collision left the arm 20 cm off to -x and below: a side no training revert started from
-    X = _reach(_start(rng, np.array([1.0, 0.0, 0.5]), 0.2), rng)
+    # a collision left the arm 20 cm off to -x and below, turned by 0.15 rad: a start no
+    # training revert had
+    X = _reach(_start(rng, np.array([1.0, 0.0, 0.5]), 0.2), rng, tilt=0.15)
     assert any(v.anomalous for v in goal_lib.monitor().run("revert:place", X, goal=GOAL))
     assert not any(v.anomalous for v in path_lib.monitor().run("revert:place", X, goal=GOAL))
     # the monitor's online frame is the one the models were trained in
@@ -92,7 +112,7 @@ def test_a_revert_from_an_unseen_start_looks_nominal_along_its_path(libraries):
 def test_a_second_collision_during_a_revert_is_still_caught(libraries):
     _, path_lib = libraries
     rng = np.random.default_rng(9)
-    X = _reach(_start(rng, np.array([1.0, 0.0, 0.5]), 0.2), rng)
+    X = _reach(_start(rng, np.array([1.0, 0.0, 0.5]), 0.2), rng, tilt=0.15)
     X[40:60, 7] += 25.0  # a push: the wrench is judged as it is
     verdicts = path_lib.monitor().run("revert:place", X, goal=GOAL)
     flagged = [i for i, v in enumerate(verdicts) if v.anomalous]

@@ -128,7 +128,8 @@ class OnlineMonitor:
                 self._offset = np.zeros(N_CHANNELS)
                 self._offset[:3] = goal_position(goal)
             else:
-                self._path_goal = goal_position(goal)
+                goal_position(goal)  # checked now, used from the first valid sample on
+                self._path_goal = np.asarray(goal, dtype=float).reshape(-1)
             if self.coverage is not None:
                 self._check_goal_coverage(goal_position(goal))
         if skill not in self._filters:
@@ -184,7 +185,7 @@ class OnlineMonitor:
             x = x - self._offset  # a new array: the caller's sample is left as it was
         elif self._path_goal is not None:
             if self._path is None:  # the path starts at the execution's first valid sample
-                self._path = PathFrame(x[:3], self._path_goal)
+                self._path = PathFrame(x[:7], self._path_goal)
             x = self._path.apply(x)
         for step in self._hygiene:  # each returns a new array when it changes the sample
             x = step.update(x)
