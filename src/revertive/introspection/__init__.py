@@ -17,6 +17,7 @@ from revertive.introspection.calibration import (
 )
 from revertive.introspection.detector import Detector
 from revertive.introspection.envelope import EnvelopeDetector
+from revertive.introspection.frames import FRAMES, PathFrame
 from revertive.introspection.identify import IdentificationReport, SkillIdentifier
 from revertive.introspection.library import (
     DETECTORS,
@@ -40,6 +41,7 @@ __all__ = [
     "DETECTORS",
     "Detector",
     "EnvelopeDetector",
+    "FRAMES",
     "F1Threshold",
     "F2Threshold",
     "Fold",
@@ -47,6 +49,7 @@ __all__ = [
     "IdentificationReport",
     "Monitor",
     "OnlineMonitor",
+    "PathFrame",
     "SkillIdentifier",
     "SkillLibrary",
     "UnknownSkillError",
