@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from helpers.bags import SAMPLE_MAPPING, synthetic_samples, write_ros1_bag
 from helpers.recordings import smooth_trial
 from revertive.cli import app
+from revertive.introspection import SkillLibrary
 from revertive.io import Dataset
 
 runner = CliRunner()
@@ -244,6 +245,10 @@ def test_train_in_the_goal_frame_reads_goals_from_the_trials(tmp_path):
     res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"), "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["overall"]["n_nominal_executions"] == 6
+    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib2"), *args,
+                              "--revert-frame", "path"])
+    assert res.exit_code == 0, res.output
+    assert SkillLibrary.load(tmp_path / "lib2").skill_frames == {"revert:": "path"}
 
 
 def test_bad_model_parameter_is_one_clear_error(tmp_path, caplog):

@@ -23,7 +23,7 @@ def _policy_choices(key: str) -> tuple[str, ...]:
 
 ModelKind = _choices("ModelKind", ("shdp", "hmm"))
 DetectorKind = _choices("DetectorKind", ("f2", "f1", "gradient", "envelope"))
-FrameKind = _choices("FrameKind", ("world", "goal"))
+FrameKind = _choices("FrameKind", ("world", "goal", "path"))
 PresetName = _choices("PresetName", tuple(PRESETS))
 Stale = _choices("Stale", _policy_choices("stale"))
 NonFinite = _choices("NonFinite", _policy_choices("nan"))

@@ -173,6 +173,11 @@ def train(
         FrameKind | None,
         typer.Option(help="Position frame; goal needs the executor's goal events (default: the preset's)."),
     ] = None,
+    revert_frame: Annotated[
+        FrameKind | None,
+        typer.Option(help="Position frame of the revert motions (skills named revert:...); path: "
+                          "progress from each revert's start to its goal (default: --frame)."),
+    ] = None,
     cv_folds: Annotated[
         int | None, typer.Option(help="Calibration folds (default: the preset's; 0: leave-one-out).")
     ] = None,
@@ -195,6 +200,7 @@ def train(
     """Train per-skill models with cross-validated thresholds; save the library."""
     from revertive.introspection import SkillLibrary
     from revertive.io import Dataset
+    from revertive.task.recovery import REVERT_PREFIX
 
     try:
         ds = Dataset.open(dataset)
@@ -216,6 +222,8 @@ def train(
         for key in ("cv_folds", "tare_samples"):  # 0: leave-one-out, no tare
             if params[key] == 0:
                 params[key] = None
+        if revert_frame is not None:
+            params["skill_frames"] = {REVERT_PREFIX: value(revert_frame)}
         library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
         recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
         with progress_bar("training", len(ds.skills(names))) as advance:
