@@ -12,7 +12,9 @@
    of those only with `revert_models=True`: the paper switched introspection off during reverts,
    and so do the campaigns by default).
 4. Train and calibrate (cross-validation) one `SkillLibrary` per model on those executions, in the
-   goal frame by default (positions relative to each execution's goal, see `SkillLibrary`).
+   goal frame by default (positions relative to each execution's goal, see `SkillLibrary`); the
+   revert motions, with `revert_models`, in `revert_frame` (campaigns: "path", from each revert's
+   start to its goal; `revertive.introspection.frames`).
 
 Everything is written under one directory (demos and training runs as `revertive.io.Dataset`s,
 motions and libraries in their pickle-free formats) and reused when it already exists.
