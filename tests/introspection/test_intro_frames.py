@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -120,7 +122,10 @@ def test_a_second_collision_during_a_revert_is_still_caught(libraries):
 
 
 def test_skill_frames_pick_the_longest_prefix_round_trip_and_are_checked(libraries, tmp_path):
-    _, path_lib = libraries
+    goal_lib, path_lib = libraries
+    # unset, it is left out of the manifest: such libraries still load in older versions
+    manifest = json.loads((goal_lib.save(tmp_path / "goal") / "manifest.json").read_text())
+    assert "skill_frames" not in manifest["params"]
     lib = SkillLibrary(frame="goal", skill_frames={"revert:": "path", "revert:pick": "world"})
     assert lib.frame_of("revert:place") == "path"
     assert lib.frame_of("revert:pick/retrace") == "world"

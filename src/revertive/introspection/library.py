@@ -564,6 +564,8 @@ class SkillLibrary(BaseEstimator):
     def _file_params(self) -> dict[str, Any]:
         """The hyperparameters as JSON (a path as text)."""
         params = self.get_params(deep=False)
+        if params["skill_frames"] is None:  # left out: libraries without it load in older versions
+            del params["skill_frames"]
         if params["cache_dir"] is not None:
             params["cache_dir"] = os.fspath(params["cache_dir"])
         return params
