@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 
 import jsonschema
 import numpy as np
@@ -97,6 +98,34 @@ class _ForceMonitor:
 
     def stop(self):
         self.skill = None
+
+
+def test_observed_monitor_answers_each_capability_as_the_wrapped_monitor(small_library):
+    from revertive.io.mcap_log import ObservedMonitor
+    from revertive.verdict import SupportsCoverage, SupportsGoalFrame, SupportsSkillLookup
+
+    library = small_library[0]
+    capabilities = (SupportsSkillLookup, SupportsGoalFrame, SupportsCoverage)
+    inner = library.monitor()
+    assert all(isinstance(inner, c) for c in capabilities)  # before any start, too
+    observed = ObservedMonitor(inner)
+    assert all(isinstance(observed, c) for c in capabilities)
+    assert library.skills[0] in observed and "no such skill" not in observed
+    assert observed.uses_goal is inner.uses_goal is False
+    inner.start_distance, inner.goal_distance = 0.25, 0.5
+    assert (observed.start_distance, observed.goal_distance) == (0.25, 0.5)
+
+    class Bare:  # the Monitor protocol and nothing else
+        def start(self, skill): ...
+
+        def update(self, obs): ...
+
+        def stop(self): ...
+
+    assert not any(isinstance(Bare(), c) for c in capabilities)
+    bare = ObservedMonitor(Bare())  # answers as the executor treats a monitor without them
+    assert "any skill" in bare and not bare.uses_goal
+    assert math.isnan(bare.start_distance) and math.isnan(bare.goal_distance)
 
 
 def test_episode_log_holds_samples_verdicts_alarms_and_nodes(tmp_path):

@@ -536,7 +536,8 @@ def test_an_execution_the_monitor_does_not_judge_is_logged_once():
     class Gating:
         """Every pick execution starts 'outside coverage'; the rest are nominal."""
 
-        start_distance = 0.3
+        start_distance = 0.3  # SupportsCoverage: its distances go into the event
+        goal_distance = float("nan")
 
         def start(self, skill):
             self.skill = skill
@@ -552,7 +553,7 @@ def test_an_execution_the_monitor_does_not_judge_is_logged_once():
     assert ep.success
     gated = [e for e in ep.events if e["type"] == "introspection_unavailable"]
     assert len(gated) == 1 and gated[0]["node"] == "pick" and gated[0]["error"] == "outside_coverage"
-    assert gated[0]["start_distance"] == 0.3
+    assert gated[0]["start_distance"] == 0.3 and gated[0]["goal_distance"] is None  # NaN: not compared
 
 
 class _RollsOffTheTable(FakeRobot):

@@ -489,7 +489,7 @@ def live_view(address: str | None):
 
 def _library_rate(lib) -> float | None:
     """The library's sample rate (Hz) as it records it; None for a library that records none."""
-    rate = getattr(lib, "sample_rate_hz", None)
+    rate = lib.sample_rate_hz
     return None if rate is None else float(rate)
 
 

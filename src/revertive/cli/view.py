@@ -46,4 +46,4 @@ def plot(
 
 def metric_names(lib) -> dict[str, str]:
     """What each skill's detector metric is (for axis labels)."""
-    return {s: getattr(lib.detectors_[s], "metric_name", "metric") for s in lib.skills}
+    return {s: lib.detectors_[s].metric_name for s in lib.skills}

@@ -23,6 +23,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from revertive._persist import atomic_savefig  # noqa: E402
+from revertive.introspection.thresholds import F1Threshold  # noqa: E402
 
 __all__ = [
     "plot_confusion",
@@ -50,7 +51,7 @@ def plot_l_curves(curves: Sequence[np.ndarray], detector, *, title: str = "",
     for c in curves:
         ax.plot(c, color="0.6", lw=0.8)
     mean, std = detector.band(n)
-    k = detector.threshold_ if hasattr(detector, "f1_curve") else detector.k
+    k = detector.threshold_ if isinstance(detector, F1Threshold) else detector.k
     ax.plot(mean, color="C0", lw=2, label="mean L")
     ax.plot(mean - k * std, color="C3", lw=1.5, ls="--", label=f"F1 = mean - {k:.2f} std")
     ax.set_ylabel("cumulative log-likelihood L")

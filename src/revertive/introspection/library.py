@@ -322,10 +322,10 @@ class SkillLibrary(BaseEstimator):
     def prepare(self, X: np.ndarray, goal: Any = None, where: str = "X") -> np.ndarray:
         """One whole execution as the models see it: goal frame, quaternion signs, wrench tare."""
         X = self.to_model_frame(X, goal, where)
-        if getattr(self, "sign_continuity", False):
+        if self.sign_continuity:
             X = X.copy()
             X[:, QUATERNION] = continuous_quaternions(X[:, QUATERNION])[0]
-        if getattr(self, "tare_samples", None) is not None:
+        if self.tare_samples is not None:
             X = tare_wrench(X, self.tare_samples)
         return X
 

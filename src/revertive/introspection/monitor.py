@@ -83,11 +83,13 @@ class OnlineMonitor:
         self._filters: dict[str, Any] = {}  # one filter per skill, reused across starts
         self.skill: str | None = None
         self.n_dropouts = 0
+        self.start_distance = _NAN
+        self.goal_distance = _NAN
 
     @property
     def uses_goal(self) -> bool:
         """Whether `start` needs the skill's goal (a library with frame="goal")."""
-        return getattr(self.library, "frame", "world") == "goal"
+        return self.library.frame == "goal"
 
     # -------------------------------------------------------------------------- lifecycle
     def start(self, skill: str, goal: np.ndarray | None = None) -> None:
@@ -123,9 +125,9 @@ class OnlineMonitor:
         if skill not in self._filters:
             self._filters[skill] = lib.models_[skill].filter()
         self._hygiene = []  # the library's sign continuity and wrench tare, reset per execution
-        if getattr(lib, "sign_continuity", False):
+        if lib.sign_continuity:
             self._hygiene.append(QuaternionContinuity())
-        if getattr(lib, "tare_samples", None) is not None:
+        if lib.tare_samples is not None:
             self._hygiene.append(WrenchTare(lib.tare_samples))
         self._filter = self._filters[skill]
         self._filter.reset()

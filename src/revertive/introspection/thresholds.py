@@ -185,6 +185,11 @@ class _CurveDetector(Detector):
     _arrays = ("mean_", "std_")
     _scalars = {"tail_slope_": float, "n_curves_": int}
 
+    @property
+    def _derivative_window(self) -> int:
+        """Samples the streamed derivative spans: the detector's `window`."""
+        return self.window
+
     def _validate_params(self) -> None:
         check_scalar(self.min_std, "min_std", min_val=0.0)
         check_scalar(self.tail, "tail", kind=int, min_val=1)
@@ -264,7 +269,7 @@ class _CurveStream:
 
     def __init__(self, detector: _CurveDetector) -> None:
         self.detector = detector
-        self._deriv = _RingDerivative(getattr(detector, "window", 1),
+        self._deriv = _RingDerivative(detector._derivative_window,
                                       from_first=detector._derivative_from_first)
         self.reset()
 
@@ -302,6 +307,7 @@ class F1Threshold(_CurveDetector):
     """
 
     metric_name = "log_lik"
+    _derivative_window = 1  # F1 scores L itself: its stream's derivative is never read
 
     def __init__(self, k: float = 3.0, *, min_std: float = 1e-3, tail: int = 20) -> None:
         self.k = k

@@ -31,6 +31,8 @@ import numpy as np
 
 from revertive.exceptions import FileFormatError, ValidationError
 from revertive.io.stream import finite_or_none
+from revertive.robot import Observation
+from revertive.verdict import Monitor, SupportsCoverage, SupportsSkillLookup, needs_goal
 
 __all__ = ["CHANNELS", "McapLog", "ObservedMonitor", "SessionSink", "read_log", "read_samples",
            "replay_lines", "write_episode"]
@@ -223,19 +225,31 @@ class ObservedMonitor:
     """A `Monitor` that passes everything to `monitor` and keeps every verdict it returned, in
     order (`verdicts`): executor episodes are logged through it, without a hook in the executor.
     Each monitored sample and its verdict also go to `sinks` as they happen (e.g. a live view).
-    Everything else (`uses_goal`, `in`, the coverage distances) is the wrapped monitor's."""
 
-    def __init__(self, monitor: Any, sinks: Sequence[SessionSink] = ()) -> None:
+    It declares every optional monitor capability (`revertive.verdict`) and answers each as the
+    wrapped monitor does, or, where that one lacks it, as the executor treats a monitor without
+    it: every skill known, no goal, NaN coverage distances."""
+
+    def __init__(self, monitor: Monitor, sinks: Sequence[SessionSink] = ()) -> None:
         self.monitor = monitor
         self.sinks = list(sinks)
         self.verdicts: list = []
         self._goal = None
 
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.monitor, name)
-
     def __contains__(self, skill: object) -> bool:
-        return skill in self.monitor
+        return skill in self.monitor if isinstance(self.monitor, SupportsSkillLookup) else True
+
+    @property
+    def uses_goal(self) -> bool:
+        return needs_goal(self.monitor)
+
+    @property
+    def start_distance(self) -> float:
+        return self.monitor.start_distance if isinstance(self.monitor, SupportsCoverage) else math.nan
+
+    @property
+    def goal_distance(self) -> float:
+        return self.monitor.goal_distance if isinstance(self.monitor, SupportsCoverage) else math.nan
 
     def start(self, skill: str, goal: Any = None) -> None:
         if goal is None:
@@ -248,7 +262,7 @@ class ObservedMonitor:
         v = self.monitor.update(obs)
         self.verdicts.append(v)
         for sink in self.sinks:
-            x = obs.as_array() if hasattr(obs, "as_array") else np.asarray(obs, dtype=float)
+            x = obs.as_array() if isinstance(obs, Observation) else np.asarray(obs, dtype=float)
             sink.monitored(v.t, x, v, self._goal)
         return v
 

@@ -53,7 +53,7 @@ import numpy as np
 from revertive.exceptions import ValidationError
 from revertive.io.stream_rate import RateGuard, StreamRateError
 from revertive.robot import N_CHANNELS, Observation
-from revertive.verdict import Monitor, Verdict
+from revertive.verdict import Monitor, Verdict, needs_goal
 
 __all__ = ["IDLE_TICK", "AlarmEvents", "StreamMonitor", "StreamObserver", "StreamRateError", "StreamSample",
            "alarm_json", "fd_lines", "parse_sample", "udp_lines", "verdict_dict", "verdict_json"]
@@ -192,7 +192,8 @@ class StreamMonitor:
     ----------
     monitor : Monitor
         Anything with `start(skill)`, `update(obs) -> Verdict`, `stop()` (e.g.
-        `SkillLibrary.monitor()`); one with a true `uses_goal` is started with the goal.
+        `SkillLibrary.monitor()`); one whose `uses_goal` is true (`SupportsGoalFrame`) is
+        started with the sample's goal.
     sample_rate_hz : float or None
         The library's sample rate: a stream at another rate is refused (`StreamRateError`)
         unless `resample`. None: no check.
@@ -229,7 +230,7 @@ class StreamMonitor:
         if not self.skill:
             return
         try:
-            if getattr(self.monitor, "uses_goal", False) and self.goal is not None:
+            if self.goal is not None and needs_goal(self.monitor):
                 self.monitor.start(self.skill, goal=self.goal)
             else:
                 self.monitor.start(self.skill)
@@ -350,7 +351,7 @@ class StreamMonitor:
         """Run `monitor` (a spare one, not `self.monitor`) over two samples of every skill, so
         one-time costs (JIT compilation, caches) are not paid by the first live sample."""
         x = np.zeros(N_CHANNELS)
-        goal = {"goal": x[:7]} if getattr(monitor, "uses_goal", False) else {}
+        goal = {"goal": x[:7]} if needs_goal(monitor) else {}
         for skill in skills:
             monitor.start(skill, **goal)
             for k in range(2):

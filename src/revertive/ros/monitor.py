@@ -152,7 +152,7 @@ class MonitorCore:
     def __init__(self, library: Any, mapping: Mapping, policy: ImportPolicy | None = None, *,
                  debounce: int = 1, warmup: int = 0, max_dropouts: int = 5,
                  health: StreamHealth | None = None) -> None:
-        if getattr(library, "frame", "world") == "goal":
+        if library.frame == "goal":
             raise ValidationError(
                 "the library models positions relative to each skill's goal (frame='goal'); the "
                 "ROS monitor has no goal input: train a frame='world' library")

@@ -19,13 +19,16 @@ anomaly of the current node, reason "reflex": the robot is told to recover
 (`SupportsReflexRecovery`) and the policy responds as to a flag; under IGNORE, or on a robot
 that cannot recover, the episode ends there ("reflex_stop"), as a real arm's task would.
 
-Monitors whose `uses_goal` attribute is true get the segment's goal pose: `start(name, goal=...)`
+Optional monitor capabilities are declared by protocols (`revertive.verdict`). A monitor whose
+`uses_goal` is true (`SupportsGoalFrame`) gets the segment's goal pose: `start(name, goal=...)`
 (the node's re-perceived goal, or the revert motion's target pose).
 
 Monitors that do not know a skill name (e.g. no model was trained for a revert motion): if the
-monitor supports ``name in monitor`` and the name is absent, or if ``monitor.start(name)`` raises
-a `KeyError`/`LookupError`/`ValueError`, that segment runs without introspection and an
-"introspection_unavailable" event is logged; the next segment tries again.
+monitor supports ``name in monitor`` (`SupportsSkillLookup`) and the name is absent, or if
+``monitor.start(name)`` raises a `KeyError`/`LookupError`/`ValueError`, that segment runs without
+introspection and an "introspection_unavailable" event is logged; the next segment tries again.
+The first "outside_coverage" verdict of a segment is logged the same way, with the monitor's
+coverage distances when it reports them (`SupportsCoverage`; NaN otherwise).
 """
 
 from __future__ import annotations
@@ -50,7 +53,7 @@ from revertive.robot import (
 from revertive.skills.motion import InterpolatedMotion
 from revertive.skills.skill import Skill, Status
 from revertive.task.episode import AnomalyRecord, Episode, RevertRecord
-from revertive.task.graph import EE_FRAME, TaskGraph, TaskNode, gripper_holds
+from revertive.task.graph import EE_FRAME, TaskGraph, TaskNode, Upright, gripper_holds
 from revertive.task.policies import RecoveryPolicy, Response, RevertPolicy, candidate_targets
 from revertive.task.recovery import (
     REVERT_PREFIX,
@@ -64,7 +67,13 @@ from revertive.task.recovery import (
     StraightRevert,
     revert_skill_name,
 )
-from revertive.verdict import Monitor, Verdict
+from revertive.verdict import (
+    Monitor,
+    SupportsCoverage,
+    SupportsSkillLookup,
+    Verdict,
+    needs_goal,
+)
 
 __all__ = ["Executor", "Phase", "REVERT_PREFIX", "revert_skill_name"]
 
@@ -320,11 +329,11 @@ class _MonitorSession:
         self.active = self.gated = self.flagged = False
         if self.monitor is None:
             return
-        if hasattr(self.monitor, "__contains__") and name not in self.monitor:
+        if isinstance(self.monitor, SupportsSkillLookup) and name not in self.monitor:
             self.unavailable(name, node, t, "no model for this skill")
             return
         try:
-            if getattr(self.monitor, "uses_goal", False):
+            if needs_goal(self.monitor):
                 self.monitor.start(name, goal=goal)
             else:
                 self.monitor.start(name)
@@ -350,9 +359,14 @@ class _MonitorSession:
             # the monitor does not judge this execution: its start is unlike every training one
             self.gated = True
             self.ep.log(obs.t, Event.INTROSPECTION_UNAVAILABLE, node, skill=label, error="outside_coverage",
-                        start_distance=float(getattr(self.monitor, "start_distance", float("nan"))),
-                        goal_distance=float(getattr(self.monitor, "goal_distance", float("nan"))))
+                        **self._coverage_distances())
         return verdict
+
+    def _coverage_distances(self) -> dict[str, float]:
+        if not isinstance(self.monitor, SupportsCoverage):
+            return {"start_distance": float("nan"), "goal_distance": float("nan")}
+        return {"start_distance": float(self.monitor.start_distance),
+                "goal_distance": float(self.monitor.goal_distance)}
 
 
 class _Run:
@@ -703,7 +717,7 @@ class _Run:
         """`name`'s precondition fails: if it names a remedy (attempts left, the object in sight),
         hold still until the object rests (SETTLE), then stand it up; else the episode ends."""
         requires = self.task[name].requires
-        remedy = getattr(requires, "stand_up", None)
+        remedy = requires.stand_up if isinstance(requires, Upright) else None
         if remedy is None or self.stand_ups >= self.ex.max_stand_ups or requires.frame not in world:
             return self._precondition_failed(name, t)
         if self.stand_up_return is None:
