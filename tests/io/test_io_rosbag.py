@@ -229,3 +229,13 @@ def test_mapping_policy_table_is_the_default_policy(tmp_path, mapping):
     (tmp_path / "bad.toml").write_text(text.replace('nan = "drop"', 'nan = "ignore"'))
     with pytest.raises(ValidationError, match="nan='ignore' is not one of"):
         read_bag(bag, tmp_path / "bad.toml")
+
+
+def test_stale_groups_are_the_sub_messages_of_the_fields():
+    from revertive.io.mapping import TopicMapping, stale_group
+
+    tm = TopicMapping("/robot/state", {"x": "endpoint_state.pose.position.x",
+                                       "fx": ".endpoint_state.wrench.force.x",  # CSV column form
+                                       "grip": "gripper_width", "y": "pose.position.y"})
+    assert tm.stale_groups == ("endpoint_state", "endpoint_state", "", "pose")
+    assert stale_group("position[2]") == "" and stale_group("joint.position[name=s0]") == "joint"

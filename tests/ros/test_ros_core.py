@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from revertive.io._assemble import TopicColumns, assemble, field_group
+from revertive.io._assemble import TopicColumns, assemble
 from revertive.io.mapping import Mapping
 from revertive.io.report import ImportPolicy, ImportReport
 from revertive.ros.assembly import SampleAssembler, as_message
@@ -73,12 +73,12 @@ def test_online_assembly_equals_the_import_on_the_same_messages():
     cols = [
         TopicColumns("/pose", [p[0] for p in poses], np.array([p[1] for p in poses]),
                      tuple(POSE), tuple(POSE.values()),
-                     tuple(field_group(f) for f in POSE.values()),
+                     mapping.topics[0].stale_groups,
                      raw_labels=np.array([p[2] for p in poses], dtype=object),
                      skill=mapping.topics[0].skill),
         TopicColumns("/wrench", [w[0] for w in wrenches], np.array([w[1] for w in wrenches]),
                      tuple(WRENCH), tuple(WRENCH.values()),
-                     tuple(field_group(f) for f in WRENCH.values())),
+                     mapping.topics[1].stale_groups),
     ]
     report = ImportReport("offline")
     rec = assemble(cols, mapping, ImportPolicy(), "offline", report)

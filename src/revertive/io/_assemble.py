@@ -23,7 +23,8 @@ class TopicColumns:
     """Raw data of one topic: stamps (ns), values (n, k), raw skill values, row numbers.
 
     `rows` are what error messages cite (message index in the bag, line number in a CSV file)
-    under the word `row_word`. `groups[j]` is the stale-detection group of channel j.
+    under the word `row_word`. `groups[j]` is the stale-detection group of channel j
+    (`revertive.io.mapping.stale_group`).
     """
 
     topic: str
@@ -51,12 +52,6 @@ class TopicColumns:
         self.rows = self.rows[keep]
         if self.raw_labels is not None:
             self.raw_labels = self.raw_labels[keep]
-
-
-def field_group(path: str) -> str:
-    """Stale-detection group of a field path: its first component if nested, else ''."""
-    parts = path.strip(".").split(".")
-    return parts[0] if len(parts) > 1 else ""
 
 
 def _where(source: str, cols: TopicColumns, i: int) -> str:

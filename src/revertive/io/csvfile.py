@@ -39,7 +39,6 @@ from revertive.exceptions import ValidationError
 from revertive.io._assemble import (
     TopicColumns,
     assemble,
-    field_group,
     flag_events,
     onset_events,
 )
@@ -300,7 +299,7 @@ def _flat_columns(path: Path, header, rows, lines, mapping: Mapping) -> tuple[To
         values=values,
         channels=tuple(tm.channels),
         fields=tuple(fields),
-        groups=tuple(field_group(f) for f in fields),
+        groups=tm.stale_groups,
         raw_labels=labels,
         skill=tm.skill,
         rows=np.asarray(lines),

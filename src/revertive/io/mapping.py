@@ -23,6 +23,10 @@ channels.
 
 The same mapping drives CSV import of the flattened export layout, where the column of a field is
 its path with a leading dot (".endpoint_state.pose.position.x").
+
+Stale groups: the `stale` import policy (`revertive.io.report`) judges the channels of one
+sub-message together; `stale_group` names a field's group and `TopicMapping.stale_groups` gives
+one per channel, for the importers and the online assembly (`revertive.ros.assembly`) alike.
 """
 
 from __future__ import annotations
@@ -57,6 +61,13 @@ class SkillField:
         return self.labels.get(key)
 
 
+def stale_group(path: str) -> str:
+    """Stale-detection group of a field path: its first component if nested (the sub-message,
+    e.g. "endpoint_state"), else ''."""
+    parts = path.strip(".").split(".")
+    return parts[0] if len(parts) > 1 else ""
+
+
 def _label_key(raw: object) -> str:
     # Integers may arrive as floats from CSV ("2.0"); their key is the integer's text.
     if isinstance(raw, float) and raw.is_integer():
@@ -73,6 +84,11 @@ class TopicMapping:
     msgtype: str | None = None
     time: str = "header.stamp"
     skill: SkillField | None = None
+
+    @property
+    def stale_groups(self) -> tuple[str, ...]:
+        """The stale-detection group (`stale_group`) of each channel's field, in channel order."""
+        return tuple(stale_group(f) for f in self.channels.values())
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,6 @@ from revertive.exceptions import FileFormatError, ValidationError
 from revertive.io._assemble import (
     TopicColumns,
     assemble,
-    field_group,
     flag_events,
     onset_events,
 )
@@ -247,7 +246,7 @@ def _read_topic(reader: AnyReader, conns: list, tm: TopicMapping, source: str) -
         values=values[:i],
         channels=tuple(tm.channels),
         fields=tuple(fields),
-        groups=tuple(field_group(f) for f in fields),
+        groups=tm.stale_groups,
         raw_labels=None if labels is None else labels[:i],
         skill=tm.skill,
         row_word="message",

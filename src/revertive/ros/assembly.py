@@ -2,7 +2,7 @@
 
 The rules are the import's (`revertive.io.mapping`, `revertive.io.report`), applied per message
 as it arrives, with the same field paths (`revertive.io.rosbag` getters), stale groups
-(`revertive.io._assemble.field_group`) and skill labels (`SkillField.label`). The clock topic's
+(`TopicMapping.stale_groups`) and skill labels (`SkillField.label`). The clock topic's
 messages define the samples; every other topic contributes its latest message with stamp <= the
 clock stamp (zero-order hold) that has arrived before the clock message (messages arriving in
 stamp order give the import's samples). What an online node cannot do without waiting for the future is
@@ -35,7 +35,6 @@ from typing import Any
 import numpy as np
 
 from revertive.exceptions import ValidationError
-from revertive.io._assemble import field_group
 from revertive.io.mapping import Mapping, TopicMapping
 from revertive.io.report import ImportPolicy
 from revertive.io.rosbag import field_getter, norm_type, stamp_ns
@@ -97,7 +96,7 @@ class SampleAssembler:
                 "samples on the clock topic's stamps (drop resample_hz from the mapping's policy)"
             )
         self._topics = {
-            tm.topic: _TopicState(tm, tuple(field_group(f) for f in tm.channels.values()))
+            tm.topic: _TopicState(tm, tm.stale_groups)
             for tm in self.mapping.topics
         }
         self._held: dict[str, tuple[int, np.ndarray, str]] = {}
