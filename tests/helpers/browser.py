@@ -8,7 +8,8 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
-import pytest
+
+from helpers.system import missing
 
 # Records script errors, images that failed to decode and table rows into the DOM.
 _PROBE = (
@@ -22,11 +23,12 @@ _PROBE = (
 
 
 def chromium() -> str:
-    """The browser's path; skips the test when there is none."""
+    """The browser's path; without one the test is skipped (a failure under CI: `helpers.system`)."""
     browser = (shutil.which("chromium") or shutil.which("chromium-browser")
                or shutil.which("google-chrome"))
     if browser is None:
-        pytest.skip("no chromium on PATH (.ci/run installs Debian's chromium)")
+        missing("chromium", "no chromium, chromium-browser or google-chrome on PATH (.ci/run "
+                "installs Debian's chromium)")
     return browser
 
 

@@ -1,19 +1,23 @@
 """A live ROS 1 core for the session (rosmaster on a free loopback port), a rospy node in the test
 process, the Baxter bags and a library trained on them.
 
-The tests skip only when rospy itself cannot be imported (Debian's python3-rospy missing); any
-other missing piece (rosmaster, rosbag) is a failure, so they really run wherever ROS is there.
+The tests skip when rospy cannot be imported (Debian's python3-rospy missing) or rosmaster is not
+on PATH, and fail instead under CI (`helpers.system`: .ci/run installs ROS 1, so they must run
+there); any other missing piece (rosbag, ...) is a failure, so they really run wherever ROS is.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import time
 from pathlib import Path
 
 import pytest
+
+from helpers.system import missing
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -36,12 +40,15 @@ def rospy_module():
     try:
         return import_rospy()
     except RosUnavailableError as exc:
-        pytest.skip(f"ROS 1 is not installed here: {exc}")
+        missing("ROS 1", str(exc))
 
 
 @pytest.fixture(scope="session")
 def ros_master(rospy_module, tmp_path_factory):
     """rosmaster --core on a free loopback port; the environment points every node at it."""
+    if shutil.which("rosmaster") is None:
+        missing("rosmaster", "rospy imports but rosmaster is not on PATH (Debian's "
+                "python3-rosmaster)")
     port = _free_port()
     home = tmp_path_factory.mktemp("ros_home")
     os.environ.update(ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1",
