@@ -347,6 +347,17 @@ def test_a_recurring_anomaly_escalates_one_chart_step_per_repeat():
         run(ScriptedMonitor([]), escalate_after=0)
 
 
+def test_only_policies_that_follow_the_chart_escalate():
+    from revertive.task.policies import make_policy
+
+    script = [("pre_pick_again", 0.2)] * 4
+    retried, _ = run(ScriptedMonitor(list(script)), make_policy("retry"), escalate_after=2)
+    assert [(r["target"], r["escalated"]) for r in retried.reverts] == [("pre_pick_again", 0)] * 4
+    assert retried.success
+    assert make_policy("revert").escalates and make_policy("learned").escalates
+    assert not any(make_policy(n).escalates for n in ("none", "stop", "retry", "restart"))
+
+
 def test_an_unreachable_goal_ends_the_episode_instead_of_a_futile_run():
     r = robot(())
     r.reachable = lambda pose: bool(pose[2] > -0.5)  # the object "falls off the table" below

@@ -59,7 +59,7 @@ def test_a_policy_without_the_hooks_is_a_clear_error():
         def select_target(self, task, node, world, rng):
             return node
 
-    with pytest.raises(ValidationError, match=r"TargetOnly lacks \['response', 'on_arrival', 'update'\]"):
+    with pytest.raises(ValidationError, match=r"TargetOnly lacks \['response', 'escalates', 'on_arrival', 'update'\]"):
         run(TargetOnly())
 
 

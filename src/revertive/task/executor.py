@@ -82,7 +82,7 @@ __all__ = ["Executor", "Phase", "REVERT_PREFIX", "revert_skill_name"]
 #: Seconds over which a fallen object's perceived motion is compared with `settle_speed`.
 _SETTLE_WINDOW = 0.5
 #: What the executor asks of a policy (`revertive.task.policies.RecoveryPolicy`).
-_POLICY_HOOKS = ("name", "response", "select_target", "on_arrival", "update")
+_POLICY_HOOKS = ("name", "response", "escalates", "select_target", "on_arrival", "update")
 #: Skill settings a node may set in its task file (else the executor's `skill_params`, else defaults).
 SKILL_PARAMS = ("gripper_time", "goal_tolerance", "settle_time", "max_goal_error", "stiffness")
 
@@ -120,7 +120,8 @@ class Executor:
         (its static dependency, ignoring `stable_if`). A revert that leaves the fault in place,
         e.g. an object knocked askew in the hand, flags again at once; going further back (to
         "pick": release and re-grasp) removes it. None (default): the paper's behaviour.
-        With the chart policy (`RevertPolicy`, conditions on), a revert to a node chosen because
+        Only policies that follow the chart escalate (`escalates`: revert, learned); a retry
+        stays a retry. With the chart policy (`RevertPolicy`, conditions on), a revert to a node chosen because
         its `stable_if` held is checked again on arrival: if the condition broke on the way (a
         held object pivoting out of the grasp) the revert goes on back along the chart
         ("revert_extended"; the revert record keeps `policy_target` and `extended_from`).
@@ -613,7 +614,7 @@ class _Run:
         """`Executor.escalate_after`: (the target, steps) one static dependency further back per
         anomaly in a row beyond the limit."""
         steps = 0
-        if self.ex.escalate_after is not None:
+        if self.ex.escalate_after is not None and self.policy.escalates:
             for _ in range(self.in_a_row.get(node, 0) - self.ex.escalate_after):
                 further = self.task.chart.dependency(target)  # static: stable_if ignored
                 if further is None:

@@ -1,6 +1,9 @@
 """Recovery policies: what the executor does when introspection flags a node, and where to revert.
 
 A policy has `name`; `response` (a `Response`: carry on, stop the episode, or recover);
+`escalates` (whether the executor's `escalate_after` may take its target further back along the
+dependency chart: true only for policies that follow the chart, so the baselines stay what they
+are);
 `select_target(task, node, world, rng) -> str` (the node to resume at: the failed node itself or
 one that comes before it); `on_arrival(task, target, perceive) -> str` (asked when a revert
 motion reaches its target: the target itself, or a node further back to go on to; `perceive()`
@@ -53,6 +56,7 @@ class Response(Enum):
 class RecoveryPolicy(Protocol):
     name: str
     response: Response
+    escalates: bool
 
     def select_target(
         self, task: TaskGraph, node: str, world: Mapping[str, np.ndarray], rng: np.random.Generator
@@ -73,6 +77,7 @@ class Policy:
 
     name = ""
     response = Response.RECOVER
+    escalates = False
 
     def select_target(self, task: TaskGraph, node: str, world=None, rng=None) -> str:
         task[node]
@@ -131,6 +136,7 @@ class RevertPolicy(Policy):
     """
 
     name = "revert"
+    escalates = True
 
     def __init__(self, use_conditions: bool = True) -> None:
         self.use_conditions = use_conditions
@@ -169,6 +175,7 @@ class LearnedRevertPolicy(Policy):
     """
 
     name = "learned"
+    escalates = True
 
     def __init__(self, prior: str = "chart", prior_strength: float = 2.0, use_conditions: bool = True) -> None:
         self.prior = prior
