@@ -347,6 +347,17 @@ def test_a_recurring_anomaly_escalates_one_chart_step_per_repeat():
         run(ScriptedMonitor([]), escalate_after=0)
 
 
+def test_only_policies_that_follow_the_chart_escalate():
+    from revertive.task.policies import make_policy
+
+    script = [("pre_pick_again", 0.2)] * 4
+    retried, _ = run(ScriptedMonitor(list(script)), make_policy("retry"), escalate_after=2)
+    assert [(r["target"], r["escalated"]) for r in retried.reverts] == [("pre_pick_again", 0)] * 4
+    assert retried.success
+    assert make_policy("revert").escalates and make_policy("learned").escalates
+    assert not any(make_policy(n).escalates for n in ("none", "stop", "retry", "restart"))
+
+
 def test_an_unreachable_goal_ends_the_episode_instead_of_a_futile_run():
     r = robot(())
     r.reachable = lambda pose: bool(pose[2] > -0.5)  # the object "falls off the table" below
@@ -536,7 +547,8 @@ def test_an_execution_the_monitor_does_not_judge_is_logged_once():
     class Gating:
         """Every pick execution starts 'outside coverage'; the rest are nominal."""
 
-        start_distance = 0.3
+        start_distance = 0.3  # SupportsCoverage: its distances go into the event
+        goal_distance = float("nan")
 
         def start(self, skill):
             self.skill = skill
@@ -552,7 +564,7 @@ def test_an_execution_the_monitor_does_not_judge_is_logged_once():
     assert ep.success
     gated = [e for e in ep.events if e["type"] == "introspection_unavailable"]
     assert len(gated) == 1 and gated[0]["node"] == "pick" and gated[0]["error"] == "outside_coverage"
-    assert gated[0]["start_distance"] == 0.3
+    assert gated[0]["start_distance"] == 0.3 and gated[0]["goal_distance"] is None  # NaN: not compared
 
 
 class _RollsOffTheTable(FakeRobot):

@@ -166,7 +166,7 @@ def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: s
                            "quaternion_sign_continuity": library.sign_continuity,
                            "sample_rate_hz": None, "channels": None, "units": None, "trials": [],
                            "package_versions": _versions()}
-    if getattr(library, "skill_frames", None):
+    if library.skill_frames:
         out["skill_frames"] = dict(library.skill_frames)
     if isinstance(data, Mapping):
         return out
@@ -344,7 +344,7 @@ class SkillLibrary(BaseEstimator):
         """The frame of `skill`'s position channels: its longest `skill_frames` prefix, else
         `frame` (also for `skill=None`)."""
         if skill is not None:
-            matches = [p for p in (getattr(self, "skill_frames", None) or {}) if skill.startswith(p)]
+            matches = [p for p in (self.skill_frames or {}) if skill.startswith(p)]
             if matches:
                 return self.skill_frames[max(matches, key=len)]
         return self.frame
@@ -352,7 +352,7 @@ class SkillLibrary(BaseEstimator):
     @property
     def needs_goal(self) -> bool:
         """Whether some skill's frame is computed from its goal (monitors need `start(goal=)`)."""
-        frames = {self.frame, *(getattr(self, "skill_frames", None) or {}).values()}
+        frames = {self.frame, *(self.skill_frames or {}).values()}
         return any(frame_needs_goal(f) for f in frames)
 
     def prepare(self, X: np.ndarray, goal: Any = None, where: str = "X",
@@ -360,10 +360,10 @@ class SkillLibrary(BaseEstimator):
         """One whole execution of `skill` as its model sees it: its frame, quaternion signs,
         wrench tare."""
         X = self.to_model_frame(X, goal, where, skill)
-        if getattr(self, "sign_continuity", False):
+        if self.sign_continuity:
             X = X.copy()
             X[:, QUATERNION] = continuous_quaternions(X[:, QUATERNION])[0]
-        if getattr(self, "tare_samples", None) is not None:
+        if self.tare_samples is not None:
             X = tare_wrench(X, self.tare_samples)
         return X
 

@@ -21,13 +21,16 @@ that cannot recover, the episode ends there ("reflex_stop"), as a real arm's tas
 while the robot holds after an anomaly belongs to that anomaly: the robot recovers, the hold
 starts again ("reflex_in_hold"), no new anomaly is counted.
 
-Monitors whose `uses_goal` attribute is true get the segment's goal pose: `start(name, goal=...)`
+Optional monitor capabilities are declared by protocols (`revertive.verdict`). A monitor whose
+`uses_goal` is true (`SupportsGoalFrame`) gets the segment's goal pose: `start(name, goal=...)`
 (the node's re-perceived goal, or the revert motion's target pose).
 
 Monitors that do not know a skill name (e.g. no model was trained for a revert motion): if the
-monitor supports ``name in monitor`` and the name is absent, or if ``monitor.start(name)`` raises
-a `KeyError`/`LookupError`/`ValueError`, that segment runs without introspection and an
-"introspection_unavailable" event is logged; the next segment tries again.
+monitor supports ``name in monitor`` (`SupportsSkillLookup`) and the name is absent, or if
+``monitor.start(name)`` raises a `KeyError`/`LookupError`/`ValueError`, that segment runs without
+introspection and an "introspection_unavailable" event is logged; the next segment tries again.
+The first "outside_coverage" verdict of a segment is logged the same way, with the monitor's
+coverage distances when it reports them (`SupportsCoverage`; NaN otherwise).
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ from revertive.robot import (
 from revertive.skills.motion import InterpolatedMotion
 from revertive.skills.skill import Skill, Status
 from revertive.task.episode import AnomalyRecord, Episode, RevertRecord
-from revertive.task.graph import EE_FRAME, TaskGraph, TaskNode, gripper_holds
+from revertive.task.graph import EE_FRAME, TaskGraph, TaskNode, Upright, gripper_holds
 from revertive.task.policies import RecoveryPolicy, Response, RevertPolicy, candidate_targets
 from revertive.task.recovery import (
     REVERT_PREFIX,
@@ -66,14 +69,20 @@ from revertive.task.recovery import (
     StraightRevert,
     revert_skill_name,
 )
-from revertive.verdict import Monitor, Verdict
+from revertive.verdict import (
+    Monitor,
+    SupportsCoverage,
+    SupportsSkillLookup,
+    Verdict,
+    needs_goal,
+)
 
 __all__ = ["Executor", "Phase", "REVERT_PREFIX", "revert_skill_name"]
 
 #: Seconds over which a fallen object's perceived motion is compared with `settle_speed`.
 _SETTLE_WINDOW = 0.5
 #: What the executor asks of a policy (`revertive.task.policies.RecoveryPolicy`).
-_POLICY_HOOKS = ("name", "response", "select_target", "on_arrival", "update")
+_POLICY_HOOKS = ("name", "response", "escalates", "select_target", "on_arrival", "update")
 #: Skill settings a node may set in its task file (else the executor's `skill_params`, else defaults).
 SKILL_PARAMS = ("gripper_time", "goal_tolerance", "settle_time", "max_goal_error", "stiffness")
 
@@ -111,7 +120,8 @@ class Executor:
         (its static dependency, ignoring `stable_if`). A revert that leaves the fault in place,
         e.g. an object knocked askew in the hand, flags again at once; going further back (to
         "pick": release and re-grasp) removes it. None (default): the paper's behaviour.
-        With the chart policy (`RevertPolicy`, conditions on), a revert to a node chosen because
+        Only policies that follow the chart escalate (`escalates`: revert, learned); a retry
+        stays a retry. With the chart policy (`RevertPolicy`, conditions on), a revert to a node chosen because
         its `stable_if` held is checked again on arrival: if the condition broke on the way (a
         held object pivoting out of the grasp) the revert goes on back along the chart
         ("revert_extended"; the revert record keeps `policy_target` and `extended_from`).
@@ -322,11 +332,11 @@ class _MonitorSession:
         self.active = self.gated = self.flagged = False
         if self.monitor is None:
             return
-        if hasattr(self.monitor, "__contains__") and name not in self.monitor:
+        if isinstance(self.monitor, SupportsSkillLookup) and name not in self.monitor:
             self.unavailable(name, node, t, "no model for this skill")
             return
         try:
-            if getattr(self.monitor, "uses_goal", False):
+            if needs_goal(self.monitor):
                 self.monitor.start(name, goal=goal)
             else:
                 self.monitor.start(name)
@@ -352,9 +362,14 @@ class _MonitorSession:
             # the monitor does not judge this execution: its start is unlike every training one
             self.gated = True
             self.ep.log(obs.t, Event.INTROSPECTION_UNAVAILABLE, node, skill=label, error="outside_coverage",
-                        start_distance=float(getattr(self.monitor, "start_distance", float("nan"))),
-                        goal_distance=float(getattr(self.monitor, "goal_distance", float("nan"))))
+                        **self._coverage_distances())
         return verdict
+
+    def _coverage_distances(self) -> dict[str, float]:
+        if not isinstance(self.monitor, SupportsCoverage):
+            return {"start_distance": float("nan"), "goal_distance": float("nan")}
+        return {"start_distance": float(self.monitor.start_distance),
+                "goal_distance": float(self.monitor.goal_distance)}
 
 
 class _Run:
@@ -599,7 +614,7 @@ class _Run:
         """`Executor.escalate_after`: (the target, steps) one static dependency further back per
         anomaly in a row beyond the limit."""
         steps = 0
-        if self.ex.escalate_after is not None:
+        if self.ex.escalate_after is not None and self.policy.escalates:
             for _ in range(self.in_a_row.get(node, 0) - self.ex.escalate_after):
                 further = self.task.chart.dependency(target)  # static: stable_if ignored
                 if further is None:
@@ -711,7 +726,7 @@ class _Run:
         """`name`'s precondition fails: if it names a remedy (attempts left, the object in sight),
         hold still until the object rests (SETTLE), then stand it up; else the episode ends."""
         requires = self.task[name].requires
-        remedy = getattr(requires, "stand_up", None)
+        remedy = requires.stand_up if isinstance(requires, Upright) else None
         if remedy is None or self.stand_ups >= self.ex.max_stand_ups or requires.frame not in world:
             return self._precondition_failed(name, t)
         if self.stand_up_return is None:
