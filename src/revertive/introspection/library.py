@@ -245,7 +245,7 @@ class SkillLibrary(BaseEstimator):
     calibration_ : dict skill -> {"n_sequences", "loo_false_alarm_rate", "margin", "threshold",
         "excluded" (indices into the skill's executions as given to `fit`), "starts" (distinct
         start positions of the executions it was fitted on, in the library's frame) and with
-        frame="goal" "goals" (their distinct goal positions, robot frame)}
+        a goal or path frame "goals" (their distinct goal positions, robot frame)}
     """
 
     def __init__(
