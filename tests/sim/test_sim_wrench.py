@@ -75,3 +75,18 @@ def test_the_paper_regime_observation_stream_is_unchanged():
     got = _stream()
     for e, g in zip(expected, got, strict=True):
         np.testing.assert_allclose(np.array(g), np.array(e), rtol=0, atol=1e-8)
+
+
+def test_unstable_physics_steps_are_counted():
+    import mujoco
+
+    from revertive.sim import make
+
+    env = make("pick_and_place", seed=1)
+    env.reset()
+    assert env.n_unstable_steps() == 0
+    env.data.qvel[:] = 1e12  # a blown-up contact: MuJoCo warns and resets the state
+    mujoco.mj_step(env.model, env.data)
+    assert env.n_unstable_steps() >= 1
+    env.reset()
+    assert env.n_unstable_steps() == 0

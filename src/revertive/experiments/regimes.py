@@ -42,7 +42,7 @@ FOLLOW_DELAY, FOLLOW_FORCE, FOLLOW_DURATION = (0.3, 1.0), (40.0, 100.0), (0.2, 0
 #: A push during the revert to the task's first node: force (N), duration (s).
 REVERT_PUSH_FORCE, REVERT_PUSH_DURATION = (40.0, 80.0), (0.3, 0.6)
 #: Tool strikes (m/s): on the held object / the hand in a grip node, on any link elsewhere.
-GRIP_STRIKE_SPEED, OTHER_STRIKE_SPEED = (1.5, 2.0), (1.0, 1.5)
+GRIP_STRIKE_SPEED, OTHER_STRIKE_SPEED = (1.0, 1.5), (1.0, 1.5)
 
 
 def _direction(rng: np.random.Generator, elevation: float) -> tuple[float, float, float]:

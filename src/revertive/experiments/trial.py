@@ -189,6 +189,7 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     if regime.uses_hard_schedule:
         record["physics"] = env.drawn_physics
         record["reflexes"] = env.reflex_log()
+        record["unstable_steps"] = env.n_unstable_steps()
     return record
 
 

@@ -398,6 +398,13 @@ class SimEnv:
     def reflex_active(self) -> bool:
         return self._reflex_active
 
+    def n_unstable_steps(self) -> int:
+        """Physics steps since reset at which MuJoCo found the simulation unstable (NaN, infinite
+        or huge velocities or accelerations: a violent contact blew up); 0 for a sound run."""
+        warnings = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                    mujoco.mjtWarning.mjWARN_BADQACC)
+        return int(sum(self.data.warning[int(w)].number for w in warnings))
+
     def reflex_log(self) -> list[dict]:
         """The reflexes since reset: time, node, the force and torque norms that set them off."""
         return [dict(e) for e in self._reflex_log]
