@@ -176,20 +176,16 @@ def test_training_sequences_keep_revert_motions_only_when_asked():
     assert len(capped_goals["pick"]) == 4
 
 
-
 def test_a_revert_frame_names_its_own_library_folder_and_none_keeps_the_old_names():
-    from revertive._persist import config_hash
     from revertive.experiments.pipeline import _library_name
     from revertive.introspection import SkillLibrary
 
     training = {"n_demos": 10, "revert_models": True}
     plain = SkillLibrary(model="shdp", frame="goal")
     path = SkillLibrary(model="shdp", frame="goal", skill_frames={"revert:": "path"})
-    # the folder of a library without skill_frames is named as before the option existed
-    params = {k: v for k, v in plain.get_params(deep=False).items()
-              if k not in ("n_jobs", "cache_dir", "skill_frames")}
-    assert _library_name(plain, training) == (
-        f"shdp-f2-goal-c{config_hash({'library': params, 'training': training})}")
+    # the folder of a library without skill_frames is named as before the option existed (the
+    # name 01fba68 gave it)
+    assert _library_name(plain, training) == "shdp-f2-goal-c6d64d3d76d0589fe"
     assert _library_name(path, training) != _library_name(plain, training)
 
 

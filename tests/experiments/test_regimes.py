@@ -65,4 +65,4 @@ def test_hard_training_runs_meet_the_hard_regimes_knocks(task):
     # odd runs: three knocks on one grip node (round-robin), as the many-per-node trials have
     repeated = _training_disturbances(task, "disturbed", "hard", 3, durations, np.random.default_rng(1))
     grip = GRIP_NODES[task][1 % len(GRIP_NODES[task])]
-    assert [d.node for d in repeated].count(grip) == 3 + (repeated[1].node == grip)
+    assert [d.node for d in repeated].count(grip) == 4  # and the follow-up push after the first

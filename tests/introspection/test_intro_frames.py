@@ -107,8 +107,9 @@ def test_a_revert_from_an_unseen_start_looks_nominal_along_its_path(libraries):
     assert any(v.anomalous for v in goal_lib.monitor().run("revert:place", X, goal=GOAL))
     assert not any(v.anomalous for v in path_lib.monitor().run("revert:place", X, goal=GOAL))
     # the monitor's online frame is the one the models were trained in
-    assert path_lib.log_likelihoods(X, GOAL)["revert:place"] == pytest.approx(
-        path_lib.models_["revert:place"].score(to_frame(X, "path", GOAL)))
+    online = path_lib.monitor().run("revert:place", X, goal=GOAL)[-1].log_lik
+    assert online == pytest.approx(
+        path_lib.models_["revert:place"].score(path_lib.prepare(X, GOAL, skill="revert:place")))
 
 
 def test_a_second_collision_during_a_revert_is_still_caught(libraries):
@@ -143,3 +144,15 @@ def test_skill_frames_pick_the_longest_prefix_round_trip_and_are_checked(librari
         with pytest.raises(ValidationError, match=match):
             SkillLibrary(model="hmm", model_params=_PARAMS, skill_frames=bad).fit(
                 {"revert:place": [np.zeros((10, 13))] * 3})
+
+
+def test_a_stream_warms_up_a_path_frame_library(libraries):
+    from revertive.io.stream import StreamMonitor
+
+    _, path_lib = libraries
+    monitor = path_lib.monitor()
+    StreamMonitor(path_lib.monitor(), sample_rate_hz=200.0).warm_up(path_lib.skills, monitor)
+    # the warmed-up monitor judges a real execution afterwards
+    verdicts = monitor.run("revert:place", _reach(_start(np.random.default_rng(9), np.array(
+        [0.1, 1.0, 0.0]), 0.2), np.random.default_rng(9)), goal=GOAL)
+    assert verdicts and not any(v.anomalous for v in verdicts)

@@ -213,3 +213,14 @@ def test_robot_halves_without_their_pair_are_dropped_counted_and_never_pile_up()
     assert robot._samples.qsize() == 90
     assert robot.n_unmatched_halves == 10
     assert robot._halves == {}
+
+
+@pytest.mark.parametrize("params", [{"frame": "goal"}, {"frame": "path"},
+                                    {"frame": "world", "skill_frames": {"revert:": "path"}}])
+def test_libraries_whose_frames_need_goals_are_refused(params):
+    from revertive.exceptions import ValidationError
+    from revertive.introspection import SkillLibrary
+    from revertive.ros.monitor import MonitorCore
+
+    with pytest.raises(ValidationError, match="no goal input"):
+        MonitorCore(SkillLibrary(**params), mapping=None)

@@ -211,7 +211,7 @@ class OnlineMonitor:
     def _covered(self, key: str, position: np.ndarray) -> tuple[float, bool]:
         """(distance to the nearest training `key` ("starts" or "goals"), whether inside)."""
         if (self.skill, key) not in self._coverage:
-            points = getattr(self.library, "calibration_", {}).get(self.skill, {}).get(key)
+            points = self.library.calibration_.get(self.skill, {}).get(key)
             self._coverage[self.skill, key] = (  # None: a library saved before these were recorded
                 None if not points else (np.asarray(points, dtype=float),
                                          coverage_radius(np.asarray(points), self.coverage)))

@@ -351,6 +351,7 @@ class StreamMonitor:
         """Run `monitor` (a spare one, not `self.monitor`) over two samples of every skill, so
         one-time costs (JIT compilation, caches) are not paid by the first live sample."""
         x = np.zeros(N_CHANNELS)
+        x[6] = 1.0  # the identity orientation (x, y, z, w): frames built on orientations need one
         goal = {"goal": x[:7]} if needs_goal(monitor) else {}
         for skill in skills:
             monitor.start(skill, **goal)

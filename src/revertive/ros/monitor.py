@@ -139,8 +139,9 @@ class MonitorCore:
     Parameters
     ----------
     library : fitted SkillLibrary
-        Its `monitor(debounce=, warmup=, max_dropouts=)` judges the samples; a library with
-        frame="goal" is refused (no goal reaches the node).
+        Its `monitor(debounce=, warmup=, max_dropouts=)` judges the samples; a library whose
+        frames need each skill's goal (frame "goal" or "path", or such `skill_frames`) is refused
+        (no goal reaches the node).
     mapping : Mapping
         Topics, fields and skill field (as for `revertive import`); its 13 channels in the order
         of `revertive.robot.CHANNELS`.
@@ -152,10 +153,11 @@ class MonitorCore:
     def __init__(self, library: Any, mapping: Mapping, policy: ImportPolicy | None = None, *,
                  debounce: int = 1, warmup: int = 0, max_dropouts: int = 5,
                  health: StreamHealth | None = None) -> None:
-        if library.frame == "goal":
+        if library.needs_goal:
             raise ValidationError(
-                "the library models positions relative to each skill's goal (frame='goal'); the "
-                "ROS monitor has no goal input: train a frame='world' library")
+                f"the library models positions relative to each skill's goal (frame="
+                f"{library.frame!r}, skill_frames={library.skill_frames!r}); the ROS monitor has "
+                "no goal input: train a frame='world' library without goal-relative skill_frames")
         if len(mapping.channels) != N_CHANNELS:
             raise ValidationError(
                 f"mapping {mapping.name} maps {len(mapping.channels)} channels "

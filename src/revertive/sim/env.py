@@ -399,8 +399,10 @@ class SimEnv:
         return self._reflex_active
 
     def n_unstable_steps(self) -> int:
-        """Physics steps since reset at which MuJoCo found the simulation unstable (NaN, infinite
-        or huge velocities or accelerations: a violent contact blew up); 0 for a sound run."""
+        """MuJoCo's instability warnings since reset (NaN, infinite or huge positions, velocities
+        or accelerations: a violent contact blew up); 0 for a sound run. A lower bound on the
+        unstable steps: MuJoCo resets its state and its warning counters when it warns, so
+        several blow-ups in one run may count as one; > 0 means it blew up at least once."""
         warnings = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                     mujoco.mjtWarning.mjWARN_BADQACC)
         return int(sum(self.data.warning[int(w)].number for w in warnings))
