@@ -264,7 +264,7 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
             if kind == "revert":
                 monitor = ScheduledFlagMonitor(durations, rng)
             elif kind in ("disturbed", "struck"):
-                draws = rng if regime == "paper" else np.random.default_rng(_seed(seed, key0, i, 2))
+                draws = np.random.default_rng(_seed(seed, key0, i, 2))  # the paper regime draws none
                 env.set_disturbances(_training_disturbances(task, kind, regime, i, durations, draws))
                 monitor = GroundTruthMonitor(env)
             episode = Executor(max_recoveries_per_node=3, max_recoveries=3 * len(durations)).run(

@@ -125,14 +125,14 @@ class OnlineMonitor:
                     f"skill {skill!r}: the library models positions relative to the goal "
                     f"(frame={frame!r}); call start(skill, goal=pose)"
                 )
+            goal_xyz = goal_position(goal)  # checks the goal
             if frame == "goal":
                 self._offset = np.zeros(N_CHANNELS)
-                self._offset[:3] = goal_position(goal)
-            else:
-                goal_position(goal)  # checked now, used from the first valid sample on
+                self._offset[:3] = goal_xyz
+            else:  # the path is built from the first valid sample on
                 self._path_goal = np.asarray(goal, dtype=float).reshape(-1)
             if self.coverage is not None:
-                self._check_goal_coverage(goal_position(goal))
+                self._check_goal_coverage(goal_xyz)
         if skill not in self._filters:
             self._filters[skill] = lib.models_[skill].filter()
         self._hygiene = []  # the library's sign continuity and wrench tare, reset per execution
