@@ -187,7 +187,20 @@ class RosRobot:
             self._samples.get_nowait()
         obs = self.observe()
         self._start = obs.pose.copy()
+        self._wait_for_objects()
         return obs
+
+    def _wait_for_objects(self) -> None:
+        """Block until the first object poses arrived: they come on their own topic, so the first
+        sample can be processed before them, and the first node's goal would not be found."""
+        deadline = time.monotonic() + self.timeout
+        while True:
+            with self._lock:
+                if self._objects:
+                    return
+            if time.monotonic() > deadline:
+                raise RobotTimeout(f"no object pose on {self.topics.objects} for {self.timeout} s")
+            time.sleep(0.01)
 
     def observe(self) -> Observation:
         if self.lockstep:
