@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from revertive.experiments.campaign import load_records, run_campaign, strip_runtime
@@ -20,6 +21,25 @@ def prepared(tmp_path_factory):
     root = tmp_path_factory.mktemp("artefacts")
     return prepare_task("pick_and_place", root, models=("hmm",), n_demos=4, seed=3, n_jobs=1,
                         revert_models=True)
+
+
+def test_preparation_in_two_processes_records_the_same_as_in_one(prepared, tmp_path):
+    # demonstrations and training runs go to worker processes: each is seeded by its own
+    # index, so the recordings must not depend on how many processes made them
+    from revertive.io import Dataset
+
+    twice = prepare_task("pick_and_place", tmp_path, models=("hmm",), n_demos=4, seed=3,
+                         n_jobs=2, revert_models=True)
+    for sub in ("demos", "training"):
+        one, two = Dataset.open(prepared.root / sub), Dataset.open(twice.root / sub)
+        assert sorted(one.names) == sorted(two.names) and len(one.names) >= 4
+        for name in one.names:
+            a, b = one.load(name), two.load(name)
+            assert np.array_equal(a.t, b.t) and np.array_equal(a.X, b.X), (sub, name)
+            assert a.events == b.events and list(a.skill) == list(b.skill), (sub, name)
+    skills = [json.loads((p.libraries["hmm"] / "manifest.json").read_text())["skills"]
+              for p in (prepared, twice)]
+    assert skills[0] == skills[1]  # the same models and thresholds
 
 
 def _plan() -> CampaignPlan:

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from revertive._parallel import process_map
 from revertive._persist import atomic_write_json, config_hash
 from revertive.exceptions import ValidationError
 from revertive.introspection import SkillLibrary, presets
@@ -136,30 +137,49 @@ def training_env_options(regime: str = "paper", wrench: str = "ft") -> dict:
 
 def record_demonstrations(task: str, out: Path, n: int, seed: int,
                           progress: PrepareProgress = _noop, env_options: dict | None = None,
-                          ) -> list[Recording]:
+                          n_jobs: int | None = 1) -> list[Recording]:
     """`n` successful expert demonstrations (failed ones are retried with the next seed, counted);
-    `env_options` go to `revertive.sim.make`."""
-    from revertive.sim import make
-
+    `env_options` go to `revertive.sim.make`. Attempts run in `n_jobs` processes; the result
+    is the first `n` successful attempts in attempt order, however many processes ran them."""
     ds = _dataset(out, task)
-    recs = []
-    for attempt in range(3 * n):
-        if len(recs) == n:
-            break
-        name = f"demo_s{seed}_{attempt:03d}"  # by seed and attempt: a failed attempt leaves a gap
-        if name in ds:
-            recs.append(ds.load(name))
-            progress(f"{task}: demonstrations", len(recs), n)
-            continue
-        env = make(task, seed=_seed(seed, 0, attempt), **(env_options or {}))
-        rec = env.demonstrate()
-        if env.success():
-            ds.add(rec, name=name)
-            recs.append(rec)
-            progress(f"{task}: demonstrations", len(recs), n)
+    recs: dict[int, Recording] = {}
+    attempt = 0
+    while len(recs) < n and attempt < 3 * n:
+        batch = list(range(attempt, min(attempt + n - len(recs), 3 * n)))
+        attempt = batch[-1] + 1
+        todo = []
+        for a in batch:
+            name = _demo_name(seed, a)  # by seed and attempt: a failed attempt leaves a gap
+            if name in ds:
+                recs[a] = ds.load(name)
+                progress(f"{task}: demonstrations", len(recs), n)
+            else:
+                todo.append(a)
+
+        def keep(i: int, rec: Recording | None, todo: list[int] = todo) -> None:
+            if rec is not None:
+                ds.add(rec, name=_demo_name(seed, todo[i]))
+                recs[todo[i]] = rec
+                progress(f"{task}: demonstrations", len(recs), n)
+
+        process_map(_demonstration, [(task, _seed(seed, 0, a), env_options) for a in todo],
+                    n_jobs, on_result=keep)
     if len(recs) < n:
         raise RuntimeError(f"{task}: the scripted expert succeeded only {len(recs)} times in {3 * n}")
-    return recs
+    return [recs[a] for a in sorted(recs)]
+
+
+def _demo_name(seed: int, attempt: int) -> str:
+    return f"demo_s{seed}_{attempt:03d}"
+
+
+def _demonstration(task: str, env_seed: int, env_options: dict | None) -> Recording | None:
+    """One scripted demonstration (a worker job); None when the expert failed."""
+    from revertive.sim import make
+
+    env = make(task, seed=env_seed, **(env_options or {}))
+    rec = env.demonstrate()
+    return rec if env.success() else None
 
 
 class GroundTruthMonitor:
@@ -229,9 +249,10 @@ def _training_disturbances(task: str, kind: str, regime: str, index: int,
     return [make_disturbance(node=n) for n in durations]
 
 
-def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int, n_revert: int,
-                         seed: int, n_struck: int = 0, progress: PrepareProgress = _noop,
-                         regime: str = "paper", env_options: dict | None = None,
+def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
+                         n_revert: int, seed: int, n_struck: int = 0,
+                         progress: PrepareProgress = _noop, regime: str = "paper",
+                         env_options: dict | None = None, n_jobs: int | None = 1,
                          ) -> list[Recording]:
     """Executions of the learned skills and of revert motions, for training introspection.
 
@@ -240,45 +261,62 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
     `regime="hard"`) with flags at the true onsets, the segments touched by a disturbance
     blanked; "struck" (`n_struck` runs): the same with tool strikes. Runs whose task fails
     physically are left out (and so are redone, with the same result, on a resumed preparation).
-    `env_options` go to `revertive.sim.make` (`training_env_options`).
+    Runs go to `n_jobs` processes; each is seeded by its kind and index alone, so the
+    recordings do not depend on `n_jobs`. `env_options` go to `revertive.sim.make` (`training_env_options`).
     """
-    from revertive.sim import make
-
     ds = _dataset(out, task)
     have = set(ds.names)
     durations = {node.name: node.duration for node in graph}
     counts = {"nominal": n_nominal, "revert": n_revert, "disturbed": n_revert, "struck": n_struck}
-    recs = []
-    total, done = sum(counts.values()), 0
-    for kind, key0 in _RUN_KINDS:
-        for i in range(counts[kind]):
-            name = f"{kind}_s{seed}_{i:03d}"
-            done += 1
-            progress(f"{task}: training runs", done, total)
-            if name in have:
-                recs.append(ds.load(name))
-                continue
-            env = make(task, seed=_seed(seed, key0, i), **(env_options or {}))
-            rng = np.random.default_rng(_seed(seed, key0, i, 1))
-            monitor = None
-            if kind == "revert":
-                monitor = ScheduledFlagMonitor(durations, rng)
-            elif kind in ("disturbed", "struck"):
-                draws = np.random.default_rng(_seed(seed, key0, i, 2))  # the paper regime draws none
-                env.set_disturbances(_training_disturbances(task, kind, regime, i, durations, draws))
-                monitor = GroundTruthMonitor(env)
-            episode = Executor(max_recoveries_per_node=3, max_recoveries=3 * len(durations)).run(
-                graph, env, monitor, rng=rng)
-            if not env.success():
-                continue
-            rec = episode.recording
-            if kind in ("disturbed", "struck"):
-                rec = blank_disturbed_segments(rec, env.disturbance_log())
-            ds.add(rec, name=name)
-            recs.append(rec)
+    runs = [(kind, key0, i) for kind, key0 in _RUN_KINDS for i in range(counts[kind])]
+    recs: dict[int, Recording] = {}
+    todo = []
+    for j, (kind, _, i) in enumerate(runs):
+        if f"{kind}_s{seed}_{i:03d}" in have:
+            recs[j] = ds.load(f"{kind}_s{seed}_{i:03d}")
+        else:
+            todo.append(j)
+    progress(f"{task}: training runs", len(runs) - len(todo), len(runs))
+    finished = [len(runs) - len(todo)]
+
+    def keep(k: int, rec: Recording | None) -> None:
+        kind, _, i = runs[todo[k]]
+        finished[0] += 1
+        progress(f"{task}: training runs", finished[0], len(runs))
+        if rec is not None:
+            ds.add(rec, name=f"{kind}_s{seed}_{i:03d}")
+            recs[todo[k]] = rec
+
+    process_map(_training_run, [(task, graph, *runs[j], seed, regime, env_options, durations)
+                                for j in todo], n_jobs, on_result=keep)
     if len(recs) < 3:
-        raise RuntimeError(f"{task}: only {len(recs)} of {sum(counts.values())} training runs succeeded")
-    return recs
+        raise RuntimeError(f"{task}: only {len(recs)} of {len(runs)} training runs succeeded")
+    return [recs[j] for j in sorted(recs)]
+
+
+def _training_run(task: str, graph: TaskGraph, kind: str, key0: int, i: int,
+                  seed: int, regime: str, env_options: dict | None,
+                  durations: dict[str, float]) -> Recording | None:
+    """One training execution (a worker job); None when the task failed physically."""
+    from revertive.sim import make
+
+    env = make(task, seed=_seed(seed, key0, i), **(env_options or {}))
+    rng = np.random.default_rng(_seed(seed, key0, i, 1))
+    monitor = None
+    if kind == "revert":
+        monitor = ScheduledFlagMonitor(durations, rng)
+    elif kind in ("disturbed", "struck"):
+        draws = np.random.default_rng(_seed(seed, key0, i, 2))  # the paper regime draws none
+        env.set_disturbances(_training_disturbances(task, kind, regime, i, durations, draws))
+        monitor = GroundTruthMonitor(env)
+    episode = Executor(max_recoveries_per_node=3, max_recoveries=3 * len(durations)).run(
+        graph, env, monitor, rng=rng)
+    if not env.success():
+        return None
+    rec = episode.recording
+    if kind in ("disturbed", "struck"):
+        rec = blank_disturbed_segments(rec, env.disturbance_log())
+    return rec
 
 
 #: A revert motion gets its own model only with at least this many training executions
@@ -367,14 +405,15 @@ def prepare_task(
     if n_demos < 3:
         raise ValidationError(f"n_demos must be >= 3 (leave-one-out calibration), got {n_demos}")
     n_revert_runs = n_demos if n_revert_runs is None else n_revert_runs
-    demos = record_demonstrations(task, root / "demos", n_demos, seed, progress, env_options)
+    demos = record_demonstrations(task, root / "demos", n_demos, seed, progress, env_options,
+                                  n_jobs=n_jobs)
     motions_path = root / "motions.json"
     base = load_task(task)
     if not motions_path.is_file():
         MotionLibrary.from_recordings(demos, kinds={n.name: n.motion for n in base}).save(motions_path)
     graph = base.with_motions(MotionLibrary.load(motions_path))
     runs = record_training_runs(task, graph, root / "training", n_demos, n_revert_runs, seed,
-                                n_struck_runs, progress, regime, env_options)
+                                n_struck_runs, progress, regime, env_options, n_jobs=n_jobs)
     libraries = {}
     params = {**DEFAULT_MODEL_PARAMS, **(model_params or {})}
     training = {"n_demos": n_demos, "n_revert_runs": n_revert_runs, "seed": seed,

@@ -21,16 +21,15 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import multiprocessing
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from revertive._parallel import process_map
 from revertive._persist import atomic_savez
 from revertive._validation import check_scalar
 from revertive.exceptions import FileFormatError, ParameterError, ValidationError
@@ -160,13 +159,8 @@ def _load_cached(path: Path, n_train: int, n_heldout: int
 def _run_folds(jobs: list[tuple[int, tuple]], n_jobs: int
                ) -> dict[int, tuple[list[np.ndarray], list[np.ndarray]]]:
     """`_fit_fold` of every (fold, arguments) job, in this process or `n_jobs` processes."""
-    if n_jobs == 1 or len(jobs) <= 1:
-        return {f: _fit_fold(*args) for f, args in jobs}
-    # "spawn": a forked child can inherit a locked OpenMP/BLAS or numba thread pool and hang
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)), mp_context=context) as pool:
-        futures = {f: pool.submit(_fit_fold, *args) for f, args in jobs}
-        return {f: fut.result() for f, fut in futures.items()}
+    results = process_map(_fit_fold, [args for _, args in jobs], n_jobs)
+    return {f: r for (f, _), r in zip(jobs, results, strict=True)}
 
 
 def cross_validation_folds(

@@ -198,7 +198,9 @@ class DMPMotion(_MotionBase):
     n_weights_per_dim : int
         Radial basis functions per dimension of the forcing term.
     dt : float
-        Integration output period and `step()` period (s).
+        Integration step, output period and `step()` period (s). The open loop is integrated
+        at `dt` itself rather than movement_primitives' 1 ms internal step: 2.3 times faster
+        per `configure`, quaternions within 1.2e-4, positions identical (docs/performance.md).
     alpha_y, beta_y : float
         Transformation-system gains (critically damped when beta_y = alpha_y / 4).
     regularization : float
@@ -235,7 +237,7 @@ class DMPMotion(_MotionBase):
 
         return CartesianDMP(
             execution_time=execution_time, dt=self.dt, n_weights_per_dim=self.n_weights_per_dim,
-            alpha_y=self.alpha_y, beta_y=self.beta_y,
+            alpha_y=self.alpha_y, beta_y=self.beta_y, int_dt=self.dt,
         )
 
     def imitate(
