@@ -4,7 +4,9 @@ byte with an uninterrupted run of the same configuration.
     python benchmarks/campaign_kill_resume.py RESULTS_DIR [--trials 3] [--seed 13]
 
 RESULTS_DIR is a results directory whose `artefacts/pick_and_place` a campaign prepared (its
-libraries are reused; nothing is trained). Prints the wall time of each run and the comparison.
+libraries are reused; nothing is trained). Every start claims its results directory as
+`revertive reproduce` does (`claim_results_dir`: configuration and code checked, code.json kept).
+Prints the wall time of each run, the comparison and the code identities recorded.
 """
 
 from __future__ import annotations
@@ -21,14 +23,20 @@ from pathlib import Path
 
 _RUN = """
 import json, sys
+from pathlib import Path
 from revertive.experiments.campaign import run_campaign
 from revertive.experiments.conditions import CampaignPlan
+from revertive.experiments.provenance import RUNTIME_CODE_KEY
+from revertive.experiments.reproduce import claim_results_dir
 from revertive.experiments.trial import simulated_trial
-prepared, out, n, seed = json.loads(sys.argv[1]), sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+prepared, out, n, seed = json.loads(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 plan = CampaignPlan(tasks=("pick_and_place",), models=(prepared["model"],), seed=seed,
                     trials={("pick_and_place", "human", "one_per_node"): n})
+out.mkdir(parents=True, exist_ok=True)
+code = claim_results_dir(out, plan)[-1]  # every start checks (and a resume keeps) the code
 run_campaign(plan.specs(), simulated_trial, out, n_workers=1, progress=False,
-             context={"prepared": {"pick_and_place": prepared["task"]}})
+             context={"prepared": {"pick_and_place": prepared["task"]}},
+             runtime_extra={RUNTIME_CODE_KEY: code["source_hash"]})
 """
 
 
@@ -72,6 +80,10 @@ def main() -> None:
     print(f"records identical byte for byte: {sum(same)} / {len(names)}"
           + ("" if sorted(p.name for p in (out / "trials").glob("*.json")) == names
              else " (the sets of records differ)"))
+    codes = json.loads((out / "code.json").read_text())["code"]
+    stamps = {json.loads(p.read_text()).get("code") for p in (out / "runtime").glob("*.json")}
+    print(f"code identities in code.json after 3 starts: {len(codes)}; source hashes in the "
+          f"runtime side files: {sorted(map(str, stamps))}")
 
 
 if __name__ == "__main__":

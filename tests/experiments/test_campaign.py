@@ -110,6 +110,18 @@ def test_resume_loses_nothing_and_duplicates_nothing(tmp_path):
     assert all("wall_s" in r["runtime"] for r in records)
 
 
+def test_the_code_that_ran_a_trial_is_kept_beside_its_record_not_in_it(tmp_path):
+    specs = _plan(1).specs()
+    run_campaign(specs, noisy_trial, tmp_path / "plain", n_workers=1, progress=False)
+    run_campaign(specs, noisy_trial, tmp_path / "stamped", n_workers=1, progress=False,
+                 runtime_extra={"code": "0123456789abcdef"})
+    for spec in specs:  # the records' bytes do not depend on the stamp
+        plain, stamped = (record_path(tmp_path / d, spec.trial_id) for d in ("plain", "stamped"))
+        assert plain.read_bytes() == stamped.read_bytes()
+    assert {r["runtime"]["code"] for r in load_records(tmp_path / "stamped")} == {"0123456789abcdef"}
+    assert all("code" not in r["runtime"] for r in load_records(tmp_path / "plain"))
+
+
 def test_duplicate_trial_ids_are_rejected(tmp_path):
     spec = _plan(1).specs()[0]
     with pytest.raises(ValueError, match="duplicate trial ids"):

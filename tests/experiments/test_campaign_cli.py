@@ -1,10 +1,12 @@
 """`revertive reproduce` options built from `CampaignPlan`, and results directories that refuse
-to mix configurations."""
+to mix configurations or code."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
+import subprocess
 
 import pytest
 from typer.testing import CliRunner
@@ -12,7 +14,14 @@ from typer.testing import CliRunner
 from revertive.cli import app
 from revertive.exceptions import ValidationError
 from revertive.experiments.conditions import CampaignPlan, quick_plan
-from revertive.experiments.reproduce import claim_results_dir
+from revertive.experiments.provenance import (
+    code_identity,
+    describe_code,
+    git_state,
+    read_code_history,
+    source_hash,
+)
+from revertive.experiments.reproduce import claim_results_dir, provenance
 
 
 def test_every_plan_field_but_the_trial_counts_is_an_option():
@@ -70,3 +79,112 @@ def test_the_revert_frame_is_part_of_the_configuration_only_when_reverts_are_mon
     assert path.to_dict()["revert_frame"] == "path"
     assert path.config_hash() != goal.config_hash()
     assert "revert_frame: 'goal' -> 'path'" in path.differences(goal.to_dict())
+
+
+def _other_code(code: dict, **changes) -> dict:
+    return {**code, **changes}
+
+
+def test_source_hash_covers_every_source_file_and_ignores_caches(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "tasks").mkdir(parents=True)
+    (pkg / "a.py").write_text("X = 1\n")
+    (pkg / "tasks" / "t.json").write_text("{}")
+    first = source_hash(pkg)
+    (pkg / "__pycache__").mkdir()
+    (pkg / "__pycache__" / "a.cpython-311.pyc").write_bytes(b"\0")
+    (pkg / ".a.py.swp").write_text("editor")
+    assert source_hash(pkg) == first  # caches and hidden files make no records
+    (pkg / "tasks" / "t.json").write_text('{"n": 2}')
+    edited = source_hash(pkg)
+    assert edited != first  # data files shape records as code does
+    (pkg / "tasks" / "t.json").rename(pkg / "tasks" / "u.json")
+    assert source_hash(pkg) not in (first, edited)
+    with pytest.raises(ValidationError, match="not a directory"):
+        source_hash(tmp_path / "missing")
+
+
+def test_git_state_names_the_commit_and_whether_the_sources_were_edited(tmp_path):
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+    repo, pkg = tmp_path / "repo", tmp_path / "repo" / "pkg"
+    pkg.mkdir(parents=True)
+    (pkg / "a.py").write_text("X = 1\n")
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@example.org"]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-q", "-m", "a"], check=True)
+    head = subprocess.run([*git, "rev-parse", "HEAD"], check=True, capture_output=True,
+                          text=True).stdout.strip()
+    assert git_state(pkg) == {"commit": head, "dirty": False}
+    (pkg / "a.py").write_text("X = 2\n")
+    assert git_state(pkg) == {"commit": head, "dirty": True}
+    (repo / "untracked").mkdir()  # a package merely inside another repository: no commit of it
+    (repo / "untracked" / "b.py").write_text("")
+    assert git_state(repo / "untracked") is None
+    (tmp_path / "exported").mkdir()
+    assert git_state(tmp_path / "exported") is None
+
+
+def test_resuming_under_other_code_is_refused_naming_both_versions(tmp_path):
+    out, plan = tmp_path / "r", quick_plan(seed=0)
+    out.mkdir()
+    code = code_identity()
+    other = _other_code(code, source_hash="0123456789abcdef", commit="c0ffee" + "0" * 34,
+                        dirty=False)
+    assert [h["source_hash"] for h in claim_results_dir(out, plan, code=code)] == [code["source_hash"]]
+    recorded = (out / "code.json").read_bytes()
+    claim_results_dir(out, plan, code=code)  # the same code resumes, and records nothing new
+    assert (out / "code.json").read_bytes() == recorded
+    # a commit that changes no source file makes the same records: not a change
+    claim_results_dir(out, plan, code=_other_code(code, commit="f" * 40, dirty=False))
+    (out / "trials").mkdir()
+    for name in ("a", "b"):
+        (out / "trials" / f"{name}.json").write_text("{}")
+    with pytest.raises(ValidationError) as err:
+        claim_results_dir(out, plan, code=other)
+    message = str(err.value)
+    assert describe_code(code) in message and describe_code(other) in message
+    assert "commit c0ffee000000" in message and "sources 0123456789abcdef" in message
+    assert f"source_hash: {code['source_hash']} -> 0123456789abcdef" in message
+    assert "--out" in message and "--allow-code-change" in message
+    assert (out / "code.json").read_bytes() == recorded  # refused: nothing written
+    history = claim_results_dir(out, plan, code=other, allow_code_change=True)
+    assert [h["source_hash"] for h in history] == [code["source_hash"], "0123456789abcdef"]
+    assert history[1]["records_before"] == 2 and history[1]["allowed_change"]
+    assert read_code_history(out / "code.json") == history
+    claim_results_dir(out, plan, code=other)  # the directory now goes on under the new code
+    with pytest.raises(ValidationError, match="made by other code"):
+        claim_results_dir(out, plan, code=code)
+    prov = provenance("revertive reproduce", plan, other, history)
+    assert prov["source_hash"] == "0123456789abcdef" and prov["commit"] == "c0ffee0"
+    assert "from record 0" in prov["mixed_code"] and "from record 2" in prov["mixed_code"]
+    assert "mixed_code" not in provenance("revertive reproduce", plan, code, history[:1])
+
+
+def test_another_version_of_a_numerical_dependency_is_other_code(tmp_path):
+    code = code_identity()
+    claim_results_dir(tmp_path, quick_plan(), code=code)
+    bumped = _other_code(code, dependencies={**code["dependencies"], "mujoco": "0.0.1"})
+    with pytest.raises(ValidationError, match=f"mujoco: {code['dependencies']['mujoco']} -> 0.0.1"):
+        claim_results_dir(tmp_path, quick_plan(), code=bumped)
+
+
+def test_a_directory_from_before_code_was_recorded_resumes_only_when_allowed(tmp_path):
+    claim_results_dir(tmp_path, quick_plan())
+    (tmp_path / "code.json").unlink()  # as a campaign of an earlier revertive left it
+    with pytest.raises(ValidationError, match="recorded unrecorded code"):
+        claim_results_dir(tmp_path, quick_plan())
+    history = claim_results_dir(tmp_path, quick_plan(), allow_code_change=True)
+    assert history[0]["source_hash"] is None and history[1]["source_hash"]
+
+
+def test_the_cli_refuses_to_resume_under_other_code_before_any_work(tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    claim_results_dir(out, quick_plan(), code=_other_code(code_identity(), source_hash="f" * 16))
+    before = sorted(p.name for p in out.iterdir())
+    result = CliRunner().invoke(app, ["reproduce", "--quick", "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    assert "made by other code" in result.output and "--allow-code-change" in result.output
+    assert sorted(p.name for p in out.iterdir()) == before

@@ -144,12 +144,17 @@ def demo(
     as_json: Annotated[
         bool, typer.Option("--json", help="Print machine-readable results.")
     ] = False,
+    allow_code_change: Annotated[bool, typer.Option(
+        "--allow-code-change",
+        help="Resume a results directory made by other code (sources or library versions) "
+             "anyway; the mix is recorded in its code.json.")] = False,
 ) -> None:
     """A small end-to-end run on the simulator: train, disturb, recover, report."""
     t0 = time.perf_counter()
     plan = _make_plan(demo_plan(), plan_config)
     summary = _run(out, plan, workers=workers, as_json=as_json,
-                   command=_command_line(ctx, "revertive demo", given))
+                   command=_command_line(ctx, "revertive demo", given),
+                   allow_code_change=allow_code_change)
     summary["wall_s"] = time.perf_counter() - t0
     _print_summary(out, as_json, summary)
     if not as_json:
@@ -157,13 +162,15 @@ def demo(
 
 
 def _run(out: Path, plan: CampaignPlan, *, workers: int, as_json: bool, command: str,
-         executor: str = "local", address: str | None = None) -> dict:
+         executor: str = "local", address: str | None = None,
+         allow_code_change: bool = False) -> dict:
     from revertive.exceptions import ValidationError
     from revertive.experiments.reproduce import run_reproduction
 
     try:
         return run_reproduction(out, plan, executor=executor, n_workers=workers or None,
-                                address=address, progress=not as_json, command=command)
+                                address=address, progress=not as_json, command=command,
+                                allow_code_change=allow_code_change)
     except ValidationError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=2) from None
@@ -187,13 +194,17 @@ def reproduce(
     as_json: Annotated[
         bool, typer.Option("--json", help="Print machine-readable results.")
     ] = False,
+    allow_code_change: Annotated[bool, typer.Option(
+        "--allow-code-change",
+        help="Resume a results directory made by other code (sources or library versions) "
+             "anyway; the mix is recorded in its code.json.")] = False,
 ) -> None:
     """The paper's full campaign (Table I, Table II): both tasks, all conditions, every model."""
     base = quick_plan() if quick else CampaignPlan()
     plan = _make_plan(base, plan_config)
     command = _command_line(ctx, "revertive reproduce" + (" --quick" if quick else ""), given)
     summary = _run(out, plan, workers=workers, as_json=as_json, command=command,
-                   executor=executor, address=address)
+                   executor=executor, address=address, allow_code_change=allow_code_change)
     _print_summary(out, as_json, summary)
 
 

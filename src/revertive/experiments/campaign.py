@@ -165,11 +165,14 @@ def run_campaign(
     address: str | None = None,
     progress: bool = True,
     on_record: Callable[[dict], None] | None = None,
+    runtime_extra: dict | None = None,
 ) -> CampaignProgress:
     """Run every trial not yet on disk; write one JSON record per finished trial.
 
     `executor`: "local" (a process pool on `n_workers` cores, default all; 1 runs in-process) or
     "ray" (`ray.init(address=address)`; a local instance when `address` is None).
+    `runtime_extra`: fields added to every record's runtime side file, never to the record
+    (`revertive reproduce`: the source hash of the code that ran the trial).
     """
     out = Path(out_dir)
     context = dict(context or {})
@@ -185,7 +188,7 @@ def run_campaign(
     def collect(rec: dict) -> None:
         if rec["status"] == "ok":
             trial_id = rec["spec"]["trial_id"]
-            write_json_atomic(runtime_path(out, trial_id), rec["runtime"])
+            write_json_atomic(runtime_path(out, trial_id), {**rec["runtime"], **(runtime_extra or {})})
             write_json_atomic(record_path(out, trial_id),
                               {k: v for k, v in rec.items() if k not in RUNTIME_FIELDS})
             prog.done += 1
