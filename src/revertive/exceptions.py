@@ -19,3 +19,8 @@ class NotFittedError(RevertiveError, AttributeError):
 
 class FileFormatError(RevertiveError, ValueError):
     """A model, library or dataset file is corrupted, truncated, foreign or of an unknown version."""
+
+
+class StaleArtefactError(ValidationError):
+    """A cached artefact was made otherwise than this code would make it: reusing it would mix
+    the two silently. The message names the artefact, the difference and the folder to delete."""

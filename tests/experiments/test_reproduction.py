@@ -53,10 +53,19 @@ def _plan() -> CampaignPlan:
 
 
 def test_prepared_artefacts_are_reused(prepared, tmp_path):
+    from revertive.experiments.pipeline import RECIPE_KEY
+    from revertive.io import Dataset
+
     calls = []
+    # reuse checks each recording's recipe (stamped by the worker that recorded it) against
+    # the one this code would record it with: a mismatch would raise StaleArtefactError
     again = prepare_task("pick_and_place", prepared.root.parent, models=("hmm",), n_demos=4, seed=3,
                          revert_models=True, progress=lambda *a: calls.append(a))
     assert again == prepared
+    training = Dataset.open(prepared.root / "training")
+    recipes = {name: training.load(name).metadata[RECIPE_KEY] for name in training.names}
+    assert recipes["revert_s3_000"]["flag_times"] and recipes["disturbed_s3_000"]["disturbances"]
+    assert recipes["nominal_s3_000"] == {"disturbances": [], "env_options": {}, "flag_times": {}}
     # the progress hook (the demo's and reproduce's preparation bars) sees every stage finish
     last = {stage: (done, total) for stage, done, total in calls}
     assert last["pick_and_place: demonstrations"] == (4, 4)

@@ -22,15 +22,16 @@ motions and libraries in their pickle-free formats) and reused when it already e
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, is_dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from revertive._parallel import process_map
 from revertive._persist import atomic_write_json, config_hash
-from revertive.exceptions import ValidationError
+from revertive.exceptions import StaleArtefactError, ValidationError
 from revertive.introspection import SkillLibrary, presets
 from revertive.introspection.presets import get_preset
 from revertive.io import Dataset
@@ -64,6 +65,11 @@ class ScheduledFlagMonitor:
         self._fired: set[str] = set()
         self._skill: str | None = None
         self._t0 = 0.0
+
+    @property
+    def flag_times(self) -> dict[str, float]:
+        """When each node's flag fires, in seconds after the node starts."""
+        return dict(self._at)
 
     def start(self, skill: str) -> None:
         self._skill, self._t0 = skill, float("nan")
@@ -113,6 +119,65 @@ def _dataset(path: Path, task: str) -> Dataset:
     return Dataset.create(path, metadata={"task": task, "source": "revertive.sim"}, exist_ok=True)
 
 
+#: Metadata key of what a demonstration or training run was recorded with: its simulator options
+#: and its scripted events (disturbances, flag times). A reused recording must carry the recipe
+#: this code would record it with (`check_recipe`; docs/campaign_config.md, "Stale artefacts").
+RECIPE_KEY = "recipe"
+
+
+def _plain(o: object) -> dict:
+    if is_dataclass(o) and not isinstance(o, type):
+        return {"type": type(o).__name__, **{f.name: getattr(o, f.name) for f in fields(o)}}
+    raise TypeError(f"{type(o).__name__} is not part of a recording's recipe")
+
+
+def recording_recipe(env_options: dict | None, disturbances: list = (),
+                     flag_times: dict[str, float] | None = None) -> dict:
+    """The recipe of a recording as plain JSON (dataclasses by type and fields): what is stored
+    under `RECIPE_KEY` and compared on reuse."""
+    recipe = {"env_options": env_options or {}, "disturbances": list(disturbances),
+              "flag_times": flag_times or {}}
+    return json.loads(json.dumps(recipe, sort_keys=True, default=_plain))
+
+
+def _stamped(rec: Recording, recipe: dict) -> Recording:
+    return replace(rec, metadata={**rec.metadata, RECIPE_KEY: recipe})
+
+
+def _first_difference(recorded: dict, expected: dict) -> str:
+    for key in sorted(set(recorded) | set(expected)):
+        a, b = recorded.get(key), expected.get(key)
+        if a == b:
+            continue
+        if isinstance(a, list) and isinstance(b, list):
+            if len(a) != len(b):
+                return f"{key}: {len(a)} recorded, {len(b)} now"
+            i = next(i for i, (x, y) in enumerate(zip(a, b, strict=True)) if x != y)
+            return f"{key}[{i}]: {a[i]} recorded, {b[i]} now"
+        return f"{key}: {a} recorded, {b} now"
+    return "(none)"
+
+
+def check_recipe(rec: Recording, expected: dict, where: str, artefacts: Path) -> None:
+    """`StaleArtefactError` unless `rec` was recorded with the recipe `expected`.
+
+    A stale recording is not re-recorded here: the libraries trained on it cannot tell, and the
+    records of trials that used them would no longer match their artefacts; the error names the
+    folder to delete (`artefacts`) so that everything in it is made again.
+    """
+    found = rec.metadata.get(RECIPE_KEY)
+    if found == expected:
+        return
+    why = ("carries no recipe (recorded by a revertive from before recordings were stamped)"
+           if found is None else
+           f"was recorded with another recipe (first difference: {_first_difference(found, expected)})")
+    raise StaleArtefactError(
+        f"{where} {why}: the artefacts under {artefacts} (demonstrations, training runs, motions "
+        f"and the libraries trained on them) are stale. Delete {artefacts} to record them again "
+        "with this code, or prepare into another directory (revertive reproduce: another --out)."
+    )
+
+
 #: Called as progress(stage, done, total) while a task is prepared (a progress bar's hook).
 PrepareProgress = Callable[[str, int, int], None]
 
@@ -142,6 +207,7 @@ def record_demonstrations(task: str, out: Path, n: int, seed: int,
     `env_options` go to `revertive.sim.make`. Attempts run in `n_jobs` processes; the result
     is the first `n` successful attempts in attempt order, however many processes ran them."""
     ds = _dataset(out, task)
+    recipe = recording_recipe(env_options)
     recs: dict[int, Recording] = {}
     attempt = 0
     while len(recs) < n and attempt < 3 * n:
@@ -152,6 +218,7 @@ def record_demonstrations(task: str, out: Path, n: int, seed: int,
             name = _demo_name(seed, a)  # by seed and attempt: a failed attempt leaves a gap
             if name in ds:
                 recs[a] = ds.load(name)
+                check_recipe(recs[a], recipe, f"{out / name}", out.parent)
                 progress(f"{task}: demonstrations", len(recs), n)
             else:
                 todo.append(a)
@@ -179,7 +246,7 @@ def _demonstration(task: str, env_seed: int, env_options: dict | None) -> Record
 
     env = make(task, seed=env_seed, **(env_options or {}))
     rec = env.demonstrate()
-    return rec if env.success() else None
+    return _stamped(rec, recording_recipe(env_options)) if env.success() else None
 
 
 class GroundTruthMonitor:
@@ -271,9 +338,12 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
     runs = [(kind, key0, i) for kind, key0 in _RUN_KINDS for i in range(counts[kind])]
     recs: dict[int, Recording] = {}
     todo = []
-    for j, (kind, _, i) in enumerate(runs):
-        if f"{kind}_s{seed}_{i:03d}" in have:
-            recs[j] = ds.load(f"{kind}_s{seed}_{i:03d}")
+    for j, (kind, key0, i) in enumerate(runs):
+        name = f"{kind}_s{seed}_{i:03d}"
+        if name in have:
+            recs[j] = ds.load(name)
+            expected = _training_recipe(task, kind, key0, i, seed, regime, env_options, durations)
+            check_recipe(recs[j], expected, f"{out / name}", out.parent)
         else:
             todo.append(j)
     progress(f"{task}: training runs", len(runs) - len(todo), len(runs))
@@ -294,6 +364,27 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
     return [recs[j] for j in sorted(recs)]
 
 
+def _training_events(task: str, kind: str, key0: int, i: int, seed: int, regime: str,
+                     durations: dict[str, float], rng: np.random.Generator,
+                     ) -> tuple[ScheduledFlagMonitor | None, list]:
+    """A training run's scripted flags (a "revert" run's monitor, drawing from the run's `rng`)
+    and disturbances (drawn from their own stream; the paper regime draws none from it)."""
+    if kind == "revert":
+        return ScheduledFlagMonitor(durations, rng), []
+    if kind in ("disturbed", "struck"):
+        draws = np.random.default_rng(_seed(seed, key0, i, 2))
+        return None, _training_disturbances(task, kind, regime, i, durations, draws)
+    return None, []
+
+
+def _training_recipe(task: str, kind: str, key0: int, i: int, seed: int, regime: str,
+                     env_options: dict | None, durations: dict[str, float]) -> dict:
+    """The recipe (`recording_recipe`) this code records training run `kind` `i` with."""
+    flags, disturbances = _training_events(task, kind, key0, i, seed, regime, durations,
+                                           np.random.default_rng(_seed(seed, key0, i, 1)))
+    return recording_recipe(env_options, disturbances, flags.flag_times if flags else None)
+
+
 def _training_run(task: str, graph: TaskGraph, kind: str, key0: int, i: int,
                   seed: int, regime: str, env_options: dict | None,
                   durations: dict[str, float]) -> Recording | None:
@@ -302,12 +393,10 @@ def _training_run(task: str, graph: TaskGraph, kind: str, key0: int, i: int,
 
     env = make(task, seed=_seed(seed, key0, i), **(env_options or {}))
     rng = np.random.default_rng(_seed(seed, key0, i, 1))
-    monitor = None
-    if kind == "revert":
-        monitor = ScheduledFlagMonitor(durations, rng)
-    elif kind in ("disturbed", "struck"):
-        draws = np.random.default_rng(_seed(seed, key0, i, 2))  # the paper regime draws none
-        env.set_disturbances(_training_disturbances(task, kind, regime, i, durations, draws))
+    flags, disturbances = _training_events(task, kind, key0, i, seed, regime, durations, rng)
+    monitor = flags
+    if kind in ("disturbed", "struck"):
+        env.set_disturbances(disturbances)
         monitor = GroundTruthMonitor(env)
     episode = Executor(max_recoveries_per_node=3, max_recoveries=3 * len(durations)).run(
         graph, env, monitor, rng=rng)
@@ -316,7 +405,8 @@ def _training_run(task: str, graph: TaskGraph, kind: str, key0: int, i: int,
     rec = episode.recording
     if kind in ("disturbed", "struck"):
         rec = blank_disturbed_segments(rec, env.disturbance_log())
-    return rec
+    recipe = recording_recipe(env_options, disturbances, flags.flag_times if flags else None)
+    return _stamped(rec, recipe)
 
 
 #: A revert motion gets its own model only with at least this many training executions
