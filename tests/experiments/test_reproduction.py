@@ -64,8 +64,13 @@ def test_prepared_artefacts_are_reused(prepared, tmp_path):
     assert again == prepared
     training = Dataset.open(prepared.root / "training")
     recipes = {name: training.load(name).metadata[RECIPE_KEY] for name in training.names}
-    assert recipes["revert_s3_000"]["flag_times"] and recipes["disturbed_s3_000"]["disturbances"]
-    assert recipes["nominal_s3_000"] == {"disturbances": [], "env_options": {}, "flag_times": {}}
+    kinds = {kind: [r for n, r in recipes.items() if n.startswith(kind)]
+             for kind in ("nominal", "revert", "disturbed")}
+    assert all(kinds.values())  # (runs that failed physically are left out)
+    assert all(r == {"disturbances": [], "env_options": {}, "flag_times": {}}
+               for r in kinds["nominal"])
+    assert all(r["flag_times"] and not r["disturbances"] for r in kinds["revert"])
+    assert all(len(r["disturbances"]) == 5 for r in kinds["disturbed"])  # a push in every node
     # the progress hook (the demo's and reproduce's preparation bars) sees every stage finish
     last = {stage: (done, total) for stage, done, total in calls}
     assert last["pick_and_place: demonstrations"] == (4, 4)
