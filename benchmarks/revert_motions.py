@@ -9,7 +9,8 @@ seed, in whatever frame), with the campaign's monitor settings:
 - with an injected force pulse, a second collision during the revert: a half-sine of 20-60 N in a
   random direction lasting 0.1-0.3 s, its onset at 20-80 % of the execution (the same pulses for
   every library, drawn from `--seed`). Detected: a flag after the onset and within 0.5 s of the
-  pulse's end, none before it.
+  pulse's end, none before it. Seconds become samples at each recording's own rate
+  (`Recording.sample_rate`), which must be the rate a library was trained at when it records one.
 
     python benchmarks/revert_motions.py RESULTS_9100/artefacts/pick_and_place/training \
         RESULTS_5_GOAL/artefacts/pick_and_place/libraries/shdp-f2-goal-c... \
@@ -23,34 +24,50 @@ from pathlib import Path
 
 import numpy as np
 
+from revertive.exceptions import ValidationError
 from revertive.experiments.pipeline import DEFAULT_MONITOR_PARAMS
 from revertive.experiments.scoring import wilson_interval
 from revertive.introspection import SkillLibrary
 from revertive.io import Dataset
 from revertive.task.recovery import REVERT_PREFIX
 
-RATE_HZ = 200.0
+#: Relative difference between an execution's rate and its library's training rate tolerated.
+RATE_TOLERANCE = 0.01
 
 
-def revert_executions(training: Path) -> list[tuple[str, np.ndarray, np.ndarray]]:
+def revert_executions(training: Path) -> list[tuple[str, np.ndarray, np.ndarray, float]]:
+    """(skill, samples, goal, sample rate in Hz) of every revert execution in `training`, the
+    rate read from the execution's recording (to 1e-6 Hz: the inverse of a median interval of
+    float times is 199.99999999999 Hz, which would cost pulses a sample)."""
     ds = Dataset.open(training)
-    return [(skill, X, goal) for name in ds.names for skill, X, goal in ds.load(name).executions()
-            if skill.startswith(REVERT_PREFIX)]
+    out = []
+    for name in ds.names:
+        rec = ds.load(name)
+        reverts = [(s, X, g) for s, X, g in rec.executions() if s.startswith(REVERT_PREFIX)]
+        rate = rec.sample_rate()
+        if reverts and rate is None:
+            raise ValidationError(f"{training}/{name}: fewer than 2 samples, no sample rate")
+        out += [(skill, X, goal, round(rate, 6)) for skill, X, goal in reverts]
+    return out
 
 
-def pulses(n: int, seed: int) -> list[tuple[float, float, int, np.ndarray]]:
-    """(onset fraction, peak force N, duration in samples, unit direction) per execution."""
+def pulses(n: int, seed: int) -> list[tuple[float, float, float, np.ndarray]]:
+    """(onset fraction, peak force N, duration s, unit direction) per execution."""
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
         d = rng.normal(size=3)
-        out.append((rng.uniform(0.2, 0.8), rng.uniform(20, 60),
-                    int(rng.uniform(0.1, 0.3) * RATE_HZ), d / np.linalg.norm(d)))
+        out.append((rng.uniform(0.2, 0.8), rng.uniform(20, 60), rng.uniform(0.1, 0.3),
+                    d / np.linalg.norm(d)))
     return out
 
 
-def with_pulse(X: np.ndarray, pulse: tuple[float, float, int, np.ndarray]) -> tuple[np.ndarray, int, int]:
-    at, magnitude, duration, direction = pulse
+def with_pulse(X: np.ndarray, pulse: tuple[float, float, float, np.ndarray],
+               rate_hz: float) -> tuple[np.ndarray, int, int]:
+    """`X` with the force pulse added (its duration in samples at `rate_hz`), its first and end
+    sample."""
+    at, magnitude, duration_s, direction = pulse
+    duration = int(duration_s * rate_hz)
     i0 = int(at * len(X))
     i1 = min(len(X), i0 + duration)
     Y = X.copy()
@@ -58,20 +75,28 @@ def with_pulse(X: np.ndarray, pulse: tuple[float, float, int, np.ndarray]) -> tu
     return Y, i0, i1
 
 
+def _check_rate(library: SkillLibrary, rate_hz: float, skill: str) -> None:
+    trained = library.sample_rate_hz
+    if trained is not None and abs(rate_hz / trained - 1) > RATE_TOLERANCE:
+        raise ValidationError(f"a {skill} execution is sampled at {rate_hz:.1f} Hz, its library at "
+                              f"{trained:.1f} Hz: the monitor's sample counts would mean other times")
+
+
 def score(library: SkillLibrary, executions, drawn) -> dict:
     monitor = library.monitor(**DEFAULT_MONITOR_PARAMS)
     n = false_alarms = detected = 0
     delays = []
-    for (skill, X, goal), pulse in zip(executions, drawn, strict=True):
+    for (skill, X, goal, rate), pulse in zip(executions, drawn, strict=True):
         if skill not in library:
             continue
+        _check_rate(library, rate, skill)
         n += 1
         false_alarms += any(v.anomalous for v in monitor.run(skill, X, goal))
-        Y, i0, i1 = with_pulse(X, pulse)
+        Y, i0, i1 = with_pulse(X, pulse, rate)
         flags = [i for i, v in enumerate(monitor.run(skill, Y, goal)) if v.anomalous]
-        if flags and flags[0] >= i0 and flags[0] < i1 + int(0.5 * RATE_HZ):
+        if flags and flags[0] >= i0 and flags[0] < i1 + int(0.5 * rate):
             detected += 1
-            delays.append((flags[0] - i0) / RATE_HZ)
+            delays.append((flags[0] - i0) / rate)
     return {"n": n, "false_alarms": false_alarms, "detected": detected,
             "median_delay_s": float(np.median(delays)) if delays else float("nan")}
 
