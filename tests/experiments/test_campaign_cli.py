@@ -179,6 +179,12 @@ def test_a_directory_from_before_code_was_recorded_resumes_only_when_allowed(tmp
     assert history[0]["source_hash"] is None and history[1]["source_hash"]
 
 
+@pytest.mark.parametrize("command", ["demo", "reproduce"])
+def test_both_campaign_commands_take_allow_code_change(command):
+    result = CliRunner().invoke(app, [command, "--help"], env={"COLUMNS": "250"})
+    assert result.exit_code == 0 and "--allow-code-change" in result.output
+
+
 def test_the_cli_refuses_to_resume_under_other_code_before_any_work(tmp_path):
     out = tmp_path / "r"
     out.mkdir()
