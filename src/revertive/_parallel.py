@@ -13,14 +13,18 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
+from revertive.exceptions import ValidationError
+
 __all__ = ["effective_n_jobs", "process_map"]
 
 
 def effective_n_jobs(n_jobs: int | None) -> int:
-    """`n_jobs` as a worker count: None or a negative number mean every CPU."""
-    if n_jobs is None or n_jobs < 0:
+    """`n_jobs` as a worker count: None or -1 mean every CPU; anything else must be >= 1."""
+    if n_jobs is None or (isinstance(n_jobs, int) and n_jobs == -1):
         return os.cpu_count() or 1
-    return max(1, int(n_jobs))
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 1:
+        raise ValidationError(f"n_jobs must be None, -1 (every CPU) or an int >= 1, got {n_jobs!r}")
+    return n_jobs
 
 
 def process_map(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int | None = 1,

@@ -58,6 +58,23 @@ def test_too_few_executions_refused_three_warned(train_data, hmm_params, caplog)
     assert "zero by construction" in caplog.text
 
 
+def test_skills_fitted_in_two_processes_match_one_and_warn_here(train_data, hmm_params, caplog):
+    # skills go to worker processes with n_jobs > 1: the same models, thresholds and
+    # calibration records, and their calibration warnings still reach this process's log
+    data = {"skill_0": train_data["skill_0"][:3], "skill_1": train_data["skill_1"][:4]}
+    one = SkillLibrary(model="hmm", model_params=hmm_params, random_state=0).fit(data)
+    with caplog.at_level(logging.WARNING):
+        two = SkillLibrary(model="hmm", model_params=hmm_params, random_state=0, n_jobs=2).fit(data)
+    assert json.dumps(one.calibration_, sort_keys=True) == json.dumps(two.calibration_, sort_keys=True)
+    for name in data:
+        assert one.detectors_[name].threshold_ == two.detectors_[name].threshold_
+        X = train_data[name][3]
+        assert np.array_equal(one.models_[name].score_samples(X), two.models_[name].score_samples(X))
+    assert "skill 'skill_0': held-out false-alarm rate" in caplog.text
+    with pytest.raises(ValidationError, match="n_jobs must be None, -1"):
+        SkillLibrary(model="hmm", model_params=hmm_params, n_jobs=0).fit(data)
+
+
 def test_folds_of_one_execution_warned(train_data, hmm_params):
     # 3 executions in 2 interleaved folds: one fold holds out 2 and trains on 1
     lib = SkillLibrary(model="hmm", detector="f2", model_params=hmm_params, cv_folds=2).fit(

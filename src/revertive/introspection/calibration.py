@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from revertive._parallel import process_map
+from revertive._parallel import effective_n_jobs, process_map
 from revertive._persist import atomic_savez
 from revertive._validation import check_scalar
 from revertive.exceptions import FileFormatError, ParameterError, ValidationError
@@ -191,9 +191,7 @@ def cross_validation_folds(
     seqs = list(sequences)
     folds = fold_indices(len(seqs), n_folds)
     params = dict(model_params or {})
-    if n_jobs is None or n_jobs == -1:
-        n_jobs = os.cpu_count() or 1
-    check_scalar(n_jobs, "n_jobs", kind=int, min_val=1)
+    n_jobs = effective_n_jobs(n_jobs)
     cache = Path(cache_dir) if cache_dir is not None else None
     if cache is not None:
         cache.mkdir(parents=True, exist_ok=True)

@@ -34,6 +34,7 @@ ask `name in library` first.
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import os
@@ -46,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from revertive._estimator import BaseEstimator
+from revertive._parallel import effective_n_jobs, process_map
 from revertive._persist import atomic_savez, atomic_write_json, check_header, header, read_json
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
@@ -406,12 +408,30 @@ class SkillLibrary(BaseEstimator):
         base_seed = (self.random_state if self.random_state is not None
                      else int(np.random.SeedSequence().generate_state(1)[0]))
         model_params = dict(self.model_params or {})
-        models, detectors, calibration = {}, {}, {}
-        for name, raw in groups.items():
-            models[name], detectors[name], calibration[name] = self._fit_and_calibrate(
-                name, raw, goal_groups[name], base_seed, model_params)
+        names = list(groups)
+
+        def report(i: int, result: tuple) -> None:
+            _log_calibration(names[i], result[2])
             if progress is not None:
-                progress(name)
+                progress(names[i])
+
+        # Skills fit in worker processes, each refitting its folds in its own process: one pool
+        # for the whole library (a pool per skill cost more in start-up than its folds saved).
+        if effective_n_jobs(self.n_jobs) > 1 and len(names) > 1:
+            worker = copy.copy(self)
+            worker.n_jobs = 1
+            jobs = [(worker, name, groups[name], goal_groups[name], base_seed, model_params)
+                    for name in names]
+            results = process_map(_fit_and_calibrate_skill, jobs, self.n_jobs, on_result=report)
+        else:
+            results = []
+            for name in names:
+                results.append(self._fit_and_calibrate(name, groups[name], goal_groups[name],
+                                                       base_seed, model_params))
+                report(len(results) - 1, results[-1])
+        models = {name: r[0] for name, r in zip(names, results, strict=True)}
+        detectors = {name: r[1] for name, r in zip(names, results, strict=True)}
+        calibration = {name: r[2] for name, r in zip(names, results, strict=True)}
         self.skills_ = tuple(groups)
         self.models_ = models
         self.detectors_ = detectors
@@ -432,18 +452,19 @@ class SkillLibrary(BaseEstimator):
         seed = _skill_seed(base_seed, name)
         est, det = self._fit_skill(name, seqs, seed, model_params)
         excluded: list[int] = []
+        outliers = ""
         if self.outlier_ratio is not None:
             excluded = heldout_outliers(det.loo_peaks_, self.outlier_ratio).tolist()
             if excluded:
-                logger.warning("skill %r: leaving out training executions %s (held-out peaks "
-                               "%s, median %.3g)", name, excluded,
-                               np.round(det.loo_peaks_[excluded], 3).tolist(),
-                               float(np.median(det.loo_peaks_)))
+                outliers = (f"leaving out training executions {excluded} (held-out peaks "
+                            f"{np.round(det.loo_peaks_[excluded], 3).tolist()}, median "
+                            f"{float(np.median(det.loo_peaks_)):.3g})")
                 est, det = self._fit_skill(name, [X for i, X in enumerate(seqs) if i not in excluded],
                                            seed, model_params)
         calibration = {
             "n_sequences": len(seqs) - len(excluded),
             "excluded": excluded,
+            "excluded_because": outliers,
             "loo_false_alarm_rate": det.loo_false_alarm_rate_,
             "margin": det.margin_,
             "threshold": det.threshold_,
@@ -455,8 +476,6 @@ class SkillLibrary(BaseEstimator):
         if frame_needs_goal(self.frame_of(name)):  # where the arm worked (starts are relative)
             calibration["goals"] = distinct_positions(
                 [g for i, g in enumerate(goals) if i not in excluded]).tolist()
-        for message in calibration["warnings"]:
-            logger.warning("skill %r: %s", name, message)
         return est, det, calibration
 
     def _check_counts(self, groups: Mapping[str, list]) -> None:
@@ -650,3 +669,18 @@ class SkillLibrary(BaseEstimator):
 # imported last: both modules use SkillLibrary only through duck typing
 from revertive.introspection.identify import SkillIdentifier  # noqa: E402
 from revertive.introspection.monitor import OnlineMonitor  # noqa: E402
+
+
+def _fit_and_calibrate_skill(library: SkillLibrary, name: str, raw: Sequence[np.ndarray],
+                             goals: Sequence[Any], base_seed: int, model_params: dict
+                             ) -> tuple[Any, Any, dict]:
+    """`library._fit_and_calibrate` of one skill (a worker process's job)."""
+    return library._fit_and_calibrate(name, raw, goals, base_seed, model_params)
+
+
+def _log_calibration(name: str, calibration: dict) -> None:
+    """Warn about a skill's calibration (in the fitting process, wherever the skill was fitted)."""
+    if calibration.get("excluded_because"):
+        logger.warning("skill %r: %s", name, calibration["excluded_because"])
+    for message in calibration["warnings"]:
+        logger.warning("skill %r: %s", name, message)
