@@ -194,3 +194,11 @@ def test_the_cli_refuses_to_resume_under_other_code_before_any_work(tmp_path):
     assert result.exit_code == 2, result.output
     assert "made by other code" in result.output and "--allow-code-change" in result.output
     assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_a_damaged_code_record_is_an_error_naming_the_file(tmp_path):
+    claim_results_dir(tmp_path, quick_plan())
+    (tmp_path / "code.json").write_text('{"format": "revertive.CodeProvenance", "version": 1')
+    result = CliRunner().invoke(app, ["reproduce", "--quick", "--out", str(tmp_path)])
+    assert result.exit_code == 2, result.output
+    assert f"{tmp_path / 'code.json'}: not valid JSON" in result.output

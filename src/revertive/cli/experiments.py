@@ -164,14 +164,14 @@ def demo(
 def _run(out: Path, plan: CampaignPlan, *, workers: int, as_json: bool, command: str,
          executor: str = "local", address: str | None = None,
          allow_code_change: bool = False) -> dict:
-    from revertive.exceptions import ValidationError
+    from revertive.exceptions import FileFormatError, ValidationError
     from revertive.experiments.reproduce import run_reproduction
 
     try:
         return run_reproduction(out, plan, executor=executor, n_workers=workers or None,
                                 address=address, progress=not as_json, command=command,
                                 allow_code_change=allow_code_change)
-    except ValidationError as exc:
+    except (ValidationError, FileFormatError) as exc:  # (a damaged config.json or code.json)
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=2) from None
 
