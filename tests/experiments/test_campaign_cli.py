@@ -110,7 +110,8 @@ def test_git_state_names_the_commit_and_whether_the_sources_were_edited(tmp_path
     repo, pkg = tmp_path / "repo", tmp_path / "repo" / "pkg"
     pkg.mkdir(parents=True)
     (pkg / "a.py").write_text("X = 1\n")
-    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@example.org"]
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@example.org",
+           "-c", "commit.gpgsign=false"]
     subprocess.run([*git, "init", "-q"], check=True)
     subprocess.run([*git, "add", "."], check=True)
     subprocess.run([*git, "commit", "-q", "-m", "a"], check=True)

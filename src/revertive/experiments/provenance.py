@@ -16,6 +16,7 @@ names the source hash that made it (`RUNTIME_CODE_KEY`).
 from __future__ import annotations
 
 import hashlib
+import os
 import subprocess
 import sys
 from importlib import metadata
@@ -57,8 +58,11 @@ def source_hash(package_dir: str | Path) -> str:
 
 
 def _git(args: list[str], cwd: Path) -> str | None:
+    # without GIT_DIR & co. (set in git hooks): the repository is the one holding `cwd`
+    env = {k: v for k, v in os.environ.items() if not k.startswith("GIT_")}
     try:
-        run = subprocess.run(["git", *args], capture_output=True, text=True, cwd=cwd, timeout=10)
+        run = subprocess.run(["git", *args], capture_output=True, text=True, cwd=cwd, timeout=10,
+                             env=env)
     except (OSError, subprocess.SubprocessError):
         return None
     return run.stdout if run.returncode == 0 else None
