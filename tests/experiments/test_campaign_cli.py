@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import shutil
 import subprocess
 
@@ -112,11 +113,11 @@ def test_git_state_names_the_commit_and_whether_the_sources_were_edited(tmp_path
     (pkg / "a.py").write_text("X = 1\n")
     git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@example.org",
            "-c", "commit.gpgsign=false"]
-    subprocess.run([*git, "init", "-q"], check=True)
-    subprocess.run([*git, "add", "."], check=True)
-    subprocess.run([*git, "commit", "-q", "-m", "a"], check=True)
-    head = subprocess.run([*git, "rev-parse", "HEAD"], check=True, capture_output=True,
-                          text=True).stdout.strip()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("GIT_")}
+    for args in (["init", "-q"], ["add", "."], ["commit", "-q", "-m", "a"]):
+        subprocess.run([*git, *args], check=True, env=env)
+    head = subprocess.run([*git, "rev-parse", "HEAD"], check=True, capture_output=True, text=True,
+                          env=env).stdout.strip()
     assert git_state(pkg) == {"commit": head, "dirty": False}
     (pkg / "a.py").write_text("X = 2\n")
     assert git_state(pkg) == {"commit": head, "dirty": True}
