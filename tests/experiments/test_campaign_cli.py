@@ -14,8 +14,10 @@ from typer.testing import CliRunner
 
 from revertive.cli import app
 from revertive.exceptions import ValidationError
+from revertive.experiments.campaign import load_records, run_campaign
 from revertive.experiments.conditions import CampaignPlan, quick_plan
 from revertive.experiments.provenance import (
+    RUNTIME_CODE_KEY,
     code_identity,
     describe_code,
     git_state,
@@ -204,3 +206,34 @@ def test_a_damaged_code_record_is_an_error_naming_the_file(tmp_path):
     result = CliRunner().invoke(app, ["reproduce", "--quick", "--out", str(tmp_path)])
     assert result.exit_code == 2, result.output
     assert f"{tmp_path / 'code.json'}: not valid JSON" in result.output
+
+
+def _draws(spec, context: dict) -> dict:
+    if spec.index in context.get("fail", ()):
+        raise RuntimeError("as if killed")
+    return {"draws": spec.rng().normal(size=4).tolist(), "success": True}
+
+
+def test_a_resume_under_the_same_code_gives_the_records_of_a_straight_run(tmp_path):
+    plan = CampaignPlan(tasks=("pick_and_place",), models=("hmm",), seed=5,
+                        trials={("pick_and_place", "human", "one_per_node"): 4})
+
+    def start(out, **context):
+        code = claim_results_dir(out, plan)[-1]  # what run_reproduction does on every start
+        run_campaign(plan.specs(), _draws, out, context=context, n_workers=1, progress=False,
+                     runtime_extra={RUNTIME_CODE_KEY: code["source_hash"]})
+
+    for out in (tmp_path / "straight", tmp_path / "resumed"):
+        out.mkdir()
+    start(tmp_path / "straight")
+    start(tmp_path / "resumed", fail=(1, 2))
+    start(tmp_path / "resumed")
+    names = sorted(p.name for p in (tmp_path / "straight" / "trials").glob("*.json"))
+    assert len(names) == 8 and names == sorted(
+        p.name for p in (tmp_path / "resumed" / "trials").glob("*.json"))
+    for name in names:
+        assert (tmp_path / "resumed" / "trials" / name).read_bytes() == \
+            (tmp_path / "straight" / "trials" / name).read_bytes()
+    assert len(read_code_history(tmp_path / "resumed" / "code.json")) == 1
+    assert {r["runtime"]["code"] for r in load_records(tmp_path / "resumed")} == {
+        code_identity()["source_hash"]}
