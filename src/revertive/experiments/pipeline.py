@@ -17,13 +17,15 @@
    start to its goal; `revertive.introspection.frames`).
 
 Everything is written under one directory (demos and training runs as `revertive.io.Dataset`s,
-motions and libraries in their pickle-free formats) and reused when it already exists.
+motions and libraries in their pickle-free formats) and reused when it already exists; a reused
+demonstration or training run must carry the recipe this code would record it with (simulator
+options, scripted disturbances and flags: `check_recipe`), else `StaleArtefactError`.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, is_dataclass, replace
 from pathlib import Path
 
@@ -131,7 +133,7 @@ def _plain(o: object) -> dict:
     raise TypeError(f"{type(o).__name__} is not part of a recording's recipe")
 
 
-def recording_recipe(env_options: dict | None, disturbances: list = (),
+def recording_recipe(env_options: dict | None, disturbances: Sequence = (),
                      flag_times: dict[str, float] | None = None) -> dict:
     """The recipe of a recording as plain JSON (dataclasses by type and fields): what is stored
     under `RECIPE_KEY` and compared on reuse."""
@@ -382,7 +384,7 @@ def _training_recipe(task: str, kind: str, key0: int, i: int, seed: int, regime:
     """The recipe (`recording_recipe`) this code records training run `kind` `i` with."""
     flags, disturbances = _training_events(task, kind, key0, i, seed, regime, durations,
                                            np.random.default_rng(_seed(seed, key0, i, 1)))
-    return recording_recipe(env_options, disturbances, flags.flag_times if flags else None)
+    return recording_recipe(env_options, disturbances, flags.flag_times if flags is not None else None)
 
 
 def _training_run(task: str, graph: TaskGraph, kind: str, key0: int, i: int,
@@ -405,7 +407,7 @@ def _training_run(task: str, graph: TaskGraph, kind: str, key0: int, i: int,
     rec = episode.recording
     if kind in ("disturbed", "struck"):
         rec = blank_disturbed_segments(rec, env.disturbance_log())
-    recipe = recording_recipe(env_options, disturbances, flags.flag_times if flags else None)
+    recipe = recording_recipe(env_options, disturbances, flags.flag_times if flags is not None else None)
     return _stamped(rec, recipe)
 
 
