@@ -193,3 +193,11 @@ class SupportsReflexRecovery(Protocol):
     recover from it: afterwards it accepts motion commands again, holding the pose it stopped at."""
 
     def recover_from_reflex(self) -> None: ...
+
+
+@runtime_checkable
+class SupportsContactMotion(Protocol):
+    """A robot whose collision thresholds can be raised for a motion that makes contact on
+    purpose (a Panda's `setCollisionBehavior`): `expect_contact(True)` before it, False after."""
+
+    def expect_contact(self, expected: bool) -> None: ...

@@ -66,3 +66,20 @@ def test_hard_training_runs_meet_the_hard_regimes_knocks(task):
     repeated = _training_disturbances(task, "disturbed", "hard", 3, durations, np.random.default_rng(1))
     grip = GRIP_NODES[task][1 % len(GRIP_NODES[task])]
     assert [d.node for d in repeated].count(grip) == 4  # and the follow-up push after the first
+
+
+def test_the_hard_regime_raises_the_reflex_for_contact_and_minds_the_fingertips_in_stand_ups():
+    from revertive.experiments.regimes import FINGERTIP_DEPTH, get_regime
+    from revertive.task import load_task
+
+    _, options = trial_settings({"regime": "hard"})
+    reflex = options["reflex"]
+    assert reflex.thresholds() == (45.0, 12.0) and reflex.thresholds(contact=True) == (90.0, 24.0)
+    task = load_task("pick_and_place")
+    hard = get_regime("hard").adapt_task(task)
+    for name in ("pre_pick", "pick"):
+        assert task[name].requires.stand_up.fingertip_depth == 0.0  # the task file's plan
+        assert hard[name].requires.stand_up.fingertip_depth == FINGERTIP_DEPTH
+        assert hard[name].requires.within == task[name].requires.within
+    assert [n.name for n in hard] == [n.name for n in task] and hard.start == task.start
+    assert get_regime("paper").adapt_task(task) is task  # the paper regime: the plan as it was

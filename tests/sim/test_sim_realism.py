@@ -9,9 +9,10 @@ from revertive.sim import HumanCollision, make
 from revertive.sim.realism import CollisionReflex, PhysicsRanges, SensorDrift
 
 
-def _pushed(force, seconds=0.6, **options):
-    env = make("pick_and_place", seed=9003, wrench_noise=0.0, torque_noise=0.0,
-               reflex=CollisionReflex(force_threshold=30.0, torque_threshold=100.0), **options)
+def _pushed(force, seconds=0.6, reflex=None, contact=False, **options):
+    reflex = reflex or CollisionReflex(force_threshold=30.0, torque_threshold=100.0)
+    env = make("pick_and_place", seed=9003, wrench_noise=0.0, torque_noise=0.0, reflex=reflex, **options)
+    env.expect_contact(contact)
     env.set_disturbances([HumanCollision(node="pre_pick", at=0.05, force=force, duration=0.3,
                                          link="hand", direction=(0.0, 1.0, 0.0))])
     env.set_active_node("pre_pick")
@@ -46,6 +47,21 @@ def test_the_reflex_stops_the_arm_above_its_threshold_until_it_is_recovered():
         obs = env.observe()
     assert not obs.reflex_active
     assert env.tcp_pose()[0] - start[0] > 0.05
+
+
+def test_a_contact_motion_raises_the_reflex_thresholds_only_while_it_runs():
+    reflex = CollisionReflex(force_threshold=30.0, torque_threshold=100.0, contact_force_threshold=80.0)
+    env, observations = _pushed(50.0, reflex=reflex, contact=True)
+    assert max(np.linalg.norm(o.wrench[:3]) for o in observations) > 30.0
+    assert not any(o.reflex_active for o in observations) and env.reflex_log() == []
+    env, observations = _pushed(50.0, reflex=reflex, contact=False)  # the same push, no contact declared
+    assert any(o.reflex_active for o in observations)
+    assert env.reflex_log()[0]["contact_expected"] is False
+    env, observations = _pushed(120.0, reflex=reflex, contact=True)  # above the contact threshold
+    assert any(o.reflex_active for o in observations) and env.reflex_log()[0]["contact_expected"]
+    assert reflex.thresholds(True) == (80.0, 100.0) and reflex.thresholds() == (30.0, 100.0)
+    with pytest.raises(ValidationError, match="contact_force_threshold"):
+        CollisionReflex(force_threshold=45.0, contact_force_threshold=40.0)
 
 
 RANGES = PhysicsRanges(object_mass=(0.3, 0.55), object_friction=(0.4, 0.7),

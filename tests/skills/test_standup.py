@@ -84,3 +84,23 @@ def test_the_task_file_declares_the_remedy_and_round_trips():
                        (line.replace(", half_height = 0.05", ""), "radius and half_height")):
         with pytest.raises(ValidationError, match=match):
             TaskGraph.from_spec(parse_task_spec(toml.replace(line, bad), "bad.toml"))
+
+
+@pytest.mark.parametrize("radius", [0.027, 0.03, 0.033, 0.045])
+def test_the_grasp_stops_the_fingertips_above_the_surface(radius):
+    cyl = lying(0.7, 1, at=(0.5, -0.2, radius))  # lying on a table at z = 0
+    plain = StandUp(radius, 0.05).waypoints(cyl, TOP_DOWN)[1]
+    minded = StandUp(radius, 0.05, fingertip_depth=0.033).waypoints(cyl, TOP_DOWN)
+    assert np.allclose(plain.pose[:3], cyl[:3])  # without it: the tool-centre point at the axis
+    grasp = minded[1].pose
+    # fingertips 3.3 cm below the tool-centre point end `clearance` (8 mm) above the table, or
+    # the grasp stays at the axis where that is already high enough (a thick cylinder)
+    assert grasp[2] == pytest.approx(max(radius, 0.033 + 0.008))
+    assert np.allclose(grasp[:2], cyl[:2]) and np.allclose(grasp[3:], plain.pose[3:])
+    # the rest of the motion is unchanged
+    for a, b in zip(minded[2:], StandUp(radius, 0.05).waypoints(cyl, TOP_DOWN)[2:], strict=True):
+        assert np.allclose(a.pose, b.pose)
+    with pytest.raises(ValidationError, match="fingertip_depth"):
+        StandUp(radius, 0.05, fingertip_depth=-0.01)
+    assert "fingertip_depth" not in StandUp(radius, 0.05).to_dict()  # task dicts as before
+    assert StandUp(radius, 0.05, fingertip_depth=0.033).to_dict()["fingertip_depth"] == 0.033

@@ -598,3 +598,51 @@ def test_an_object_that_falls_off_the_table_while_the_hand_waits_ends_the_episod
     ep2 = Executor().run(fast_pick_and_place(), _RollsOffTheTable(falls_at=1e9), None, None,
                          np.random.default_rng(0))
     assert [e["type"] for e in ep2.events].count("stand_up_start") == 2
+
+
+class _LyingRecordsContact(FakeRobot):
+    """The object lies on its side (the fake robot cannot turn it); records what the executor
+    declares about intended contact, with the time, and can trip a reflex at `reflex_at` s."""
+
+    def __init__(self, reflex_at: float | None = None) -> None:
+        world = pick_and_place_world()
+        world["object"][3:] = [np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)]  # on its side
+        bursts = [] if reflex_at is None else [WrenchBurst(after=reflex_at, duration=0.05,
+                                                           wrench=(60.0, 0, 0, 0, 0, 0), reflex=True)]
+        super().__init__(world, place_frame="place_zone", bursts=bursts)
+        self.contact: list[tuple[float, bool]] = []
+
+    def expect_contact(self, expected: bool) -> None:
+        self.contact.append((self.time(), expected))
+
+
+def test_a_stand_up_declares_contact_from_its_grasp_to_its_retreat():
+    r = _LyingRecordsContact()
+    ep = Executor(max_stand_ups=1).run(fast_pick_and_place(), r, None, None, np.random.default_rng(0))
+    assert ep.outcome == "precondition_failed"  # the fake robot cannot right it
+    legs = [e for e in ep.events if e["type"] in ("stand_up_start", "stand_up_leg")]
+    assert len(legs) == 9  # approach, grasp, lift, turn, carry, set down, retreat, rise, return
+    # contact is declared as the grasp's descent starts and withdrawn as the hand rises clear
+    assert r.contact == [(legs[1]["t"], True), (legs[7]["t"], False)]
+
+
+def test_a_reflex_during_a_contact_leg_withdraws_the_declaration():
+    r = _LyingRecordsContact(reflex_at=5.0)
+    ep = Executor(max_stand_ups=1).run(fast_pick_and_place(), r, None, None, np.random.default_rng(0))
+    reflex = next(a for a in ep.anomalies if a["reason"] == "reflex")
+    legs = [e["t"] for e in ep.events if e["type"] in ("stand_up_start", "stand_up_leg")]
+    assert legs[1] < reflex["t"]  # it fired during a contact leg ...
+    assert r.contact[:2] == [(legs[1], True), (reflex["t"], False)]  # ... and contact ended there
+    assert r.contact[-1][1] is False
+
+
+def test_a_robot_without_contact_declarations_runs_stand_ups_as_before():
+    class Lying(FakeRobot):
+        def __init__(self):
+            world = pick_and_place_world()
+            world["object"][3:] = [np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)]
+            super().__init__(world, place_frame="place_zone")
+
+    ep = Executor(max_stand_ups=1).run(fast_pick_and_place(), Lying(), None, None, np.random.default_rng(0))
+    assert ep.outcome == "precondition_failed"
+    assert [e["type"] for e in ep.events].count("stand_up_start") == 1

@@ -93,15 +93,17 @@ def test_nominal_success_rate_over_50_seeds(task):
     assert np.mean(outcomes) >= 0.98, f"{task}: {sum(outcomes)}/50 succeeded"
 
 
-def _knock_over(env, yaw: float, top: int) -> None:
-    """Lay the pick-and-place cylinder on its side, its top towards `yaw` (top=1) or away."""
+def _knock_over(env, yaw: float, top: int, shift=(0.0, 0.0)) -> None:
+    """Lay the pick-and-place cylinder on its side, its top towards `yaw` (top=1) or away, moved
+    by `shift` (x, y)."""
     import mujoco
     from scipy.spatial.transform import Rotation
 
     m, d = env.model, env.data
     a = m.joint("object_free").qposadr[0]
     q = (Rotation.from_euler("z", yaw) * Rotation.from_euler("y", top * np.pi / 2)).as_quat()
-    d.qpos[a + 2] = 0.03  # resting on its side: the radius above the table
+    d.qpos[a:a + 2] += shift
+    d.qpos[a + 2] = env.drawn_physics.get("object_radius", 0.03)  # resting on its side
     d.qpos[a + 3:a + 7] = [q[3], q[0], q[1], q[2]]
     mujoco.mj_forward(m, d)
 
@@ -226,3 +228,44 @@ def test_a_stand_up_grasp_that_closes_on_nothing_lifts_and_tries_again():
     assert kinds.count("stand_up_start") == 2
     assert ep.outcome == "success", (ep.reason, env.outcome())
     assert env.success()
+
+
+def _fingers_on_the_table(env) -> list[float]:
+    """Record, per sample, whether a finger touches the table (a sample callback)."""
+    table = env.model.geom("table").id
+    fingers = set(env.finger_geoms)
+    seen: list[float] = []
+
+    def check(obs):
+        for c in env.data.contact[:env.data.ncon]:
+            if {c.geom1, c.geom2} & fingers and table in (c.geom1, c.geom2):
+                seen.append(obs.t)
+                return
+
+    env.add_sample_callback(check)
+    return seen
+
+
+def test_in_the_hard_regime_a_stand_up_keeps_the_fingertips_off_the_table():
+    # The task file's plan puts the tool-centre point at the lying cylinder's axis, 2.7-3.3 cm
+    # above the table, and so the fingertips (3.3 cm below it) onto the table: in the hard regime
+    # that contact set off the collision reflex in 9 of 12 stand-ups (docs/hard_regime.md).
+    from revertive.experiments.regimes import get_regime, trial_settings
+
+    _, options = trial_settings({"regime": "hard"})
+    task = learned("pick_and_place")
+    runs = {}
+    for plan, graph in (("task file", task), ("hard regime", get_regime("hard").adapt_task(task))):
+        env = sim.make("pick_and_place", seed=9808, **options)  # a thin cylinder: r = 2.8 cm
+        env.reset(np.random.default_rng(9808))
+        _knock_over(env, -0.032, -1, shift=(-0.008, 0.033))
+        touches = _fingers_on_the_table(env)
+        ep = Executor(reset=False, max_stand_ups=1).run(graph, env, None, None, np.random.default_rng(9808))
+        runs[plan] = ep, env, touches
+    old, _, old_touches = runs["task file"]
+    stand_up = [e["t"] for e in old.events if e["type"] in ("stand_up_start", "stand_up_done")]
+    assert old_touches and stand_up[0] < old_touches[0] < stand_up[-1]  # during the stand-up
+    new, env_new, new_touches = runs["hard regime"]
+    assert new_touches == []
+    assert new.outcome == "success" and env_new.success(), (new.reason, env_new.outcome())
+    assert env_new.reflex_log() == []

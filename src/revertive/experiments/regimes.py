@@ -117,17 +117,41 @@ def hard_schedule(task: str, condition: str, disturbance: str, index: int, n_per
     return out
 
 
+#: How far (m) the simulated Panda's fingertips reach below its tool-centre point (the lowest
+#: finger pad, a capsule of 7 mm radius 25.9 mm below it). The hard regime's stand-ups stop the
+#: fingertips above the table instead of driving them into it (docs/hard_regime.md).
+FINGERTIP_DEPTH = 0.033
+
+
 @dataclass(frozen=True)
 class Regime:
-    """A named regime: the simulator's options and the disturbance schedule of a trial."""
+    """A named regime: the simulator's options, the disturbance schedule of a trial and what
+    its trials change in the task (`adapt_task`, graph -> graph)."""
 
     name: str
     env_options: Callable[[], dict]
     uses_hard_schedule: bool
+    adapt_task: Callable = lambda graph: graph
 
 
 def _paper_options() -> dict:
     return {}
+
+
+def _hard_task(graph):
+    """`graph` with every stand-up remedy (`Upright.stand_up`) minding the fingertips."""
+    from dataclasses import replace
+
+    from revertive.task import TaskGraph
+
+    nodes = []
+    for node in graph:
+        remedy = getattr(node.requires, "stand_up", None)
+        if remedy is not None:
+            remedy = replace(remedy, fingertip_depth=FINGERTIP_DEPTH)
+            node = replace(node, requires=replace(node.requires, stand_up=remedy))
+        nodes.append(node)
+    return TaskGraph(graph.name, nodes, graph.start, graph.source)
 
 
 def _hard_options() -> dict:
@@ -138,14 +162,15 @@ def _hard_options() -> dict:
             object_mass=(0.35, 0.45), object_friction=(0.4, 0.7), object_radius=(0.027, 0.033),
             object_half_height=(0.045, 0.055), grip_force=(5.5, 8.0), stiffness=(650.0, 950.0),
             drawer_friction=(0.5, 2.0), drawer_damping=(5.0, 12.0)),
-        "reflex": CollisionReflex(force_threshold=45.0, torque_threshold=12.0),
+        "reflex": CollisionReflex(force_threshold=45.0, torque_threshold=12.0,
+                                  contact_force_threshold=90.0, contact_torque_threshold=24.0),
         "drift": SensorDrift(force_rate=0.02, torque_rate=0.002),
     }
 
 
 _REGIMES = {
     "paper": Regime("paper", _paper_options, False),
-    "hard": Regime("hard", _hard_options, True),
+    "hard": Regime("hard", _hard_options, True, _hard_task),
 }
 
 

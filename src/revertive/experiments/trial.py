@@ -167,7 +167,7 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     """Run one campaign trial in the simulator; `context["prepared"][task]` from `prepare_task`."""
     regime, env_options = trial_settings(spec.params)
     prepared = context["prepared"][spec.task]
-    graph = _graph(spec.task, str(prepared["motions"]))
+    graph = regime.adapt_task(_graph(spec.task, str(prepared["motions"])))
     rng = spec.rng()
     schedule = _schedule(spec, regime.uses_hard_schedule, graph, rng)
     library = _library(str(prepared["libraries"][spec.model]))

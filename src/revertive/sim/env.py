@@ -317,6 +317,7 @@ class SimEnv:
         self._reflex_active = False
         self._reflex_armed = True
         self._reflex_log: list[dict] = []
+        self._contact_expected = False
         d.ctrl[self._finger_act] = 0.04
         self.controller.set_stiffness(stiffness)  # a Command may have changed it
         mujoco.mj_forward(m, d)
@@ -398,6 +399,11 @@ class SimEnv:
     def reflex_active(self) -> bool:
         return self._reflex_active
 
+    def expect_contact(self, expected: bool) -> None:
+        """Declare that the motion now starting makes contact on purpose (True) or not (False):
+        the reflex uses its contact thresholds meanwhile (`CollisionReflex`; no-op without one)."""
+        self._contact_expected = bool(expected)
+
     def n_unstable_steps(self) -> int:
         """MuJoCo's instability warnings since reset (NaN, infinite or huge positions, velocities
         or accelerations: a violent contact blew up); 0 for a sound run. A lower bound on the
@@ -412,17 +418,20 @@ class SimEnv:
         return [dict(e) for e in self._reflex_log]
 
     def _check_reflex(self, obs: Observation) -> Observation:
-        if not self._reflex_armed and not self.reflex.triggered(obs.wrench,
-                                                                self.reflex.rearm_fraction):
+        contact = self._contact_expected
+        if not self._reflex_armed and not self.reflex.triggered(obs.wrench, self.reflex.rearm_fraction,
+                                                                contact):
             self._reflex_armed = True
-        if self._reflex_armed and not self._reflex_active and self.reflex.triggered(obs.wrench):
+        if self._reflex_armed and not self._reflex_active and self.reflex.triggered(obs.wrench,
+                                                                                    contact=contact):
             self._reflex_armed = False
             self._reflex_active = True
             self.stop()
             self._reflex_log.append({
                 "t": obs.t, "node": self._node,
                 "force": float(np.linalg.norm(obs.wrench[:3])),
-                "torque": float(np.linalg.norm(obs.wrench[3:])), "recovered": None})
+                "torque": float(np.linalg.norm(obs.wrench[3:])), "recovered": None,
+                "contact_expected": contact})
         if self._reflex_active:
             obs = dataclasses.replace(obs, reflex_active=True)
         return obs

@@ -7,7 +7,9 @@ All three are off by default (the paper regime); `revertive.experiments.regimes`
   holds the pose it had then, ignores pose and stiffness commands (the gripper still obeys) and
   reports `Observation.reflex_active` until `SimEnv.recover_from_reflex()` is called. It re-arms
   only once the wrench has fallen below `rearm_fraction` of both thresholds, so one sustained
-  lean sets it off once, not at every sample after each recovery.
+  lean sets it off once, not at every sample after each recovery. While the robot has declared
+  that its motion makes contact on purpose (`SimEnv.expect_contact`, as a Panda's
+  `setCollisionBehavior` is raised for a contact task), the `contact_*` thresholds apply.
 - `PhysicsRanges`: per reset, uniform draws of the object's mass, friction and size (pick-and-place),
   the drawer's friction and damping (drawer), the grip force and the controller stiffness.
 - `SensorDrift`: the wrench reading's bias starts at zero at reset (a tared sensor) and drifts as
@@ -26,11 +28,17 @@ from revertive.exceptions import ValidationError
 
 @dataclass(frozen=True)
 class CollisionReflex:
-    """Thresholds (N, N m) on the norms of the observed external force and torque."""
+    """Thresholds (N, N m) on the norms of the observed external force and torque.
+
+    `contact_force_threshold`, `contact_torque_threshold`: the thresholds during a motion that
+    makes contact on purpose (None: the same as outside one).
+    """
 
     force_threshold: float = 60.0
     torque_threshold: float = 15.0
     rearm_fraction: float = 0.8
+    contact_force_threshold: float | None = None
+    contact_torque_threshold: float | None = None
 
     def __post_init__(self) -> None:
         check_scalar(self.force_threshold, "CollisionReflex.force_threshold", min_val=0.0,
@@ -39,11 +47,26 @@ class CollisionReflex:
                      include_min=False)
         check_scalar(self.rearm_fraction, "CollisionReflex.rearm_fraction", min_val=0.0,
                      max_val=1.0)
+        for name, normal in (("contact_force_threshold", self.force_threshold),
+                             ("contact_torque_threshold", self.torque_threshold)):
+            value = getattr(self, name)
+            if value is not None:
+                check_scalar(value, f"CollisionReflex.{name}", min_val=normal)
 
-    def triggered(self, wrench: np.ndarray, fraction: float = 1.0) -> bool:
-        """Whether the force or torque norm exceeds `fraction` of its threshold."""
-        return bool(np.linalg.norm(wrench[:3]) > fraction * self.force_threshold
-                    or np.linalg.norm(wrench[3:]) > fraction * self.torque_threshold)
+    def thresholds(self, contact: bool = False) -> tuple[float, float]:
+        """(force, torque) thresholds outside a contact motion, or during one (`contact`)."""
+        if not contact:
+            return self.force_threshold, self.torque_threshold
+        force, torque = self.contact_force_threshold, self.contact_torque_threshold
+        return (self.force_threshold if force is None else force,
+                self.torque_threshold if torque is None else torque)
+
+    def triggered(self, wrench: np.ndarray, fraction: float = 1.0, contact: bool = False) -> bool:
+        """Whether the force or torque norm exceeds `fraction` of its threshold (those of a
+        contact motion if `contact`)."""
+        force, torque = self.thresholds(contact)
+        return bool(np.linalg.norm(wrench[:3]) > fraction * force
+                    or np.linalg.norm(wrench[3:]) > fraction * torque)
 
 
 def _check_range(name: str, value: tuple[float, float], min_val: float = 0.0) -> None:

@@ -45,6 +45,9 @@ class StandUp:
     `lift`: height (m) the grasped cylinder is lifted by before it is turned (it must clear the
     surface while it swings, so at least `half_height`); `clearance`: gap (m) left under its base
     before the fingers open; `retreat`: distance (m) the hand backs away along its approach axis.
+    `fingertip_depth`: how far (m) the fingertips reach below the tool-centre point; the grasp
+    is raised, if need be, so that they stop `clearance` above the surface (0: the grasp puts
+    the tool-centre point at the cylinder's axis, wherever the fingertips end up).
     """
 
     radius: float
@@ -52,14 +55,17 @@ class StandUp:
     lift: float = 0.15
     clearance: float = 0.008
     retreat: float = 0.12
+    fingertip_depth: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("radius", "half_height", "lift", "retreat"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
                 raise ValidationError(f"stand_up.{name} must be a positive number, got {value!r}")
-        if isinstance(self.clearance, bool) or not isinstance(self.clearance, (int, float)) or self.clearance < 0:
-            raise ValidationError(f"stand_up.clearance must be a number >= 0, got {self.clearance!r}")
+        for name in ("clearance", "fingertip_depth"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+                raise ValidationError(f"stand_up.{name} must be a number >= 0, got {value!r}")
         if self.lift < self.half_height:
             raise ValidationError(
                 f"stand_up.lift ({self.lift:g} m) must be at least half_height ({self.half_height:g} m): "
@@ -67,9 +73,11 @@ class StandUp:
             )
 
     def to_dict(self) -> dict:
-        return {"radius": float(self.radius), "half_height": float(self.half_height),
-                "lift": float(self.lift), "clearance": float(self.clearance),
-                "retreat": float(self.retreat)}
+        d = {"radius": float(self.radius), "half_height": float(self.half_height),
+             "lift": float(self.lift), "clearance": float(self.clearance), "retreat": float(self.retreat)}
+        if self.fingertip_depth:  # only when set: task dicts (and hashes of them) stay as they were
+            d["fingertip_depth"] = float(self.fingertip_depth)
+        return d
 
     def waypoints(self, cylinder: np.ndarray, top_down: np.ndarray,
                   place_at: np.ndarray | None = None) -> list[Waypoint]:
@@ -116,9 +124,10 @@ class StandUp:
             raise ValidationError(f"stand_up: place_at must hold finite x and y, got {place_at!r}")
         down = np.r_[xy, surface + self.half_height + self.clearance]
         back = down - self.retreat * upright_rot.apply([0.0, 0.0, 1.0])
+        grasp = np.r_[centre[:2], max(centre[2], surface + self.fingertip_depth + self.clearance)]
         return [
             Waypoint(np.r_[above, grasp_q], gripper_before="open"),
-            Waypoint(np.r_[centre, grasp_q], gripper="close"),
+            Waypoint(np.r_[grasp, grasp_q], gripper="close"),
             Waypoint(np.r_[above, grasp_q]),
             Waypoint(np.r_[above, upright_q]),
             Waypoint(np.r_[xy, above[2], upright_q]),

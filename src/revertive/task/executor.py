@@ -48,6 +48,7 @@ from revertive.robot import (
     Observation,
     Robot,
     SupportsActiveNode,
+    SupportsContactMotion,
     SupportsReachability,
     SupportsReflexRecovery,
     SupportsSuccessCheck,
@@ -402,6 +403,7 @@ class _Run:
         self.in_a_row: dict[str, int] = {}    # anomalies per node since it last completed
         self.stand_ups = 0
         self.stand_up_return: np.ndarray | None = None  # where the node waiting for a stand-up starts
+        self.contact_expected = False         # the robot was told its motion makes contact
         self.first_world: dict | None = None  # the world perceived when the episode's first node started
         self.last_obs: Observation | None = None
 
@@ -561,6 +563,7 @@ class _Run:
             self.skill.terminate(Status.INVALID)
         self.robot.stop()
         self.monitor.stop()
+        self._expect_contact(False)
         self._record_anomaly(obs, verdict, failure)
         self.node, self.motion = node, None
         for r in self.reverts:
@@ -658,6 +661,7 @@ class _Run:
         # motion is no task node, so none is active during it (nor during the hold before it).
         self._set_active(None)
         if motion.kind is LegKind.STAND_UP:
+            self._expect_contact(leg.contact)
             self.monitor.active = False  # a motion no nominal model covers; its samples are unlabelled
             self.ep.log(t, Event.STAND_UP_START if first else Event.STAND_UP_LEG, self.node, pose=leg.pose,
                         duration=duration, **info)
@@ -683,6 +687,7 @@ class _Run:
 
     def _end_recovery(self, t: float) -> Episode | None:
         if self.motion.kind is LegKind.STAND_UP:
+            self._expect_contact(False)
             self.ep.log(t, Event.STAND_UP_DONE, self.node, grasped=not self.motion.leg.after_miss)
         else:
             self.ep.log(t, Event.REVERT_DONE, self.node, skill=self.label)
@@ -793,7 +798,8 @@ class _Run:
         # the node restarts after the lift: its precondition fails again and the next attempt
         # (if any is left) waits for the object to rest and plans from where it lies then
         self.motion.todo = []
-        self._start_leg(Leg(lift, STAND_UP, "", gripper="open", after_miss=True), obs.t, obs.pose, False)
+        self._start_leg(Leg(lift, STAND_UP, "", gripper="open", after_miss=True, contact=True), obs.t,
+                        obs.pose, False)
         return True
 
     def _precondition_failed(self, name: str, t: float) -> Episode:
@@ -807,6 +813,13 @@ class _Run:
     def _set_active(self, name: str | None) -> None:
         if self.tells_node:
             self.robot.set_active_node(name)
+
+    def _expect_contact(self, expected: bool) -> None:
+        """Tell a robot that supports it whether the motion now starting makes contact on purpose
+        (it raises its collision thresholds meanwhile); told again only when that changes."""
+        if expected != self.contact_expected and isinstance(self.robot, SupportsContactMotion):
+            self.robot.expect_contact(expected)
+            self.contact_expected = expected
 
     def _world(self) -> dict[str, np.ndarray]:
         world = dict(self.robot.perceive())
@@ -828,6 +841,7 @@ class _Run:
             self.skill.terminate(Status.INVALID)
         self.monitor.stop()
         self.robot.stop()
+        self._expect_contact(False)
         self._set_active(None)
         self.phase = Phase.DONE
         for r in self.reverts:

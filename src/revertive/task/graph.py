@@ -157,7 +157,7 @@ Condition = Near | Held | Upright
 #: Keys of the condition tables of task files, and each kind's own keys.
 _CONDITION_KEYS = {"near": {"to", "within"}, "held": {"within", "min_width", "max_tilt"},
                    "upright": {"within", "stand_up"}}
-_STAND_UP_KEYS = {"radius", "half_height", "lift", "clearance", "retreat"}
+_STAND_UP_KEYS = {"radius", "half_height", "lift", "clearance", "retreat", "fingertip_depth"}
 
 
 def _positive(d: Mapping, key: str, default: float, where: str) -> float:

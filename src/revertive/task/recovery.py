@@ -50,6 +50,8 @@ class Leg:
     `replan`: index of the stand-up waypoint to re-plan from the world when the leg starts.
     `check_grasp`, `lift_to`: a stand-up grasp, checked when it ends; where a missed one lifts to.
     `after_miss`: the lift after a missed stand-up grasp.
+    `contact`: the leg makes contact on purpose (a stand-up's grasp, lift, turn and set-down): a
+    robot that supports it raises its collision thresholds meanwhile (`SupportsContactMotion`).
     """
 
     pose: np.ndarray
@@ -62,6 +64,7 @@ class Leg:
     check_grasp: bool = False
     lift_to: float | None = None
     after_miss: bool = False
+    contact: bool = False
 
 
 @dataclass
@@ -227,9 +230,12 @@ class StandUpPlan:
         legs = [Leg(w.pose, STAND_UP, "", w.gripper_before, w.gripper) for w in self.waypoints(world)]
         for i in (0, 1):  # the approach and the grasp re-read where the object lies when they start
             legs[i].replan = i
-        for i, leg in enumerate(legs):
-            if leg.gripper == "close":  # the grasp: checked when it ends
-                leg.check_grasp, leg.lift_to = True, float(legs[max(i - 1, 0)].pose[2])
+        grasp = next(i for i, leg in enumerate(legs) if leg.gripper == "close")
+        release = next(i for i, leg in enumerate(legs) if i > grasp and leg.gripper == "open")
+        legs[grasp].check_grasp, legs[grasp].lift_to = True, float(legs[max(grasp - 1, 0)].pose[2])
+        # from the descent onto the object to the retreat from it, the hand touches it on purpose
+        for leg in legs[grasp:release + 2]:
+            leg.contact = True
         legs.append(Leg(back.copy(), STAND_UP, ""))
         return legs
 
