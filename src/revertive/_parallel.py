@@ -8,23 +8,25 @@ job's result does not depend on which worker ran it.
 from __future__ import annotations
 
 import multiprocessing
+import numbers
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
-from revertive.exceptions import ValidationError
+from revertive.exceptions import ParameterError
 
 __all__ = ["effective_n_jobs", "process_map"]
 
 
 def effective_n_jobs(n_jobs: int | None) -> int:
-    """`n_jobs` as a worker count: None or -1 mean every CPU; anything else must be >= 1."""
-    if n_jobs is None or (isinstance(n_jobs, int) and n_jobs == -1):
+    """`n_jobs` as a worker count: None or -1 mean every CPU; anything else must be an int >= 1."""
+    if n_jobs is None or (isinstance(n_jobs, numbers.Integral) and n_jobs == -1):
         return os.cpu_count() or 1
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 1:
-        raise ValidationError(f"n_jobs must be None, -1 (every CPU) or an int >= 1, got {n_jobs!r}")
-    return n_jobs
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, numbers.Integral) or n_jobs < 1:
+        raise ParameterError(f"n_jobs must be None, -1 (every CPU) or an int >= 1, got "
+                             f"{n_jobs!r} ({type(n_jobs).__name__})")
+    return int(n_jobs)
 
 
 def process_map(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int | None = 1,
@@ -32,8 +34,10 @@ def process_map(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int | Non
     """`[fn(*job) for job in jobs]`, in `n_jobs` spawned processes when there are two or more jobs.
 
     `fn` must be importable (a module-level function) and its arguments and results picklable.
-    `on_result(index, result)` is called in this process as each job finishes (in completion
-    order); the returned list is in job order either way. A job's exception is raised here.
+    `on_result(index, result)` is called in this process for every job in job order, as soon as
+    it and every job before it have finished (so what it writes does not depend on which worker
+    was faster). A job's exception is raised here once the jobs before it are delivered; jobs
+    not yet started are cancelled.
     """
     n = min(effective_n_jobs(n_jobs), len(jobs))
     results: list = [None] * len(jobs)
@@ -44,12 +48,13 @@ def process_map(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int | Non
                 on_result(i, results[i])
         return results
     with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as pool:
-        pending = {pool.submit(fn, *job): i for i, job in enumerate(jobs)}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in sorted(done, key=pending.__getitem__):
-                i = pending.pop(fut)
+        futures = [pool.submit(fn, *job) for job in jobs]
+        try:
+            for i, fut in enumerate(futures):
                 results[i] = fut.result()
                 if on_result is not None:
                     on_result(i, results[i])
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
     return results

@@ -85,7 +85,8 @@ def test_a_training_run_of_another_schedule_is_refused_naming_the_difference(tmp
         record_training_runs(TASK, load_task(TASK), out, 0, 2, 0, regime="hard",
                              env_options=training_env_options("hard"))
     message = str(err.value)
-    assert f"{out / 'disturbed_s0_001'} was recorded with another recipe" in message
+    info = Dataset.open(out).info("disturbed_s0_001")
+    assert f"{out / info.file} was recorded with another recipe" in message  # the file itself
     assert "disturbances: 5 recorded, 6 now" in message  # three knocks, then four (+2 pushes)
     assert f"Delete {out.parent}" in message and "--out" in message
 
@@ -101,6 +102,6 @@ def test_a_demonstration_of_other_physics_is_refused(tmp_path):
     out = tmp_path / "artefacts" / f"{TASK}-hard-ft" / "demos"
     ds = Dataset.create(out, metadata={"task": TASK})
     ds.add(_recording(recording_recipe(training_env_options("paper"))), name="demo_s0_000")
-    with pytest.raises(StaleArtefactError, match=r"demo_s0_000 was recorded with another recipe "
+    with pytest.raises(StaleArtefactError, match=r"demo_s0_000\.parquet was recorded with another recipe "
                                                  r"\(first difference: env_options"):
         record_demonstrations(TASK, out, 3, 0, env_options=training_env_options("hard"))

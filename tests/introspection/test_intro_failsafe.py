@@ -63,6 +63,7 @@ def test_skills_fitted_in_two_processes_match_one_and_warn_here(train_data, hmm_
     # calibration records, and their calibration warnings still reach this process's log
     data = {"skill_0": train_data["skill_0"][:3], "skill_1": train_data["skill_1"][:4]}
     one = SkillLibrary(model="hmm", model_params=hmm_params, random_state=0).fit(data)
+    caplog.clear()
     with caplog.at_level(logging.WARNING):
         two = SkillLibrary(model="hmm", model_params=hmm_params, random_state=0, n_jobs=2).fit(data)
     assert json.dumps(one.calibration_, sort_keys=True) == json.dumps(two.calibration_, sort_keys=True)
@@ -71,7 +72,7 @@ def test_skills_fitted_in_two_processes_match_one_and_warn_here(train_data, hmm_
         X = train_data[name][3]
         assert np.array_equal(one.models_[name].score_samples(X), two.models_[name].score_samples(X))
     assert "skill 'skill_0': held-out false-alarm rate" in caplog.text
-    with pytest.raises(ValidationError, match="n_jobs must be None, -1"):
+    with pytest.raises(ParameterError, match="n_jobs must be None, -1"):
         SkillLibrary(model="hmm", model_params=hmm_params, n_jobs=0).fit(data)
 
 

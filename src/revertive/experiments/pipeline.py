@@ -220,7 +220,7 @@ def record_demonstrations(task: str, out: Path, n: int, seed: int,
             name = _demo_name(seed, a)  # by seed and attempt: a failed attempt leaves a gap
             if name in ds:
                 recs[a] = ds.load(name)
-                check_recipe(recs[a], recipe, f"{out / name}", out.parent)
+                check_recipe(recs[a], recipe, str(ds.path / ds.info(name).file), out.parent)
                 progress(f"{task}: demonstrations", len(recs), n)
             else:
                 todo.append(a)
@@ -345,7 +345,7 @@ def record_training_runs(task: str, graph: TaskGraph, out: Path, n_nominal: int,
         if name in have:
             recs[j] = ds.load(name)
             expected = _training_recipe(task, kind, key0, i, seed, regime, env_options, durations)
-            check_recipe(recs[j], expected, f"{out / name}", out.parent)
+            check_recipe(recs[j], expected, str(ds.path / ds.info(name).file), out.parent)
         else:
             todo.append(j)
     progress(f"{task}: training runs", len(runs) - len(todo), len(runs))

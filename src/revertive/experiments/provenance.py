@@ -77,7 +77,7 @@ def git_state(package_dir: str | Path) -> dict | None:
     tracked = _git(["ls-files", "--", "."], root)
     if not commit or not tracked:
         return None
-    status = _git(["status", "--porcelain", "--", "."], root)
+    status = _git(["--no-optional-locks", "status", "--porcelain", "--", "."], root)
     return {"commit": commit.strip(), "dirty": None if status is None else bool(status.strip())}
 
 
@@ -131,6 +131,6 @@ def read_code_history(path: Path) -> list[dict]:
     d = read_versioned_json(path.read_text(), str(path), CODE_FORMAT, CODE_VERSION,
                             "a results directory's code provenance")
     history = d.get("code")
-    if not isinstance(history, list) or not history:
+    if not isinstance(history, list) or not history or not all(isinstance(h, dict) for h in history):
         raise ValidationError(f"{path}: field 'code' must be a non-empty list of code identities")
     return history

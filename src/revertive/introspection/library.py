@@ -411,6 +411,8 @@ class SkillLibrary(BaseEstimator):
         names = list(groups)
 
         def report(i: int, result: tuple) -> None:
+            for record in result[3] if len(result) > 3 else ():  # logged in a worker process
+                logging.getLogger(record.name).handle(record)
             _log_calibration(names[i], result[2])
             if progress is not None:
                 progress(names[i])
@@ -674,8 +676,28 @@ from revertive.introspection.monitor import OnlineMonitor  # noqa: E402
 def _fit_and_calibrate_skill(library: SkillLibrary, name: str, raw: Sequence[np.ndarray],
                              goals: Sequence[Any], base_seed: int, model_params: dict
                              ) -> tuple[Any, Any, dict]:
-    """`library._fit_and_calibrate` of one skill (a worker process's job)."""
-    return library._fit_and_calibrate(name, raw, goals, base_seed, model_params)
+    """`library._fit_and_calibrate` of one skill (a worker process's job), with the log records
+    it made, for the parent to re-emit (a spawned worker's log reaches no handler of the parent)."""
+    records: list[logging.LogRecord] = []
+    handler = _Collect(records)
+    package = logging.getLogger("revertive")
+    package.addHandler(handler)
+    try:
+        return (*library._fit_and_calibrate(name, raw, goals, base_seed, model_params), records)
+    finally:
+        package.removeHandler(handler)
+
+
+class _Collect(logging.Handler):
+    """Keeps log records, made picklable (message formatted, arguments and traceback dropped)."""
+
+    def __init__(self, records: list[logging.LogRecord]) -> None:
+        super().__init__(logging.NOTSET)
+        self.records = records
+
+    def emit(self, record: logging.LogRecord) -> None:
+        record.msg, record.args, record.exc_info, record.exc_text = record.getMessage(), None, None, None
+        self.records.append(record)
 
 
 def _log_calibration(name: str, calibration: dict) -> None:

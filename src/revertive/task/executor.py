@@ -681,6 +681,7 @@ class _Run:
             self._start_leg(motion.todo.pop(0), obs.t, obs.pose, False)
             return None
         if self.ex.rest_after_revert > 0:
+            self._expect_contact(False)  # the hand rests clear of everything
             self.phase, self.rest_until = Phase.REST, obs.t + self.ex.rest_after_revert
             return None
         return self._end_recovery(obs.t)

@@ -16,6 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
+from revertive.exceptions import ValidationError
 from revertive.task.graph import GRASP_KEYS, TaskGraph, gripper_holds
 
 __all__ = ["History", "Leg", "LegKind", "RetracingRevert", "RevertMotion", "StandUpPlan", "StraightRevert",
@@ -230,8 +231,12 @@ class StandUpPlan:
         legs = [Leg(w.pose, STAND_UP, "", w.gripper_before, w.gripper) for w in self.waypoints(world)]
         for i in (0, 1):  # the approach and the grasp re-read where the object lies when they start
             legs[i].replan = i
-        grasp = next(i for i, leg in enumerate(legs) if leg.gripper == "close")
-        release = next(i for i, leg in enumerate(legs) if i > grasp and leg.gripper == "open")
+        grasp = next((i for i, leg in enumerate(legs) if leg.gripper == "close"), None)
+        release = next((i for i, leg in enumerate(legs)
+                        if grasp is not None and i > grasp and leg.gripper == "open"), None)
+        if grasp is None or release is None:
+            raise ValidationError("stand_up: the remedy's waypoints need a grasp (gripper "
+                                  "'close') followed by a release (gripper 'open')")
         legs[grasp].check_grasp, legs[grasp].lift_to = True, float(legs[max(grasp - 1, 0)].pose[2])
         # from the descent onto the object to the retreat from it, the hand touches it on purpose
         for leg in legs[grasp:release + 2]:
