@@ -407,8 +407,8 @@ def _training_run(task: str, graph: TaskGraph, kind: str, key0: int, i: int,
     rec = episode.recording
     if kind in ("disturbed", "struck"):
         rec = blank_disturbed_segments(rec, env.disturbance_log())
-    recipe = recording_recipe(env_options, disturbances, flags.flag_times if flags is not None else None)
-    return _stamped(rec, recipe)
+    # the very recipe reuse checks against (`check_recipe` in `record_training_runs`)
+    return _stamped(rec, _training_recipe(task, kind, key0, i, seed, regime, env_options, durations))
 
 
 #: A revert motion gets its own model only with at least this many training executions
