@@ -2,7 +2,11 @@
 
 Workers are spawned, not forked: a forked child can inherit a locked OpenMP/BLAS or numba thread
 pool and hang, and spawned workers start from the same clean state whatever ran before, so a
-job's result does not depend on which worker ran it.
+job's result does not depend on which worker ran it. Every job runs its BLAS and OpenMP calls
+on one thread (`single_threaded`), in a worker or in this process alike: the workers already fill
+the cores, the small matrices here gain nothing from more threads but lose to oversubscription
+(docs/performance.md), and a threaded BLAS rounds differently, so results would depend on the
+number of workers.
 """
 
 from __future__ import annotations
@@ -14,9 +18,22 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 from revertive.exceptions import ParameterError
 
-__all__ = ["effective_n_jobs", "process_map"]
+__all__ = ["effective_n_jobs", "process_map", "single_threaded", "worker_pool"]
+
+
+def single_threaded(fn: Callable[..., Any], *args: Any) -> Any:
+    """`fn(*args)` with BLAS and OpenMP limited to one thread (see the module docstring)."""
+    with threadpool_limits(limits=1):
+        return fn(*args)
+
+
+def worker_pool(n_workers: int) -> ProcessPoolExecutor:
+    """A pool of `n_workers` spawned processes (submit jobs through `single_threaded`)."""
+    return ProcessPoolExecutor(max_workers=n_workers, mp_context=multiprocessing.get_context("spawn"))
 
 
 def effective_n_jobs(n_jobs: int | None) -> int:
@@ -43,12 +60,12 @@ def process_map(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int | Non
     results: list = [None] * len(jobs)
     if n <= 1:
         for i, job in enumerate(jobs):
-            results[i] = fn(*job)
+            results[i] = single_threaded(fn, *job)
             if on_result is not None:
                 on_result(i, results[i])
         return results
-    with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(fn, *job) for job in jobs]
+    with worker_pool(n) as pool:
+        futures = [pool.submit(single_threaded, fn, *job) for job in jobs]
         try:
             for i, fut in enumerate(futures):
                 results[i] = fut.result()

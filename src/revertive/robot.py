@@ -29,14 +29,18 @@ def per_channel(position: float, orientation: float, force: float,
         float(torque),) * 3
 
 
+_TO_WXYZ = np.array([3, 0, 1, 2])
+_TO_XYZW = np.array([1, 2, 3, 0])
+
+
 def xyzw_to_wxyz(q: npt.ArrayLike) -> np.ndarray:
     """Quaternions (..., 4) from our order (x, y, z, w) to scalar-first (w, x, y, z)."""
-    return np.asarray(q)[..., [3, 0, 1, 2]]
+    return np.asarray(q)[..., _TO_WXYZ]
 
 
 def wxyz_to_xyzw(q: npt.ArrayLike) -> np.ndarray:
     """Quaternions (..., 4) from scalar-first (w, x, y, z) to our order (x, y, z, w)."""
-    return np.asarray(q)[..., [1, 2, 3, 0]]
+    return np.asarray(q)[..., _TO_XYZW]
 
 
 def quaternion_slerp(q0: npt.ArrayLike, q1: npt.ArrayLike, s: npt.ArrayLike) -> np.ndarray:

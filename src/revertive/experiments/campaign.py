@@ -16,14 +16,14 @@ import re
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from revertive._parallel import single_threaded, worker_pool
 from revertive._persist import atomic_write_json
 from revertive.exceptions import ValidationError
 
@@ -125,7 +125,7 @@ def load_records(out_dir: Path) -> list[dict]:
 def _run_one(trial_fn: TrialFn, spec: TrialSpec, context: dict) -> dict:
     start = time.perf_counter()
     try:
-        result = trial_fn(spec, context)
+        result = single_threaded(trial_fn, spec, context)  # the same rounding on any executor
         status, error = "ok", None
     except Exception:  # a failed trial is recorded and retried on resume, never fatal
         result, status, error = {}, "error", traceback.format_exc()
@@ -226,8 +226,8 @@ def _finished(path: Path) -> bool:
 
 def _run_pool(todo, trial_fn, context, n_workers, collect, bar) -> None:
     pending = list(todo)
-    # spawn: workers start clean (no forked simulator or BLAS state), results independent of it
-    with ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("spawn")) as pool:
+    # spawned, one BLAS thread each: workers start clean, results independent of which ran a trial
+    with worker_pool(n_workers) as pool:
         running: set = set()
         while pending or running:
             while pending and len(running) < n_workers * 2:

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from revertive._estimator import BaseEstimator
-from revertive._parallel import effective_n_jobs, process_map
+from revertive._parallel import effective_n_jobs, process_map, single_threaded
 from revertive._persist import atomic_savez, atomic_write_json, check_header, header, read_json
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
@@ -428,8 +428,9 @@ class SkillLibrary(BaseEstimator):
         else:
             results = []
             for name in names:
-                results.append(self._fit_and_calibrate(name, groups[name], goal_groups[name],
-                                                       base_seed, model_params))
+                # one BLAS thread, as in a worker: the rounding must not depend on n_jobs
+                results.append(single_threaded(self._fit_and_calibrate, name, groups[name],
+                                               goal_groups[name], base_seed, model_params))
                 report(len(results) - 1, results[-1])
         models = {name: r[0] for name, r in zip(names, results, strict=True)}
         detectors = {name: r[1] for name, r in zip(names, results, strict=True)}

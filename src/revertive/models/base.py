@@ -115,7 +115,11 @@ class BaseHMM(BaseEstimator):
                 delattr(self, name)
         # the fits do many small (D ~ 13) BLAS and OpenMP calls: with several threads on a shared
         # machine each call waits for busy cores, ~10x slower than one thread (measured: hmmlearn
-        # EM 2.3 s -> 0.23 s CPU for 20 iterations, K=5, D=13, 2k samples, load 7 on 2 cores)
+        # EM 2.3 s -> 0.23 s CPU for 20 iterations, K=5, D=13, 2k samples, load 7 on 2 cores).
+        # The limit reaches only runtimes already loaded: k-means' OpenMP loads with its module,
+        # so a process's first fit ran threaded (other rounding) unless it is imported first.
+        import sklearn.cluster  # noqa: F401
+
         with threadpool_limits(limits=1):
             self._fit(seqs)
         return self

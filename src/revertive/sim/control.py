@@ -15,6 +15,10 @@ import mujoco
 import numpy as np
 
 from revertive._validation import check_scalar
+from revertive.sim._control_kernel import impedance_torques
+
+#: Damping of the null-space projector's inverse (J J^T + damping I): finite near singularities.
+NULL_SPACE_DAMPING = 1e-4
 
 
 def quat_error(target_wxyz: np.ndarray, current_wxyz: np.ndarray) -> np.ndarray:
@@ -99,9 +103,6 @@ class CartesianImpedance:
         self._conj = np.zeros(4)
         self._dquat = np.zeros(4)
         self._rot = np.zeros(3)
-        self._z = np.zeros(6)
-        self._jjt = np.zeros((6, 6))
-        self._diag = np.diag_indices(6)
         self._lo, self._hi = -self.torque_limits, self.torque_limits
 
     def set_stiffness(self, stiffness: float) -> None:
@@ -122,8 +123,9 @@ class CartesianImpedance:
         self, data: mujoco.MjData, target_pos: np.ndarray, target_quat: np.ndarray
     ) -> np.ndarray:
         """Joint torques (n_arm,) for the target pose (position, quaternion w x y z)."""
-        # Called at every physics step: buffers are preallocated and small linear algebra goes
-        # through MuJoCo's C routines, which cost far less than numpy's per-call overhead.
+        # Called at every physics step: buffers are preallocated, quaternions go through MuJoCo's
+        # C routines and the linear algebra through one compiled function (numpy's per-call
+        # overhead on 6 x 7 matrices exceeds the arithmetic).
         mujoco.mj_jacSite(self.model, data, self._jacp, self._jacr, self.site_id)
         jac = self._jac
         dofs = self._dofs
@@ -139,15 +141,6 @@ class CartesianImpedance:
         mujoco.mju_quat2Vel(self._rot, self._dquat, 1.0)
         err[:3] = target_pos - data.site_xpos[self.site_id]
         err[3:] = self._rot
-        tau = jac.T @ (self._k * err - self._d * (jac @ dq))
-        # Null space: subtract J^T (J J^T + l I)^-1 J tau_posture (damped near singularities).
-        tau_posture = self.null_stiffness * (self.posture - data.qpos[self._qpos])
-        tau_posture -= self.null_damping * dq
-        jjt = self._jjt
-        np.matmul(jac, jac.T, out=jjt)
-        jjt[self._diag] += 1e-4
-        mujoco.mju_cholFactor(jjt, 0.0)
-        mujoco.mju_cholSolve(self._z, jjt, jac @ tau_posture)
-        tau += tau_posture - jac.T @ self._z
-        tau += data.qfrc_bias[dofs]
-        return np.minimum(np.maximum(tau, self._lo), self._hi)
+        return impedance_torques(jac, dq, err, self._k, self._d, self.posture - data.qpos[self._qpos],
+                                 self.null_stiffness, self.null_damping, data.qfrc_bias[dofs],
+                                 self._lo, self._hi, NULL_SPACE_DAMPING)

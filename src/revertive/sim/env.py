@@ -348,7 +348,7 @@ class SimEnv:
             mujoco.mj_step1(m, d)
             d.ctrl[arm_act] = self.controller.torques(d, self._target_pos, self._target_quat)
             mujoco.mj_step2(m, d)
-        if not np.all(np.isfinite(d.qacc)):
+        if not np.isfinite(d.qacc).all():
             raise RuntimeError(f"the simulation diverged at t = {d.time:.4f} s")
         self.scene.update(m, d)
         if self.drift is not None:

@@ -114,8 +114,8 @@ class SensorDrift:
     def __post_init__(self) -> None:
         check_scalar(self.force_rate, "SensorDrift.force_rate", min_val=0.0)
         check_scalar(self.torque_rate, "SensorDrift.torque_rate", min_val=0.0)
+        object.__setattr__(self, "_rates", np.array([self.force_rate] * 3 + [self.torque_rate] * 3))
 
     def step(self, bias: np.ndarray, dt: float, rng: np.random.Generator) -> np.ndarray:
         """The bias (6,) after `dt` seconds more."""
-        scale = np.sqrt(dt) * np.array([self.force_rate] * 3 + [self.torque_rate] * 3)
-        return bias + scale * rng.standard_normal(6)
+        return bias + np.sqrt(dt) * self._rates * rng.standard_normal(6)
