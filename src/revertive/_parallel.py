@@ -22,12 +22,23 @@ from threadpoolctl import threadpool_limits
 
 from revertive.exceptions import ParameterError
 
-__all__ = ["effective_n_jobs", "process_map", "single_threaded", "worker_pool"]
+__all__ = ["effective_n_jobs", "one_thread", "process_map", "single_threaded", "worker_pool"]
+
+
+def one_thread() -> threadpool_limits:
+    """A context limiting BLAS and OpenMP to one thread (see the module docstring).
+
+    threadpoolctl limits only the runtimes already loaded, and scikit-learn's OpenMP runtime loads
+    with scikit-learn: it is imported first, or the first k-means of a process ran threaded.
+    """
+    import sklearn  # noqa: F401
+
+    return threadpool_limits(limits=1)
 
 
 def single_threaded(fn: Callable[..., Any], *args: Any) -> Any:
-    """`fn(*args)` with BLAS and OpenMP limited to one thread (see the module docstring)."""
-    with threadpool_limits(limits=1):
+    """`fn(*args)` with BLAS and OpenMP limited to one thread (`one_thread`)."""
+    with one_thread():
         return fn(*args)
 
 

@@ -44,5 +44,5 @@ def test_the_first_fit_is_limited_to_one_openmp_thread_like_the_next():
     out = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True,
                          env={**env, "PYTHONPATH": ":".join(sys.path)}, check=True)
     result = json.loads(out.stdout.strip().splitlines()[-1])
-    assert result["threads"] and all(t == [1] * len(t) and t for t in result["threads"])
+    assert result["threads"] and all(t and set(t) == {1} for t in result["threads"])
     assert result["same"]

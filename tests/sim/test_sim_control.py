@@ -37,3 +37,49 @@ def test_kernel_clips_to_the_torque_limits():
     assert np.all(tau >= -1.0) and np.all(tau <= 1.0)
     assert np.any(np.abs(tau) == 1.0)  # the gains are large enough that some joint saturates
     np.testing.assert_allclose(tau, _reference(*args), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.sim
+def test_the_controller_applies_the_law_to_the_simulated_arm():
+    # the wiring: the controller's torques on a stepped scene against the law written out
+    import mujoco
+
+    from revertive.sim import make
+    from revertive.sim.control import quat_error
+
+    env = make("pick_and_place", seed=3)
+    for _ in range(30):
+        env.observe()
+    c, data, model = env.controller, env.data, env.model
+    pos, quat = c.site_pose(data)
+    target_pos = pos + np.array([0.05, -0.02, 0.03])
+    target_quat = np.array([quat[0], quat[1] + 0.1, quat[2], quat[3]])
+    target_quat /= np.linalg.norm(target_quat)
+    jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    mujoco.mj_jacSite(model, data, jacp, jacr, c.site_id)
+    jac = np.vstack([jacp[:, c.dof_ids], jacr[:, c.dof_ids]])
+    k = np.array([c.stiffness] * 3 + [c.rotational_stiffness] * 3)
+    mass = np.array([c.EFFECTIVE_MASS] * 3 + [c.EFFECTIVE_INERTIA] * 3)
+    err = np.concatenate([target_pos - pos, quat_error(target_quat, quat)])
+    qpos = data.qpos[model.jnt_qposadr[model.dof_jntid[c.dof_ids]]]
+    expected = _reference(jac, data.qvel[c.dof_ids], err, k, 2.0 * c.damping_ratio * np.sqrt(k * mass),
+                          c.posture - qpos, c.null_stiffness, c.null_damping,
+                          data.qfrc_bias[c.dof_ids], -c.torque_limits, c.torque_limits, 1e-4)
+    got = c.torques(data, target_pos, target_quat)
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-9)
+    assert np.abs(got - data.qfrc_bias[c.dof_ids]).max() > 1.0  # the pose error is felt
+
+
+def test_posture_and_torque_limits_must_have_one_value_per_dof():
+    import mujoco
+
+    from revertive.exceptions import ValidationError
+    from revertive.sim.control import CartesianImpedance
+
+    model = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><body><joint type='hinge'/><geom size='0.1'/><site name='s'/>"
+        "</body></worldbody></mujoco>")
+    with pytest.raises(ValidationError, match=r"posture has shape \(2,\), expected \(1,\)"):
+        CartesianImpedance(model, 0, np.array([0]), posture=np.zeros(2))
+    with pytest.raises(ValidationError, match=r"torque_limits has shape \(3,\), expected \(1,\)"):
+        CartesianImpedance(model, 0, np.array([0]), torque_limits=np.ones(3))

@@ -24,9 +24,9 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from scipy import linalg
-from threadpoolctl import threadpool_limits
 
 from revertive._estimator import BaseEstimator, Registry
+from revertive._parallel import one_thread
 from revertive._persist import atomic_savez, check_header, header
 from revertive._validation import check_is_fitted, check_sample, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
@@ -115,12 +115,8 @@ class BaseHMM(BaseEstimator):
                 delattr(self, name)
         # the fits do many small (D ~ 13) BLAS and OpenMP calls: with several threads on a shared
         # machine each call waits for busy cores, ~10x slower than one thread (measured: hmmlearn
-        # EM 2.3 s -> 0.23 s CPU for 20 iterations, K=5, D=13, 2k samples, load 7 on 2 cores).
-        # The limit reaches only runtimes already loaded: k-means' OpenMP loads with its module,
-        # so a process's first fit ran threaded (other rounding) unless it is imported first.
-        import sklearn.cluster  # noqa: F401
-
-        with threadpool_limits(limits=1):
+        # EM 2.3 s -> 0.23 s CPU for 20 iterations, K=5, D=13, 2k samples, load 7 on 2 cores)
+        with one_thread():
             self._fit(seqs)
         return self
 

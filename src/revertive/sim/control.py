@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from revertive._validation import check_scalar
+from revertive.exceptions import ValidationError
 from revertive.sim._control_kernel import impedance_torques
 
 #: Damping of the null-space projector's inverse (J J^T + damping I): finite near singularities.
@@ -103,6 +104,10 @@ class CartesianImpedance:
         self._conj = np.zeros(4)
         self._dquat = np.zeros(4)
         self._rot = np.zeros(3)
+        for name in ("posture", "torque_limits"):  # the compiled law does not check bounds
+            if getattr(self, name).shape != (n,):
+                raise ValidationError(f"CartesianImpedance: {name} has shape "
+                                      f"{getattr(self, name).shape}, expected ({n},) (one per arm dof)")
         self._lo, self._hi = -self.torque_limits, self.torque_limits
 
     def set_stiffness(self, stiffness: float) -> None:
