@@ -75,6 +75,21 @@ def test_moves_only_raise_the_bound_and_reduce_states():
     assert with_moves.elbo_history_[-1] > no_moves.elbo_history_[-1]
 
 
+def test_a_proposal_whose_forward_pass_underflows_is_rejected_not_fatal(monkeypatch):
+    # a move can leave a sequence with no probability (the scaled forward pass divides by a
+    # normaliser that underflowed to 0: seed 26's quick paper campaign); it must be rejected
+    data = _small("distinct", seed=3, n_train=3, n_samples=200)
+
+    def underflowing(self, *args, **kwargs):
+        raise ZeroDivisionError("division by zero")
+
+    monkeypatch.setattr(StickyHDPHMM, "_evaluate", underflowing)
+    m = StickyHDPHMM(n_max_states=8, n_laps=30, random_state=0).fit(data.train)
+    assert m.move_counts_ == {"birth": 0, "merge": 0, "delete": 0}
+    no_moves = StickyHDPHMM(n_max_states=8, moves=(), n_laps=30, random_state=0).fit(data.train)
+    np.testing.assert_array_equal(m.means_, no_moves.means_)
+
+
 def test_birth_adds_a_state_when_initialised_too_small():
     data = _small("distinct", seed=4, n_train=3, n_samples=300)
     m = StickyHDPHMM(n_max_states=6, n_init_states=1, random_state=0).fit(data.train)

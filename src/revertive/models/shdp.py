@@ -567,6 +567,14 @@ class StickyHDPHMM(BaseHMM):
         return total, g, history, counts, converged
 
     # ---------------------------------------------------------------- moves
+    def _evaluate_proposal(self, vb: _VB, total: _Cache, beta: np.ndarray, n_passes: int = 1):
+        """`_evaluate`, with a bound of -inf (so the move is rejected) for a proposal under which
+        some sequence has no probability left (the forward pass's normaliser underflows to 0)."""
+        try:
+            return self._evaluate(vb, total, beta, n_passes)
+        except ZeroDivisionError:
+            return None, None, None, -np.inf
+
     def _evaluate(self, vb: _VB, total: _Cache, beta: np.ndarray, n_passes: int = 1):
         """Exact bound of a proposal: global step, full local step(s), global step."""
         g = vb.global_step(total, beta)
@@ -586,7 +594,8 @@ class StickyHDPHMM(BaseHMM):
 
         def attempt(cand_total, cand_beta, kind, n_passes=1):
             nonlocal caches, total, g, elbo, accepted, labels_backup
-            c_caches, c_total, c_g, c_elbo = self._evaluate(vb, cand_total, cand_beta, n_passes)
+            c_caches, c_total, c_g, c_elbo = self._evaluate_proposal(vb, cand_total, cand_beta,
+                                                                     n_passes)
             if c_elbo > elbo + 1e-9 * abs(elbo):
                 caches, total, g, elbo = c_caches, c_total, c_g, c_elbo
                 labels_backup = [lab.copy() for lab in vb.labels]
@@ -603,7 +612,7 @@ class StickyHDPHMM(BaseHMM):
             empty = np.flatnonzero(n_k < 1e-3)
             if 0 < empty.size < g.K:
                 cand = _delete_states(total, g.beta, empty)
-                c_caches, c_total, c_g, c_elbo = self._evaluate(vb, *cand)
+                c_caches, c_total, c_g, c_elbo = self._evaluate_proposal(vb, *cand)
                 if c_elbo >= elbo:
                     caches, total, g, elbo = c_caches, c_total, c_g, c_elbo
                     labels_backup = [lab.copy() for lab in vb.labels]
