@@ -226,7 +226,8 @@ def _finished(path: Path) -> bool:
 
 def _run_pool(todo, trial_fn, context, n_workers, collect, bar) -> None:
     pending = list(todo)
-    # spawned, one BLAS thread each: workers start clean, results independent of which ran a trial
+    # spawned: workers start clean, so a result does not depend on which one ran the trial
+    # (the one-thread limit is in `_run_one`, the same on every executor)
     with worker_pool(n_workers) as pool:
         running: set = set()
         while pending or running:
