@@ -24,3 +24,8 @@ class FileFormatError(RevertiveError, ValueError):
 class StaleArtefactError(ValidationError):
     """A cached artefact was made otherwise than this code would make it: reusing it would mix
     the two silently. The message names the artefact, the difference and the folder to delete."""
+
+
+class ImpossibleSequenceError(RevertiveError, ArithmeticError):
+    """A training sequence has no probability under a model's current parameters (every path
+    through its states has weight 0): the message names the sequence."""

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from sklearn.metrics import adjusted_rand_score
 
-from revertive.exceptions import ValidationError
+from revertive.exceptions import ImpossibleSequenceError, ValidationError
 from revertive.models import BatchFilter, StickyHDPHMM, load_model, make_model
 from revertive.models.synthetic import make_synthetic
 
@@ -75,13 +75,12 @@ def test_moves_only_raise_the_bound_and_reduce_states():
     assert with_moves.elbo_history_[-1] > no_moves.elbo_history_[-1]
 
 
-def test_a_proposal_whose_forward_pass_underflows_is_rejected_not_fatal(monkeypatch):
-    # a move can leave a sequence with no probability (the scaled forward pass divides by a
-    # normaliser that underflowed to 0: seed 26's quick paper campaign); it must be rejected
+def test_a_proposal_under_which_a_sequence_is_impossible_is_rejected_not_fatal(monkeypatch):
+    # a move can leave a sequence with no probability at all; it must be rejected
     data = _small("distinct", seed=3, n_train=3, n_samples=200)
 
     def underflowing(self, *args, **kwargs):
-        raise ZeroDivisionError("division by zero")
+        raise ImpossibleSequenceError("training sequence 0 has no probability")
 
     monkeypatch.setattr(StickyHDPHMM, "_evaluate", underflowing)
     m = StickyHDPHMM(n_max_states=8, n_laps=30, random_state=0).fit(data.train)

@@ -28,6 +28,8 @@ import numpy as np
 from numba import njit
 
 _LOG_2PI = math.log(2.0 * math.pi)
+# below this a scaled forward normaliser is redone in log space (1/s must stay finite)
+_TINY = 1e-280
 
 
 @njit(cache=True, nogil=True)
@@ -84,7 +86,7 @@ def _forward_step(first, frame_ll, n_states, startprob, transmat, post, work):
     for k in range(n_states):
         work[k] *= math.exp(frame_ll[k] - top)
         total += work[k]
-    if total > 1e-280:
+    if total > _TINY:
         for k in range(n_states):
             post[k] = work[k] / total
         return top + math.log(total)
@@ -252,6 +254,9 @@ def _forward_backward(start, trans, frame_ll):
     Returns (log Z, responsibilities (T, K), expected transition counts (K, K)) where
     Z = sum_z start[z_1] prod trans[z_{t-1}, z_t] prod exp(frame_ll[t, z_t]). Used both for plain
     smoothing (normalised weights) and for the variational local step (weights exp(E log pi)).
+    When a step's normaliser underflows (every state that explains a sample is all but unreachable)
+    the whole sequence is redone in log space (`_forward_backward_log`); log Z is -inf only when no
+    path has any weight.
     """
     n_samples, n_states = frame_ll.shape
     lik = np.empty((n_samples, n_states))
@@ -270,6 +275,8 @@ def _forward_backward(start, trans, frame_ll):
     for k in range(n_states):
         alpha[0, k] = start[k] * lik[0, k]
         s += alpha[0, k]
+    if not s > _TINY:
+        return _forward_backward_log(start, trans, frame_ll)
     scale[0] = s
     for k in range(n_states):
         alpha[0, k] /= s
@@ -282,6 +289,8 @@ def _forward_backward(start, trans, frame_ll):
             a *= lik[t, k]
             alpha[t, k] = a
             s += a
+        if not s > _TINY:
+            return _forward_backward_log(start, trans, frame_ll)
         scale[t] = s
         for k in range(n_states):
             alpha[t, k] /= s
@@ -311,3 +320,60 @@ def _forward_backward(start, trans, frame_ll):
             resp[t - 1, k] = alpha[t - 1, k] * beta[k]
     return log_z, resp, xi
 
+
+
+@njit(cache=True, nogil=True)
+def _logsumexp(a):
+    m = -np.inf
+    for v in a:
+        if v > m:
+            m = v
+    if m == -np.inf:
+        return -np.inf
+    total = 0.0
+    for v in a:
+        total += math.exp(v - m)
+    return m + math.log(total)
+
+
+@njit(cache=True, nogil=True)
+def _forward_backward_log(start, trans, frame_ll):
+    """`_forward_backward` entirely in log space: slower (K^2 exps a sample), never underflows."""
+    n_samples, n_states = frame_ll.shape
+    resp = np.zeros((n_samples, n_states))
+    xi = np.zeros((n_states, n_states))
+    log_start = np.empty(n_states)
+    log_trans = np.empty((n_states, n_states))
+    for k in range(n_states):
+        log_start[k] = math.log(start[k]) if start[k] > 0.0 else -np.inf
+        for j in range(n_states):
+            log_trans[j, k] = math.log(trans[j, k]) if trans[j, k] > 0.0 else -np.inf
+    log_alpha = np.empty((n_samples, n_states))
+    log_beta = np.zeros((n_samples, n_states))
+    terms = np.empty(n_states)
+    for k in range(n_states):
+        log_alpha[0, k] = log_start[k] + frame_ll[0, k]
+    for t in range(1, n_samples):
+        for k in range(n_states):
+            for j in range(n_states):
+                terms[j] = log_alpha[t - 1, j] + log_trans[j, k]
+            log_alpha[t, k] = _logsumexp(terms) + frame_ll[t, k]
+    log_z = _logsumexp(log_alpha[n_samples - 1])
+    if not log_z > -np.inf:
+        return -np.inf, resp, xi
+    for t in range(n_samples - 2, -1, -1):
+        for j in range(n_states):
+            for k in range(n_states):
+                terms[k] = log_trans[j, k] + frame_ll[t + 1, k] + log_beta[t + 1, k]
+            log_beta[t, j] = _logsumexp(terms)
+    for t in range(n_samples):
+        for k in range(n_states):
+            resp[t, k] = math.exp(log_alpha[t, k] + log_beta[t, k] - log_z)
+    for t in range(1, n_samples):
+        for j in range(n_states):
+            a = log_alpha[t - 1, j] - log_z
+            if a == -np.inf:
+                continue
+            for k in range(n_states):
+                xi[j, k] += math.exp(a + log_trans[j, k] + frame_ll[t, k] + log_beta[t, k])
+    return log_z, resp, xi

@@ -54,7 +54,7 @@ from scipy.optimize import minimize
 from scipy.special import digamma, expit, gammaln
 
 from revertive._validation import check_random_state, check_scalar
-from revertive.exceptions import ParameterError, ValidationError
+from revertive.exceptions import ImpossibleSequenceError, ParameterError, ValidationError
 from revertive.models import _kernels
 from revertive.models._emissions import DiagNormalGammaFamily, MNIWFamily
 from revertive.models._scaling import (
@@ -327,6 +327,10 @@ class _VB:
         for i in seq_ids:
             f = self.frame(i, g)
             log_z, resp, xi = _kernels._forward_backward(start_w, trans_w, f)
+            if not np.isfinite(log_z):
+                raise ImpossibleSequenceError(
+                    f"training sequence {i} ({len(f)} samples) has no probability under the "
+                    f"current variational parameters (log Z = {log_z})")
             # H[q(z)] = log Z - E_q[log of the unnormalised chain weights]
             entropy += log_z - (resp[0] @ elog_start + np.sum(xi * elog_trans)
                                 + np.einsum("tk,tk->", resp, f))
@@ -569,10 +573,10 @@ class StickyHDPHMM(BaseHMM):
     # ---------------------------------------------------------------- moves
     def _evaluate_proposal(self, vb: _VB, total: _Cache, beta: np.ndarray, n_passes: int = 1):
         """`_evaluate`, with a bound of -inf (so the move is rejected) for a proposal under which
-        some sequence has no probability left (the forward pass's normaliser underflows to 0)."""
+        some sequence has no probability left."""
         try:
             return self._evaluate(vb, total, beta, n_passes)
-        except ZeroDivisionError:
+        except ImpossibleSequenceError:
             return None, None, None, -np.inf
 
     def _evaluate(self, vb: _VB, total: _Cache, beta: np.ndarray, n_passes: int = 1):

@@ -1,0 +1,83 @@
+"""The forward-backward kernel against every path enumerated, including sequences whose scaled
+forward pass underflows (the log-space fallback)."""
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.special import logsumexp
+
+from revertive.models import _kernels
+
+
+def _enumerated(start, trans, frame_ll):
+    """log Z, responsibilities and expected transition counts by summing over all K^T paths."""
+    n_samples, n_states = frame_ll.shape
+    with np.errstate(divide="ignore"):
+        log_start, log_trans = np.log(start), np.log(trans)
+    paths = np.array(list(itertools.product(range(n_states), repeat=n_samples)))
+    t = np.arange(n_samples)
+    weight = (log_start[paths[:, 0]] + frame_ll[t, paths].sum(1)
+              + log_trans[paths[:, :-1], paths[:, 1:]].sum(1))
+    log_z = logsumexp(weight)
+    p = np.exp(weight - log_z)
+    resp = np.zeros((n_samples, n_states))
+    xi = np.zeros((n_states, n_states))
+    for path, w in zip(paths, p):
+        resp[t, path] += w
+        np.add.at(xi, (path[:-1], path[1:]), w)
+    return log_z, resp, xi
+
+
+def _random_case(rng, n_states=3, n_samples=6, spread=3.0):
+    start = rng.uniform(0.05, 1.0, n_states)  # sub-normalised weights, as in the VB local step
+    trans = rng.uniform(0.05, 1.0, (n_states, n_states))
+    return start, trans, rng.normal(0.0, spread, (n_samples, n_states))
+
+
+@pytest.mark.parametrize("kernel", [_kernels._forward_backward, _kernels._forward_backward_log])
+@pytest.mark.parametrize("seed", range(5))
+def test_forward_backward_matches_the_sum_over_paths(kernel, seed):
+    start, trans, frame_ll = _random_case(np.random.default_rng(seed))
+    log_z, resp, xi = kernel(start, trans, frame_ll)
+    ref_z, ref_resp, ref_xi = _enumerated(start, trans, frame_ll)
+    assert log_z == pytest.approx(ref_z, rel=1e-12)
+    np.testing.assert_allclose(resp, ref_resp, atol=1e-12)
+    np.testing.assert_allclose(xi, ref_xi, atol=1e-12)
+
+
+def test_a_sequence_only_an_unlikely_state_explains_is_smoothed_in_log_space():
+    # state 1 explains every sample but is unreachable; state 0's density is e^-1000 a sample, so
+    # the scaled pass's normaliser underflows to 0 (it divided by it: seed 26's campaign crash)
+    start = np.array([1.0, 0.0])
+    trans = np.array([[0.9, 0.0], [0.5, 0.5]])
+    frame_ll = np.tile([-1000.0, 0.0], (5, 1))
+    log_z, resp, xi = _kernels._forward_backward(start, trans, frame_ll)
+    assert log_z == pytest.approx(5 * (-1000.0 + 0.0) + 4 * np.log(0.9), rel=1e-12)
+    np.testing.assert_allclose(resp, np.tile([1.0, 0.0], (5, 1)), atol=1e-12)
+    np.testing.assert_allclose(xi, [[4.0, 0.0], [0.0, 0.0]], atol=1e-12)
+    ref_z, ref_resp, ref_xi = _enumerated(start, trans, frame_ll)
+    assert log_z == pytest.approx(ref_z, rel=1e-12)
+    np.testing.assert_allclose(resp, ref_resp, atol=1e-12)
+
+
+def test_mixed_underflow_matches_the_sum_over_paths():
+    # frame log-likelihoods 800 apart: some steps underflow in the scaled pass, others do not
+    rng = np.random.default_rng(7)
+    start, trans, frame_ll = _random_case(rng, n_states=3, n_samples=5)
+    trans[:, 2] = 1e-300
+    frame_ll[:, 2] += 800.0
+    frame_ll[:, :2] -= 800.0
+    log_z, resp, xi = _kernels._forward_backward(start, trans, frame_ll)
+    ref_z, ref_resp, ref_xi = _enumerated(start, trans, frame_ll)
+    assert log_z == pytest.approx(ref_z, rel=1e-12)
+    np.testing.assert_allclose(resp, ref_resp, atol=1e-9)
+    np.testing.assert_allclose(xi, ref_xi, atol=1e-9)
+
+
+def test_a_sequence_without_any_weighted_path_has_log_z_minus_inf():
+    start = np.zeros(2)
+    trans = np.full((2, 2), 0.5)
+    log_z, resp, _ = _kernels._forward_backward(start, trans, np.zeros((4, 2)))
+    assert log_z == -np.inf
+    assert np.all(resp == 0.0)
