@@ -23,7 +23,7 @@ def _enumerated(start, trans, frame_ll):
     p = np.exp(weight - log_z)
     resp = np.zeros((n_samples, n_states))
     xi = np.zeros((n_states, n_states))
-    for path, w in zip(paths, p):
+    for path, w in zip(paths, p, strict=True):
         resp[t, path] += w
         np.add.at(xi, (path[:-1], path[1:]), w)
     return log_z, resp, xi
