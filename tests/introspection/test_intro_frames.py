@@ -156,3 +156,62 @@ def test_a_stream_warms_up_a_path_frame_library(libraries):
     verdicts = monitor.run("revert:place", _reach(_start(np.random.default_rng(9), np.array(
         [0.1, 1.0, 0.0]), 0.2), np.random.default_rng(9)), goal=GOAL)
     assert verdicts and not any(v.anomalous for v in verdicts)
+
+
+@pytest.fixture(scope="module")
+def tared_library(reverts):
+    data, goals = {"revert:place": reverts}, {"revert:place": [GOAL] * len(reverts)}
+    return SkillLibrary(model="hmm", detector="f2", model_params=_PARAMS, random_state=0,
+                        frame="goal", skill_frames={"revert:": "path"},
+                        skill_tare_samples={"revert:": 5}).fit(data, goals)
+
+
+def _shifted_load_revert(seed: int) -> np.ndarray:
+    """A revert from an unseen start whose held object a collision shifted in the hand: a
+    torque and force offset no training revert carried."""
+    rng = np.random.default_rng(seed)
+    X = _reach(_start(rng, np.array([1.0, 0.0, 0.5]), 0.2), rng, tilt=0.15)
+    X[:, 7:] += [1.5, -1.0, 2.0, 0.4, -0.3, 0.2]
+    return X
+
+
+def test_a_tared_revert_ignores_a_load_shifted_in_the_hand_but_not_a_second_collision(
+        libraries, tared_library):
+    _, path_lib = libraries
+    X = _shifted_load_revert(8)
+    assert any(v.anomalous for v in path_lib.monitor().run("revert:place", X, goal=GOAL))
+    verdicts = tared_library.monitor().run("revert:place", X, goal=GOAL)
+    assert not any(v.anomalous for v in verdicts)
+    # online and batch see the same tared samples
+    assert verdicts[-1].log_lik == pytest.approx(tared_library.models_["revert:place"].score(
+        tared_library.prepare(X, GOAL, skill="revert:place")))
+    X[40:60, 7] += 25.0  # a second collision: a change after the start, still caught
+    flagged = [i for i, v in enumerate(tared_library.monitor().run("revert:place", X, goal=GOAL))
+               if v.anomalous]
+    assert flagged and 40 <= flagged[0] < 60
+
+
+def test_skill_tare_samples_pick_the_longest_prefix_round_trip_and_are_checked(
+        libraries, tared_library, tmp_path):
+    goal_lib, _ = libraries
+    manifest = json.loads((goal_lib.save(tmp_path / "goal") / "manifest.json").read_text())
+    assert "skill_tare_samples" not in manifest["params"]  # unset: left out, as skill_frames
+    lib = SkillLibrary(tare_samples=10, skill_tare_samples={"revert:": 5, "revert:pick": None})
+    assert lib.tare_of("revert:place") == 5
+    assert lib.tare_of("revert:pick/retrace") is None
+    assert lib.tare_of("pick") == 10 and lib.tare_of(None) == 10
+    X = _shifted_load_revert(11)
+    np.testing.assert_array_equal(tared_library.prepare(X, GOAL, skill="pick")[:, 7:], X[:, 7:])
+    assert np.abs(tared_library.prepare(X, GOAL, skill="revert:place")[:5, 7:].mean(0)).max() < 0.5
+    again = SkillLibrary.load(tared_library.save(tmp_path / "tared"))
+    assert again.skill_tare_samples == {"revert:": 5}
+    assert again.training_["skill_wrench_tare_samples"] == {"revert:": 5}
+    assert again.monitor().run("revert:place", X, goal=GOAL)[-1].log_lik == pytest.approx(
+        tared_library.monitor().run("revert:place", X, goal=GOAL)[-1].log_lik)
+    for bad, match in (({"revert:": 0}, r"skill_tare_samples\['revert:'\]"),
+                       ({"revert:": 2.5}, r"skill_tare_samples\['revert:'\]"),
+                       ({"": 5}, "non-empty skill name prefixes"),
+                       (5, "must be a mapping")):
+        with pytest.raises(ValidationError, match=match):
+            SkillLibrary(model="hmm", model_params=_PARAMS, skill_tare_samples=bad).fit(
+                {"revert:place": [np.zeros((10, 13))] * 3})

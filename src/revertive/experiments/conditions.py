@@ -93,6 +93,10 @@ class CampaignPlan:
     revert_frame: str = field(default="path", metadata=_opt(
         f"Position frame of the revert motions' models, with --monitor-reverts: "
         f"{' or '.join(REVERT_FRAMES)}."))
+    revert_tare: int | None = field(default=None, metadata=_opt(
+        "Wrench tare of the revert motions' models, with --monitor-reverts: each revert's "
+        "wrench relative to the mean of its first this many samples (0: none).",
+        zero_is_none=True))
     escalate_after: int | None = field(default=2, metadata=_opt(
         "Revert one chart step further per anomaly after this many in a row in one node "
         "(0: never, the paper's behaviour).", zero_is_none=True))
@@ -147,6 +151,8 @@ class CampaignPlan:
             check_scalar(self.max_sequences_per_skill, "max_sequences_per_skill", kind=int, min_val=3)
         if self.cv_folds is not None:
             check_scalar(self.cv_folds, "cv_folds", kind=int, min_val=2)
+        if self.revert_tare is not None:
+            check_scalar(self.revert_tare, "revert_tare", kind=int, min_val=1)
         if self.coverage is not None:
             check_scalar(self.coverage, "coverage", min_val=0.0, include_min=False)
         check_scalar(self.n_demos, "n_demos", kind=int, min_val=3)
@@ -156,8 +162,10 @@ class CampaignPlan:
     def to_dict(self) -> dict:
         """Plain JSON values: tuples as lists, `trials` as sorted [task, disturbance, condition, n]."""
         d = {f.name: getattr(self, f.name) for f in fields(self)}
-        if not self.monitor_reverts:  # it changes nothing then: configurations keep their hash
-            del d["revert_frame"]
+        if not self.monitor_reverts:  # they change nothing then: configurations keep their hash
+            del d["revert_frame"], d["revert_tare"]
+        elif self.revert_tare is None:  # added later: unset, configurations keep their hash
+            del d["revert_tare"]
         d["trials"] = [[*k, n] for k, n in sorted(self.trials.items())]
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 

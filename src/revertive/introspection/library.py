@@ -25,6 +25,9 @@ from the execution's first sample to its goal and the offsets across it
 (`revertive.introspection.frames`). `skill_frames` gives some skills another frame than `frame`, by
 name prefix: `skill_frames={"revert:": "path"}` models every revert motion along its path, so a
 revert from wherever a collision left the arm looks like the training reverts from elsewhere.
+`skill_tare_samples` does the same for the wrench tare: `{"revert:": 10}` takes every revert's
+wrench relative to its start, so a held object that a collision shifted in the hand (a load no
+training revert carried) does not look like a second collision.
 
 Unknown skills: `monitor().start(name)` raises `UnknownSkillError` for a skill the library does not
 know, unless the library was built with `unknown_skill="unmonitored"`: then the monitor runs and
@@ -170,6 +173,8 @@ def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: s
                            "package_versions": _versions()}
     if library.skill_frames:
         out["skill_frames"] = dict(library.skill_frames)
+    if library.skill_tare_samples:
+        out["skill_wrench_tare_samples"] = dict(library.skill_tare_samples)
     if isinstance(data, Mapping):
         return out
     recs = list(data)
@@ -185,6 +190,28 @@ def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: s
                      for i, rec in enumerate(recs)]
     return out
 
+
+
+def _check_prefix_map(mapping: Any, name: str, what: str) -> Mapping[str, Any]:
+    """`mapping` ({skill name prefix: value} or None) checked for its type and keys."""
+    if mapping is None:
+        return {}
+    if not isinstance(mapping, Mapping):
+        raise ValidationError(f"{name} must be a mapping {{skill name prefix: {what}}}, "
+                              f"got {type(mapping).__name__}")
+    for prefix in mapping:
+        if not isinstance(prefix, str) or not prefix:
+            raise ValidationError(f"{name}: keys are non-empty skill name prefixes, got {prefix!r}")
+    return mapping
+
+
+def _by_prefix(mapping: Mapping[str, Any] | None, skill: str | None, default: Any) -> Any:
+    """The value of `skill`'s longest matching prefix in `mapping`, else `default`."""
+    if skill is not None:
+        matches = [p for p in (mapping or {}) if skill.startswith(p)]
+        if matches:
+            return mapping[max(matches, key=len)]
+    return default
 
 class SkillLibrary(BaseEstimator):
     """Nominal models and calibrated detectors for a set of skills.
@@ -226,6 +253,10 @@ class SkillLibrary(BaseEstimator):
     tare_samples : int or None, default None
         Take each execution's wrench relative to the mean of its first `tare_samples` samples,
         in training and in the monitors (`revertive.hygiene`); None: the raw wrench.
+    skill_tare_samples : dict or None, default None
+        {skill name prefix: int or None}: the tare of the skills whose names start with a key
+        (the longest matching key wins), e.g. {"revert:": 10}; every other skill uses
+        `tare_samples`.
     sign_continuity : bool, default False
         Choose each execution's quaternion signs for continuity (`revertive.hygiene`), in
         training and in the monitors.
@@ -269,6 +300,7 @@ class SkillLibrary(BaseEstimator):
         cv_folds: int | None = None,
         min_executions: int = MIN_EXECUTIONS,
         tare_samples: int | None = None,
+        skill_tare_samples: dict[str, int | None] | None = None,
         sign_continuity: bool = False,
         monitor_params: dict[str, Any] | None = None,
         preset: str | None = None,
@@ -289,6 +321,7 @@ class SkillLibrary(BaseEstimator):
         self.cv_folds = cv_folds
         self.min_executions = min_executions
         self.tare_samples = tare_samples
+        self.skill_tare_samples = skill_tare_samples
         self.sign_continuity = sign_continuity
         self.monitor_params = monitor_params
         self.preset = preset
@@ -323,20 +356,19 @@ class SkillLibrary(BaseEstimator):
             check_scalar(self.random_state, "random_state", kind=(int, np.integer))
         if self.frame not in FRAMES:
             raise ValidationError(f"frame must be one of {FRAMES}, got {self.frame!r}")
-        if self.skill_frames is not None:
-            if not isinstance(self.skill_frames, Mapping):
-                raise ValidationError("skill_frames must be a mapping {skill name prefix: frame}, "
-                                      f"got {type(self.skill_frames).__name__}")
-            for prefix, frame in self.skill_frames.items():
-                if not isinstance(prefix, str) or not prefix:
-                    raise ValidationError(f"skill_frames: keys are non-empty skill name prefixes, "
-                                          f"got {prefix!r}")
-                if frame not in FRAMES:
-                    raise ValidationError(f"skill_frames[{prefix!r}] must be one of {FRAMES}, "
-                                          f"got {frame!r}")
+        for prefix, frame in _check_prefix_map(self.skill_frames, "skill_frames",
+                                               "frame").items():
+            if frame not in FRAMES:
+                raise ValidationError(f"skill_frames[{prefix!r}] must be one of {FRAMES}, "
+                                      f"got {frame!r}")
         check_scalar(self.min_executions, "min_executions", kind=(int, np.integer), min_val=2)
         if self.tare_samples is not None:
             check_scalar(self.tare_samples, "tare_samples", kind=(int, np.integer), min_val=1)
+        for prefix, n in _check_prefix_map(self.skill_tare_samples, "skill_tare_samples",
+                                           "tare samples").items():
+            if n is not None:
+                check_scalar(n, f"skill_tare_samples[{prefix!r}]", kind=(int, np.integer),
+                             min_val=1)
         unknown = set(self.monitor_params or {}) - set(_MONITOR_KEYS)
         if unknown:
             raise ValidationError(f"unknown monitor parameters {sorted(unknown)}; expected some "
@@ -345,11 +377,12 @@ class SkillLibrary(BaseEstimator):
     def frame_of(self, skill: str | None) -> str:
         """The frame of `skill`'s position channels: its longest `skill_frames` prefix, else
         `frame` (also for `skill=None`)."""
-        if skill is not None:
-            matches = [p for p in (self.skill_frames or {}) if skill.startswith(p)]
-            if matches:
-                return self.skill_frames[max(matches, key=len)]
-        return self.frame
+        return _by_prefix(self.skill_frames, skill, self.frame)
+
+    def tare_of(self, skill: str | None) -> int | None:
+        """The wrench tare (samples) of `skill`: its longest `skill_tare_samples` prefix, else
+        `tare_samples` (also for `skill=None`)."""
+        return _by_prefix(self.skill_tare_samples, skill, self.tare_samples)
 
     @property
     def needs_goal(self) -> bool:
@@ -365,8 +398,9 @@ class SkillLibrary(BaseEstimator):
         if self.sign_continuity:
             X = X.copy()
             X[:, QUATERNION] = continuous_quaternions(X[:, QUATERNION])[0]
-        if self.tare_samples is not None:
-            X = tare_wrench(X, self.tare_samples)
+        tare = self.tare_of(skill)
+        if tare is not None:
+            X = tare_wrench(X, tare)
         return X
 
     def to_model_frame(self, X: np.ndarray, goal: Any = None, where: str = "X",
@@ -586,8 +620,9 @@ class SkillLibrary(BaseEstimator):
     def _file_params(self) -> dict[str, Any]:
         """The hyperparameters as JSON (a path as text)."""
         params = self.get_params(deep=False)
-        if params["skill_frames"] is None:  # left out: libraries without it load in older versions
-            del params["skill_frames"]
+        for key in ("skill_frames", "skill_tare_samples"):
+            if params[key] is None:  # left out: libraries without them load in older versions
+                del params[key]
         if params["cache_dir"] is not None:
             params["cache_dir"] = os.fspath(params["cache_dir"])
         return params

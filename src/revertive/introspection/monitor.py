@@ -138,8 +138,9 @@ class OnlineMonitor:
         self._hygiene = []  # the library's sign continuity and wrench tare, reset per execution
         if lib.sign_continuity:
             self._hygiene.append(QuaternionContinuity())
-        if lib.tare_samples is not None:
-            self._hygiene.append(WrenchTare(lib.tare_samples))
+        tare = lib.tare_of(skill)
+        if tare is not None:
+            self._hygiene.append(WrenchTare(tare))
         self._filter = self._filters[skill]
         self._filter.reset()
         self._detector = lib.detectors_[skill]
