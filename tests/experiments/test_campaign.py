@@ -199,6 +199,10 @@ def test_a_revert_frame_names_its_own_library_folder_and_none_keeps_the_old_name
     # name 01fba68 gave it)
     assert _library_name(plain, training) == "shdp-f2-goal-c6d64d3d76d0589fe"
     assert _library_name(path, training) != _library_name(plain, training)
+    tared = SkillLibrary(model="shdp", frame="goal", skill_frames={"revert:": "path"},
+                         skill_tare_samples={"revert:": 10})
+    assert _library_name(tared, training) not in (_library_name(path, training),
+                                                   _library_name(plain, training))
 
 
 _KILLABLE = """

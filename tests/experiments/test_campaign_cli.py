@@ -41,6 +41,7 @@ def test_every_plan_field_but_the_trial_counts_is_an_option():
     (["--wrench", "imu"], "wrench: 'imu' is not allowed; allowed values: ft, joint_torque"),
     (["--escalate-after", "-1"], "escalate_after"),
     (["--revert-frame", "tool"], "revert_frame: 'tool' is not allowed; allowed values: goal, path"),
+    (["--revert-tare", "-2"], "revert_tare"),
 ])
 def test_bad_options_name_the_field_and_the_allowed_values(tmp_path, args, message):
     result = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "r"), *args])
@@ -82,6 +83,11 @@ def test_the_revert_frame_is_part_of_the_configuration_only_when_reverts_are_mon
     assert path.to_dict()["revert_frame"] == "path"
     assert path.config_hash() != goal.config_hash()
     assert "revert_frame: 'goal' -> 'path'" in path.differences(goal.to_dict())
+    # the revert tare likewise, and unset it leaves monitored configurations' hashes as they were
+    assert plain.config_hash() == quick_plan(seed=0, revert_tare=10).config_hash()
+    assert "revert_tare" not in path.to_dict()
+    tared = quick_plan(seed=0, monitor_reverts=True, revert_tare=10)
+    assert tared.to_dict()["revert_tare"] == 10 and tared.config_hash() != path.config_hash()
 
 
 def _other_code(code: dict, **changes) -> dict:

@@ -249,6 +249,13 @@ def test_train_in_the_goal_frame_reads_goals_from_the_trials(tmp_path):
                               "--revert-frame", "path"])
     assert res.exit_code == 0, res.output
     assert SkillLibrary.load(tmp_path / "lib2").skill_frames == {"revert:": "path"}
+    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib3"), *args,
+                              "--revert-frame", "path", "--revert-tare", "10"])
+    assert res.exit_code == 0, res.output
+    assert SkillLibrary.load(tmp_path / "lib3").skill_tare_samples == {"revert:": 10}
+    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib4"), *args,
+                              "--revert-tare", "-1"])
+    assert res.exit_code == 1 and "--revert-tare must be >= 0" in res.output
 
 
 def test_bad_model_parameter_is_one_clear_error(tmp_path, caplog):

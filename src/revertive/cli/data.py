@@ -24,7 +24,7 @@ from revertive.cli._options import (
     progress_bar,
     value,
 )
-from revertive.exceptions import RevertiveError
+from revertive.exceptions import RevertiveError, ValidationError
 
 
 def _fail(exc: BaseException) -> typer.Exit:
@@ -189,6 +189,11 @@ def train(
         typer.Option(help="Tare the wrench on each execution's first N samples (default: the "
                           "preset's; 0: no tare)."),
     ] = None,
+    revert_tare: Annotated[
+        int | None,
+        typer.Option(help="Tare the wrench of the revert motions (skills named revert:...) on "
+                          "each one's first N samples (default: --tare-samples; 0: no tare)."),
+    ] = None,
     debounce: Annotated[
         int | None, typer.Option(help="Monitors' debounce, recorded in the library (default: the preset's).")
     ] = None,
@@ -224,6 +229,10 @@ def train(
                 params[key] = None
         if revert_frame is not None:
             params["skill_frames"] = {REVERT_PREFIX: value(revert_frame)}
+        if revert_tare is not None:
+            if revert_tare < 0:
+                raise ValidationError(f"--revert-tare must be >= 0 (0: no tare), got {revert_tare}")
+            params["skill_tare_samples"] = {REVERT_PREFIX: revert_tare or None}
         library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
         recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
         with progress_bar("training", len(ds.skills(names))) as advance:
