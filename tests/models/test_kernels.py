@@ -81,3 +81,27 @@ def test_a_sequence_without_any_weighted_path_has_log_z_minus_inf():
     log_z, resp, _ = _kernels._forward_backward(start, trans, np.zeros((4, 2)))
     assert log_z == -np.inf
     assert np.all(resp == 0.0)
+
+
+def test_a_backward_message_that_would_overflow_is_redone_in_log_space():
+    # a state unreachable by every transition but explaining three samples 400 nats better: the
+    # forward normalisers stay above the underflow limit, but that state's backward message grows
+    # by 1/s a step (inf * 0 = NaN responsibilities in the scaled pass)
+    rng = np.random.default_rng(2)
+    start = np.array([0.6, 0.3, 0.0])
+    trans = rng.uniform(0.1, 1.0, (3, 3))
+    trans[:2, 2] = 0.0
+    frame_ll = rng.normal(0.0, 1.0, (8, 3))
+    frame_ll[3:6, 2] += 400.0
+    log_z, resp, xi = _kernels._forward_backward(start, trans, frame_ll)
+    ref_z, ref_resp, ref_xi = _enumerated(start, trans, frame_ll)
+    assert log_z == pytest.approx(ref_z, rel=1e-12)
+    np.testing.assert_allclose(resp, ref_resp, atol=1e-12)
+    np.testing.assert_allclose(xi, ref_xi, atol=1e-12)
+
+
+def test_nan_frame_likelihoods_give_nan_not_an_impossible_sequence():
+    frame_ll = np.zeros((4, 2))
+    frame_ll[2, 0] = np.nan
+    log_z, _, _ = _kernels._forward_backward(np.full(2, 0.5), np.full((2, 2), 0.5), frame_ll)
+    assert np.isnan(log_z)

@@ -89,6 +89,21 @@ def test_a_proposal_under_which_a_sequence_is_impossible_is_rejected_not_fatal(m
     np.testing.assert_array_equal(m.means_, no_moves.means_)
 
 
+def test_a_training_sequence_without_probability_is_an_error_naming_it(monkeypatch):
+    from revertive.models import _kernels
+
+    data = _small("distinct", seed=3, n_train=3, n_samples=200)
+    real = _kernels._forward_backward
+
+    def no_weighted_path(start, trans, frame_ll):
+        _, resp, xi = real(start, trans, frame_ll)
+        return -np.inf, resp, xi
+
+    monkeypatch.setattr(_kernels, "_forward_backward", no_weighted_path)
+    with pytest.raises(ImpossibleSequenceError, match=r"training sequence 0 \(200 samples\)"):
+        StickyHDPHMM(n_max_states=8, moves=(), n_laps=5, random_state=0).fit(data.train)
+
+
 def test_birth_adds_a_state_when_initialised_too_small():
     data = _small("distinct", seed=4, n_train=3, n_samples=300)
     m = StickyHDPHMM(n_max_states=6, n_init_states=1, random_state=0).fit(data.train)

@@ -153,6 +153,9 @@ class CampaignPlan:
             check_scalar(self.cv_folds, "cv_folds", kind=int, min_val=2)
         if self.revert_tare is not None:
             check_scalar(self.revert_tare, "revert_tare", kind=int, min_val=1)
+            if not self.monitor_reverts:
+                raise ValidationError("revert_tare applies to the revert motions' models: it "
+                                      "needs monitor_reverts (--monitor-reverts)")
         if self.coverage is not None:
             check_scalar(self.coverage, "coverage", min_val=0.0, include_min=False)
         check_scalar(self.n_demos, "n_demos", kind=int, min_val=3)

@@ -575,7 +575,7 @@ class SkillLibrary(BaseEstimator):
         """log p(X | model of each skill), one float per skill (`goal`: with frame="goal")."""
         check_is_fitted(self, "skills_")
         (X,) = check_sequences([X], n_features=N_CHANNELS, name="X")
-        return {name: self.models_[name].score(self.to_model_frame(X, goal, "X", name))
+        return {name: self.models_[name].score(self.prepare(X, goal, "X", name))
                 for name in self.skills_}
 
     def identify(self, X: np.ndarray, goal: Any = None) -> str:
@@ -623,6 +623,11 @@ class SkillLibrary(BaseEstimator):
         for key in ("skill_frames", "skill_tare_samples"):
             if params[key] is None:  # left out: libraries without them load in older versions
                 del params[key]
+        if params.get("tare_samples") is not None:  # numpy integers are not JSON
+            params["tare_samples"] = int(params["tare_samples"])
+        if params.get("skill_tare_samples"):
+            params["skill_tare_samples"] = {p: None if n is None else int(n)
+                                            for p, n in params["skill_tare_samples"].items()}
         if params["cache_dir"] is not None:
             params["cache_dir"] = os.fspath(params["cache_dir"])
         return params

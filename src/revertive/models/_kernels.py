@@ -30,6 +30,8 @@ from numba import njit
 _LOG_2PI = math.log(2.0 * math.pi)
 # below this a scaled forward normaliser is redone in log space (1/s must stay finite)
 _TINY = 1e-280
+# a backward message above this is redone in log space too (it would overflow to inf * 0 = NaN)
+_HUGE = 1e280
 
 
 @njit(cache=True, nogil=True)
@@ -255,8 +257,9 @@ def _forward_backward(start, trans, frame_ll):
     Z = sum_z start[z_1] prod trans[z_{t-1}, z_t] prod exp(frame_ll[t, z_t]). Used both for plain
     smoothing (normalised weights) and for the variational local step (weights exp(E log pi)).
     When a step's normaliser underflows (every state that explains a sample is all but unreachable)
-    the whole sequence is redone in log space (`_forward_backward_log`); log Z is -inf only when no
-    path has any weight.
+    or a backward message overflows, the whole sequence is redone in log space
+    (`_forward_backward_log`); log Z is -inf only when no path has any weight, NaN only for NaN
+    inputs.
     """
     n_samples, n_states = frame_ll.shape
     lik = np.empty((n_samples, n_states))
@@ -315,6 +318,8 @@ def _forward_backward(start, trans, frame_ll):
                 b += w
                 xi[j, k] += alpha[t - 1, j] * w * inv
             new[j] = b * inv
+            if not new[j] < _HUGE:  # a state the forward pass all but excluded explains far better
+                return _forward_backward_log(start, trans, frame_ll)
         beta[:] = new
         for k in range(n_states):
             resp[t - 1, k] = alpha[t - 1, k] * beta[k]
@@ -326,6 +331,8 @@ def _forward_backward(start, trans, frame_ll):
 def _logsumexp(a):
     m = -np.inf
     for v in a:
+        if v != v:
+            return v
         if v > m:
             m = v
     if m == -np.inf:
@@ -359,8 +366,8 @@ def _forward_backward_log(start, trans, frame_ll):
                 terms[j] = log_alpha[t - 1, j] + log_trans[j, k]
             log_alpha[t, k] = _logsumexp(terms) + frame_ll[t, k]
     log_z = _logsumexp(log_alpha[n_samples - 1])
-    if not log_z > -np.inf:
-        return -np.inf, resp, xi
+    if log_z != log_z or log_z == -np.inf:  # NaN inputs, or no path with any weight
+        return log_z, resp, xi
     for t in range(n_samples - 2, -1, -1):
         for j in range(n_states):
             for k in range(n_states):

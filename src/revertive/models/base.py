@@ -29,7 +29,7 @@ from revertive._estimator import BaseEstimator, Registry
 from revertive._parallel import one_thread
 from revertive._persist import atomic_savez, check_header, header
 from revertive._validation import check_is_fitted, check_sample, check_sequences
-from revertive.exceptions import FileFormatError, ValidationError
+from revertive.exceptions import FileFormatError, ImpossibleSequenceError, ValidationError
 from revertive.models import _kernels
 
 FORMAT_NAME = "revertive.model"
@@ -229,10 +229,16 @@ class BaseHMM(BaseEstimator):
         """Smoothed state posteriors p(z_t | x_1..x_T), shape (n_samples, n_states)."""
         seqs = self._check_X(X, lengths)
         p = self._scoring_params()
-        return np.concatenate(
-            [_kernels._forward_backward(p.startprob, p.transmat, self._frame_loglik(s, p))[1]
-             for s in seqs]
-        )
+        out = []
+        for i, s in enumerate(seqs):
+            log_z, resp, _ = _kernels._forward_backward(p.startprob, p.transmat,
+                                                        self._frame_loglik(s, p))
+            if not np.isfinite(log_z):
+                raise ImpossibleSequenceError(
+                    f"sequence {i} ({len(s)} samples) has no probability under the model "
+                    f"(log Z = {log_z})")
+            out.append(resp)
+        return np.concatenate(out)
 
     # ---------------------------------------------------------------- online
     def filter(self) -> OnlineFilter:

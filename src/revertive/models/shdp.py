@@ -327,10 +327,13 @@ class _VB:
         for i in seq_ids:
             f = self.frame(i, g)
             log_z, resp, xi = _kernels._forward_backward(start_w, trans_w, f)
-            if not np.isfinite(log_z):
+            if np.isnan(log_z):
+                raise FloatingPointError(f"training sequence {i} ({len(f)} samples): NaN "
+                                         "log-likelihood under the current parameters")
+            if log_z == -np.inf:
                 raise ImpossibleSequenceError(
                     f"training sequence {i} ({len(f)} samples) has no probability under the "
-                    f"current variational parameters (log Z = {log_z})")
+                    "current variational parameters (every path has weight 0)")
             # H[q(z)] = log Z - E_q[log of the unnormalised chain weights]
             entropy += log_z - (resp[0] @ elog_start + np.sum(xi * elog_trans)
                                 + np.einsum("tk,tk->", resp, f))
