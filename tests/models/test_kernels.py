@@ -35,15 +35,18 @@ def _random_case(rng, n_states=3, n_samples=6, spread=3.0):
     return start, trans, rng.normal(0.0, spread, (n_samples, n_states))
 
 
-@pytest.mark.parametrize("kernel", [_kernels._forward_backward, _kernels._forward_backward_log])
-@pytest.mark.parametrize("seed", range(5))
-def test_forward_backward_matches_the_sum_over_paths(kernel, seed):
-    start, trans, frame_ll = _random_case(np.random.default_rng(seed))
+def _assert_matches_enumeration(kernel, start, trans, frame_ll, atol=1e-12):
     log_z, resp, xi = kernel(start, trans, frame_ll)
     ref_z, ref_resp, ref_xi = _enumerated(start, trans, frame_ll)
     assert log_z == pytest.approx(ref_z, rel=1e-12)
-    np.testing.assert_allclose(resp, ref_resp, atol=1e-12)
-    np.testing.assert_allclose(xi, ref_xi, atol=1e-12)
+    np.testing.assert_allclose(resp, ref_resp, atol=atol)
+    np.testing.assert_allclose(xi, ref_xi, atol=atol)
+
+
+@pytest.mark.parametrize("kernel", [_kernels._forward_backward, _kernels._forward_backward_log])
+@pytest.mark.parametrize("seed", range(5))
+def test_forward_backward_matches_the_sum_over_paths(kernel, seed):
+    _assert_matches_enumeration(kernel, *_random_case(np.random.default_rng(seed)))
 
 
 def test_a_sequence_only_an_unlikely_state_explains_is_smoothed_in_log_space():
@@ -56,9 +59,7 @@ def test_a_sequence_only_an_unlikely_state_explains_is_smoothed_in_log_space():
     assert log_z == pytest.approx(5 * (-1000.0 + 0.0) + 4 * np.log(0.9), rel=1e-12)
     np.testing.assert_allclose(resp, np.tile([1.0, 0.0], (5, 1)), atol=1e-12)
     np.testing.assert_allclose(xi, [[4.0, 0.0], [0.0, 0.0]], atol=1e-12)
-    ref_z, ref_resp, ref_xi = _enumerated(start, trans, frame_ll)
-    assert log_z == pytest.approx(ref_z, rel=1e-12)
-    np.testing.assert_allclose(resp, ref_resp, atol=1e-12)
+    _assert_matches_enumeration(_kernels._forward_backward, start, trans, frame_ll)
 
 
 def test_mixed_underflow_matches_the_sum_over_paths():
@@ -68,11 +69,7 @@ def test_mixed_underflow_matches_the_sum_over_paths():
     trans[:, 2] = 1e-300
     frame_ll[:, 2] += 800.0
     frame_ll[:, :2] -= 800.0
-    log_z, resp, xi = _kernels._forward_backward(start, trans, frame_ll)
-    ref_z, ref_resp, ref_xi = _enumerated(start, trans, frame_ll)
-    assert log_z == pytest.approx(ref_z, rel=1e-12)
-    np.testing.assert_allclose(resp, ref_resp, atol=1e-9)
-    np.testing.assert_allclose(xi, ref_xi, atol=1e-9)
+    _assert_matches_enumeration(_kernels._forward_backward, start, trans, frame_ll, atol=1e-9)
 
 
 def test_a_sequence_without_any_weighted_path_has_log_z_minus_inf():
@@ -93,11 +90,7 @@ def test_a_backward_message_that_would_overflow_is_redone_in_log_space():
     trans[:2, 2] = 0.0
     frame_ll = rng.normal(0.0, 1.0, (8, 3))
     frame_ll[3:6, 2] += 400.0
-    log_z, resp, xi = _kernels._forward_backward(start, trans, frame_ll)
-    ref_z, ref_resp, ref_xi = _enumerated(start, trans, frame_ll)
-    assert log_z == pytest.approx(ref_z, rel=1e-12)
-    np.testing.assert_allclose(resp, ref_resp, atol=1e-12)
-    np.testing.assert_allclose(xi, ref_xi, atol=1e-12)
+    _assert_matches_enumeration(_kernels._forward_backward, start, trans, frame_ll)
 
 
 def test_nan_frame_likelihoods_give_nan_not_an_impossible_sequence():
