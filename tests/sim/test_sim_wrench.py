@@ -71,10 +71,14 @@ def _stream():
 
 
 def test_the_paper_regime_observation_stream_is_unchanged():
+    import mujoco
+
     expected = json.loads((DATA / "paper_regime_stream.json").read_text())
     got = _stream()
     for e, g in zip(expected, got, strict=True):
-        np.testing.assert_allclose(np.array(g), np.array(e), rtol=0, atol=1e-8)
+        np.testing.assert_allclose(
+            np.array(g), np.array(e), rtol=0, atol=1e-8,
+            err_msg=f"recorded with MuJoCo 4.1.0, run with {mujoco.__version__}")
 
 
 def test_unstable_physics_steps_are_counted():
