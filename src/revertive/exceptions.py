@@ -27,5 +27,6 @@ class StaleArtefactError(ValidationError):
 
 
 class ImpossibleSequenceError(RevertiveError, ArithmeticError):
-    """A training sequence has no probability under a model's current parameters (every path
-    through its states has weight 0): the message names the sequence."""
+    """A sequence has no probability under a model's parameters (every path through its states
+    has weight 0: in training under the current variational parameters, or in scoring a sample
+    whose density underflows to 0): the message names the sequence."""

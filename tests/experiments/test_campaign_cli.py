@@ -83,7 +83,8 @@ def test_the_revert_frame_is_part_of_the_configuration_only_when_reverts_are_mon
     assert path.to_dict()["revert_frame"] == "path"
     assert path.config_hash() != goal.config_hash()
     assert "revert_frame: 'goal' -> 'path'" in path.differences(goal.to_dict())
-    # the revert tare likewise, and unset it leaves monitored configurations' hashes as they were
+    # the revert tare is an error without monitored reverts; unset, it leaves monitored
+    # configurations' hashes as they were
     with pytest.raises(ValidationError, match="revert_tare .* needs monitor_reverts"):
         quick_plan(seed=0, revert_tare=10)
     assert "revert_tare" not in path.to_dict()

@@ -37,3 +37,20 @@ def test_identifier_errors(library):
         ident.evaluate({"pick": [np.zeros((5, 13))]})
     with pytest.raises(ValidationError, match="non-finite"):
         ident.update(np.full(13, np.nan))
+
+
+def test_the_identifier_of_a_tared_library_scores_what_its_models_were_trained_on(
+        train_data, hmm_params, generator):
+    from revertive.introspection import SkillLibrary
+
+    tared = SkillLibrary(model="hmm", detector="f2", model_params=hmm_params, tare_samples=5,
+                         random_state=0).fit(train_data)
+    ident = tared.identifier()
+    rng = np.random.default_rng(31)
+    for skill in generator.skills:
+        X = generator.nominal(skill, 1, rng)[0]
+        X[:, 7:] += 25.0  # a load on the wrench channels that the tare removes
+        np.testing.assert_allclose(ident.curves(X)[-1], list(tared.log_likelihoods(X).values()))
+        assert ident.identify(X) == tared.identify(X) == skill
+    with pytest.raises(ValidationError, match="online identification.*use identify or curves"):
+        ident.update(X[0])

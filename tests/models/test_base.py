@@ -42,6 +42,18 @@ def test_score_and_viterbi_match_hmmlearn():
     np.testing.assert_allclose(m.predict_proba(X, lengths), h.predict_proba(X, lengths), atol=1e-8)
 
 
+def test_predict_proba_of_a_sample_no_state_can_explain_names_the_sequence():
+    from revertive.exceptions import ImpossibleSequenceError
+
+    rng = np.random.default_rng(1)
+    m = _random_hmm(rng)
+    X, _ = _as_hmmlearn(m).sample(30, random_state=2)
+    X[12] = 1e200  # finite, but its squared distance overflows: density 0 under every state
+    assert m.predict_proba(X[:10]).shape == (10, 4)
+    with pytest.raises(ImpossibleSequenceError, match=r"sequence 1 \(20 samples\) has no"):
+        m.predict_proba(X, [10, 20])
+
+
 def test_cumulative_is_cumsum_of_score_samples_and_ends_at_score():
     rng = np.random.default_rng(3)
     m = _random_hmm(rng)

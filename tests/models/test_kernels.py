@@ -98,3 +98,13 @@ def test_nan_frame_likelihoods_give_nan_not_an_impossible_sequence():
     frame_ll[2, 0] = np.nan
     log_z, _, _ = _kernels._forward_backward(np.full(2, 0.5), np.full((2, 2), 0.5), frame_ll)
     assert np.isnan(log_z)
+
+
+@pytest.mark.parametrize("where", ["start", "trans"])
+def test_nan_weights_give_nan_in_log_space_not_a_zero_weight(where):
+    start, trans = np.full(2, 0.5), np.full((2, 2), 0.5)
+    (start if where == "start" else trans)[0] = np.nan
+    log_z, _, _ = _kernels._forward_backward_log(start, trans, np.zeros((4, 2)))
+    assert np.isnan(log_z)
+    log_z, _, _ = _kernels._forward_backward(start, trans, np.zeros((4, 2)))
+    assert np.isnan(log_z)

@@ -75,12 +75,14 @@ def test_moves_only_raise_the_bound_and_reduce_states():
     assert with_moves.elbo_history_[-1] > no_moves.elbo_history_[-1]
 
 
-def test_a_proposal_under_which_a_sequence_is_impossible_is_rejected_not_fatal(monkeypatch):
-    # a move can leave a sequence with no probability at all; it must be rejected
+@pytest.mark.parametrize("error", [ImpossibleSequenceError, FloatingPointError])
+def test_a_proposal_under_which_a_sequence_is_impossible_is_rejected_not_fatal(monkeypatch, error):
+    # a move can leave a sequence with no probability at all, or a degenerate state with a NaN
+    # likelihood; it must be rejected
     data = _small("distinct", seed=3, n_train=3, n_samples=200)
 
     def underflowing(self, *args, **kwargs):
-        raise ImpossibleSequenceError("training sequence 0 has no probability")
+        raise error("training sequence 0 has no probability")
 
     monkeypatch.setattr(StickyHDPHMM, "_evaluate", underflowing)
     m = StickyHDPHMM(n_max_states=8, n_laps=30, random_state=0).fit(data.train)
@@ -101,6 +103,21 @@ def test_a_training_sequence_without_probability_is_an_error_naming_it(monkeypat
 
     monkeypatch.setattr(_kernels, "_forward_backward", no_weighted_path)
     with pytest.raises(ImpossibleSequenceError, match=r"training sequence 0 \(200 samples\)"):
+        StickyHDPHMM(n_max_states=8, moves=(), n_laps=5, random_state=0).fit(data.train)
+
+
+def test_a_nan_training_likelihood_is_a_floating_point_error_naming_the_sequence(monkeypatch):
+    from revertive.models import _kernels
+
+    data = _small("distinct", seed=3, n_train=3, n_samples=200)
+    real = _kernels._forward_backward
+
+    def nan_likelihood(start, trans, frame_ll):
+        _, resp, xi = real(start, trans, frame_ll)
+        return np.nan, resp, xi
+
+    monkeypatch.setattr(_kernels, "_forward_backward", nan_likelihood)
+    with pytest.raises(FloatingPointError, match=r"training sequence 0 \(200 samples\): NaN"):
         StickyHDPHMM(n_max_states=8, moves=(), n_laps=5, random_state=0).fit(data.train)
 
 

@@ -10,7 +10,7 @@ wrong).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,13 +57,22 @@ class SkillIdentifier:
     Parameters
     ----------
     models : mapping skill -> fitted model (same n_features_)
+    prepare : mapping skill -> callable, optional
+        Each skill's whole execution as its model sees it (`SkillLibrary.prepare`: frame,
+        quaternion signs, wrench tare), applied in `curves`, `identify` and `evaluate`. The
+        online `update` scores one raw stream under every model, so it refuses a `prepare`.
     """
 
-    def __init__(self, models: Mapping[str, object]) -> None:
+    def __init__(self, models: Mapping[str, object],
+                 prepare: Mapping[str, Callable[[np.ndarray], np.ndarray]] | None = None) -> None:
         from revertive.models import BatchFilter
 
         if not models:
             raise ValidationError("SkillIdentifier needs at least one model")
+        if prepare is not None and set(prepare) != set(models):
+            raise ValidationError(f"prepare must have one callable per skill {sorted(models)}, "
+                                  f"got {sorted(prepare)}")
+        self.prepare = None if prepare is None else dict(prepare)
         self.models = dict(models)
         self.labels = tuple(self.models)
         self._filter = BatchFilter([self.models[s] for s in self.labels])
@@ -77,6 +86,11 @@ class SkillIdentifier:
 
     def update(self, x: np.ndarray) -> str:
         """Add one finite sample (n_features,); returns the currently identified skill."""
+        if self.prepare is not None:
+            raise ValidationError("online identification scores one raw stream under every "
+                                  "model; these models see prepared executions (a frame, tare "
+                                  "or quaternion signs per skill): use identify or curves on "
+                                  "the whole execution")
         x = check_sample(x, self.n_features)
         _, self.cum_log_lik = self._filter.update(x)
         return self.labels[int(np.argmax(self.cum_log_lik))]
@@ -89,7 +103,9 @@ class SkillIdentifier:
     def curves(self, X: np.ndarray) -> np.ndarray:
         """L-curves of one execution under every model, shape (n, n_models)."""
         (X,) = check_sequences([X], n_features=self.n_features, name="X")
-        return np.stack([self.models[s].cumulative_log_likelihood(X) for s in self.labels], axis=1)
+        prepared = {s: X if self.prepare is None else self.prepare[s](X) for s in self.labels}
+        return np.stack([self.models[s].cumulative_log_likelihood(prepared[s])
+                         for s in self.labels], axis=1)
 
     def identify(self, X: np.ndarray) -> str:
         """The skill with the highest log-likelihood of the whole execution."""

@@ -38,6 +38,7 @@ ask `name in library` first.
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import logging
 import os
@@ -612,9 +613,17 @@ class SkillLibrary(BaseEstimator):
         return recording.content_hash() in hashes
 
     def identifier(self) -> SkillIdentifier:
-        """A new `SkillIdentifier` over every model of the library."""
+        """A new `SkillIdentifier` over every model of the library; with a frame other than
+        "world", a tare or sign continuity it scores each skill's prepared execution (`prepare`,
+        without a goal), and is batch only."""
         check_is_fitted(self, "skills_")
-        return SkillIdentifier({name: self.models_[name] for name in self.skills_})
+        models = {name: self.models_[name] for name in self.skills_}
+        raw = (self.frame == "world" and not self.skill_frames and self.tare_samples is None
+               and not self.skill_tare_samples and not self.sign_continuity)
+        if raw:
+            return SkillIdentifier(models)
+        return SkillIdentifier(models, prepare={
+            name: functools.partial(self.prepare, where="X", skill=name) for name in models})
 
     # ------------------------------------------------------------------------------- files
     def _file_params(self) -> dict[str, Any]:

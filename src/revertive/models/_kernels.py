@@ -30,7 +30,8 @@ from numba import njit
 _LOG_2PI = math.log(2.0 * math.pi)
 # below this a scaled forward normaliser is redone in log space (1/s must stay finite)
 _TINY = 1e-280
-# a backward message above this is redone in log space too (it would overflow to inf * 0 = NaN)
+# a backward message above this is redone in log space too (it would overflow to inf * 0 = NaN);
+# a margin below overflow, as the next step multiplies it by likelihoods and 1/s before its check
 _HUGE = 1e280
 
 
@@ -344,6 +345,14 @@ def _logsumexp(a):
 
 
 @njit(cache=True, nogil=True)
+def _log_weight(x):
+    """log of a start or transition weight: -inf for 0, NaN for NaN or a negative weight."""
+    if x > 0.0:
+        return math.log(x)
+    return -np.inf if x == 0.0 else np.nan
+
+
+@njit(cache=True, nogil=True)
 def _forward_backward_log(start, trans, frame_ll):
     """`_forward_backward` entirely in log space: slower (K^2 exps a sample), never underflows."""
     n_samples, n_states = frame_ll.shape
@@ -352,9 +361,9 @@ def _forward_backward_log(start, trans, frame_ll):
     log_start = np.empty(n_states)
     log_trans = np.empty((n_states, n_states))
     for k in range(n_states):
-        log_start[k] = math.log(start[k]) if start[k] > 0.0 else -np.inf
+        log_start[k] = _log_weight(start[k])
         for j in range(n_states):
-            log_trans[j, k] = math.log(trans[j, k]) if trans[j, k] > 0.0 else -np.inf
+            log_trans[j, k] = _log_weight(trans[j, k])
     log_alpha = np.empty((n_samples, n_states))
     log_beta = np.zeros((n_samples, n_states))
     terms = np.empty(n_states)

@@ -233,10 +233,12 @@ class BaseHMM(BaseEstimator):
         for i, s in enumerate(seqs):
             log_z, resp, _ = _kernels._forward_backward(p.startprob, p.transmat,
                                                         self._frame_loglik(s, p))
-            if not np.isfinite(log_z):
+            if np.isnan(log_z):
+                raise FloatingPointError(f"sequence {i} ({len(s)} samples): NaN log-likelihood")
+            if log_z == -np.inf:
                 raise ImpossibleSequenceError(
                     f"sequence {i} ({len(s)} samples) has no probability under the model "
-                    f"(log Z = {log_z})")
+                    "(every path has weight 0, e.g. a sample whose density underflows to 0)")
             out.append(resp)
         return np.concatenate(out)
 

@@ -576,10 +576,11 @@ class StickyHDPHMM(BaseHMM):
     # ---------------------------------------------------------------- moves
     def _evaluate_proposal(self, vb: _VB, total: _Cache, beta: np.ndarray, n_passes: int = 1):
         """`_evaluate`, with a bound of -inf (so the move is rejected) for a proposal under which
-        some sequence has no probability left."""
+        some sequence has no probability left or a NaN likelihood (a degenerate proposed state;
+        the same in the accepted model is an error)."""
         try:
             return self._evaluate(vb, total, beta, n_passes)
-        except ImpossibleSequenceError:
+        except (ImpossibleSequenceError, FloatingPointError):
             return None, None, None, -np.inf
 
     def _evaluate(self, vb: _VB, total: _Cache, beta: np.ndarray, n_passes: int = 1):
