@@ -618,9 +618,8 @@ class SkillLibrary(BaseEstimator):
         without a goal), and is batch only."""
         check_is_fitted(self, "skills_")
         models = {name: self.models_[name] for name in self.skills_}
-        raw = (self.frame == "world" and not self.skill_frames and self.tare_samples is None
-               and not self.skill_tare_samples and not self.sign_continuity)
-        if raw:
+        if not self.sign_continuity and all(
+                self.frame_of(name) == "world" and self.tare_of(name) is None for name in models):
             return SkillIdentifier(models)
         return SkillIdentifier(models, prepare={
             name: functools.partial(self.prepare, where="X", skill=name) for name in models})

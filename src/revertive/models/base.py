@@ -87,6 +87,17 @@ def precision_cholesky(covars: np.ndarray, what: str = "covars_") -> tuple[np.nd
     return U, logc
 
 
+def check_log_z(log_z: float, sequence: str, under: str) -> None:
+    """Raise for a forward-backward log Z that is NaN (`FloatingPointError`) or -inf
+    (`ImpossibleSequenceError`: `sequence` has no probability under `under`)."""
+    if np.isnan(log_z):
+        raise FloatingPointError(f"{sequence}: NaN log-likelihood under {under}")
+    if log_z == -np.inf:
+        raise ImpossibleSequenceError(
+            f"{sequence} has no probability under {under} (every path through its states has "
+            "weight 0, e.g. a sample whose density underflows to 0)")
+
+
 class BaseHMM(BaseEstimator):
     """Common estimator interface: hmmlearn-style `fit(X, lengths)`, scoring, filtering, files.
 
@@ -233,12 +244,7 @@ class BaseHMM(BaseEstimator):
         for i, s in enumerate(seqs):
             log_z, resp, _ = _kernels._forward_backward(p.startprob, p.transmat,
                                                         self._frame_loglik(s, p))
-            if np.isnan(log_z):
-                raise FloatingPointError(f"sequence {i} ({len(s)} samples): NaN log-likelihood")
-            if log_z == -np.inf:
-                raise ImpossibleSequenceError(
-                    f"sequence {i} ({len(s)} samples) has no probability under the model "
-                    "(every path has weight 0, e.g. a sample whose density underflows to 0)")
+            check_log_z(log_z, f"sequence {i} ({len(s)} samples)", "the model")
             out.append(resp)
         return np.concatenate(out)
 

@@ -64,7 +64,7 @@ from revertive.models._scaling import (
     standardise,
     variance_floor,
 )
-from revertive.models.base import MODELS, BaseHMM, state_last
+from revertive.models.base import MODELS, BaseHMM, check_log_z, state_last
 
 logger = logging.getLogger(__name__)
 
@@ -327,13 +327,8 @@ class _VB:
         for i in seq_ids:
             f = self.frame(i, g)
             log_z, resp, xi = _kernels._forward_backward(start_w, trans_w, f)
-            if np.isnan(log_z):
-                raise FloatingPointError(f"training sequence {i} ({len(f)} samples): NaN "
-                                         "log-likelihood under the current parameters")
-            if log_z == -np.inf:
-                raise ImpossibleSequenceError(
-                    f"training sequence {i} ({len(f)} samples) has no probability under the "
-                    "current variational parameters (every path has weight 0)")
+            check_log_z(log_z, f"training sequence {i} ({len(f)} samples)",
+                        "the current variational parameters")
             # H[q(z)] = log Z - E_q[log of the unnormalised chain weights]
             entropy += log_z - (resp[0] @ elog_start + np.sum(xi * elog_trans)
                                 + np.einsum("tk,tk->", resp, f))
