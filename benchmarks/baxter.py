@@ -25,6 +25,7 @@ to 30 %, at an onset uniform in 15-75 % of the execution. Reported: pulses flagg
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -133,6 +134,137 @@ def run(models: list[str], step: int = 1, seed: int = 0, cache: str | None = Non
             "step": step}
 
 
+# ------------------------------------------------------------------ a session of many recordings
+def read_onsets(csv_path: Path, t0_unix_ns: int) -> np.ndarray:
+    """Collision onsets (s since the recording's first sample) from a CSV with `.stamp.secs` and
+    `.stamp.nsecs` columns (one row per collision: the lab's `*-anomaly_timestamp.csv`)."""
+    import csv
+
+    with open(csv_path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for col in (".stamp.secs", ".stamp.nsecs"):
+        if not rows or col not in rows[0]:
+            raise ValueError(f"{csv_path}: expected a column {col!r} and at least one row, "
+                             f"found columns {list(rows[0]) if rows else []}")
+    ns = [int(r[".stamp.secs"]) * 10**9 + int(r[".stamp.nsecs"]) for r in rows]
+    return np.sort((np.asarray(ns, dtype=np.int64) - t0_unix_ns) * 1e-9)
+
+
+def _session_library(preset: str, model: str, detector: str, seed: int, n_train: int,
+                     cache: str | None, overrides: dict | None = None) -> SkillLibrary:
+    from revertive.introspection.presets import get_preset
+
+    params = get_preset(preset).library_params(model=model.split("-")[0], detector=detector)
+    params.update(overrides or {})
+    if model == "shdp-ar":
+        params["model_params"] = {**(params["model_params"] or {}),
+                                  "observation": "autoregressive"}
+    # fewer executions than the library's minimum are allowed here to measure 2-demo libraries
+    return SkillLibrary(**params, random_state=seed, cache_dir=cache,
+                        min_executions=min(n_train, 3))
+
+
+def run_session(folder: Path, models: list[str], detectors: tuple[str, ...],
+                train_sizes: tuple[int, ...], n_held_out: int = 5, step: int = 1,
+                seed: int = 0, preset: str = "real-robot", cache: str | None = None,
+                collision: tuple[Path, Path] | None = None, tolerance_s: float = 1.0,
+                overrides: dict | None = None, reverse: bool = False) -> dict:
+    """Train on the first N nominal bags of `folder` (sorted by name, descending with
+    `reverse`), test on its last `n_held_out`; optionally on a recording with labelled
+    collisions (bag, onsets CSV)."""
+    from revertive.io import read_bag
+
+    bags = sorted(folder.glob("*.bag"), reverse=reverse)
+    if len(bags) < n_held_out + max(train_sizes):
+        raise ValueError(f"{folder}: {len(bags)} bags, need {n_held_out} held out + "
+                         f"{max(train_sizes)} for training")
+    recs = [read_bag(b, "baxter_tag_multimodal")[0] for b in bags]
+    trials = [{s: r.X[a:b:step] for s, a, b in r.segments()} for r in recs]
+    held_out, pool = trials[-n_held_out:], trials[:-n_held_out]
+    names = [b.stem for b in bags]
+    hit_rec = None
+    if collision is not None:
+        hit_rec = read_bag(collision[0], "baxter_tag_multimodal")[0]
+        onsets = read_onsets(collision[1], int(hit_rec.metadata["t0_unix_ns"]))
+    pulses = SyntheticSkills(n_skills=1)
+    rows = []
+    for n_train in train_sizes:
+        train = pool[:n_train]
+        skills = list(train[0])
+        data = {s: [t[s] for t in train] for s in skills}
+        for model in models:
+            for detector in detectors:
+                if detector == "envelope" and model != models[0]:
+                    continue  # model-free: one row is enough
+                lib = _session_library(preset, model, detector, seed, n_train, cache,
+                                       overrides).fit(data)
+                monitor = lib.monitor()
+                rng = np.random.default_rng(seed)  # the same pulses for every row
+                trials_fa, events, n_hit, n_early, n_exec = 0, 0, 0, 0, 0
+                for trial in held_out:
+                    n = 0
+                    for s in skills:
+                        ev = flag_times([v.anomalous for v in monitor.run(s, trial[s])])
+                        n += len(ev)
+                        Xd, dist = pulses.disturb(trial[s], rng, strength=1.0)
+                        fl = flag_times([v.anomalous for v in monitor.run(s, Xd)])
+                        n_early += bool(fl.size and fl[0] < dist.onset)
+                        n_hit += bool(fl.size and dist.onset <= fl[0] <= dist.onset + TOLERANCE)
+                        n_exec += 1
+                    events += n
+                    trials_fa += n > 0
+                row = {"n_train": n_train, "model": model, "detector": detector,
+                       "held_out_trials_with_fa": trials_fa, "n_held_out": len(held_out),
+                       "false_alarms": events, "pulses_detected": n_hit,
+                       "flagged_before_pulse": n_early, "n_exec": n_exec}
+                if hit_rec is not None:
+                    row.update(_collision_scores(lib, hit_rec, onsets, step, tolerance_s))
+                rows.append(row)
+                print(f"  N={n_train} {model}/{detector} done", file=sys.stderr, flush=True)
+    return {"rows": rows, "train_names": names[:-n_held_out],
+            "held_out_names": names[-n_held_out:], "step": step, "preset": preset}
+
+
+def _collision_scores(lib: SkillLibrary, rec, onsets: np.ndarray, step: int,
+                      tolerance_s: float) -> dict:
+    """Collisions with a flag within `tolerance_s` after their onset, flags before the first
+    collision, and flags matched to no collision, over every skill execution of `rec`."""
+    monitor = lib.monitor()
+    flags = []
+    for skill, a, b in rec.segments():
+        if skill not in lib.skills_:
+            continue
+        idx = np.arange(a, b, step)
+        flags += flag_times([v.anomalous for v in monitor.run(skill, rec.X[idx])],
+                            rec.t[idx]).tolist()
+    flags_arr = np.asarray(sorted(flags))
+    hit = [bool(np.any((flags_arr >= c) & (flags_arr <= c + tolerance_s))) for c in onsets]
+    matched = np.zeros(flags_arr.size, bool)
+    for c in onsets:
+        matched |= (flags_arr >= c) & (flags_arr <= c + tolerance_s)
+    return {"collisions_detected": int(sum(hit)), "n_collisions": int(onsets.size),
+            "flags_before_first_collision": int(np.sum(flags_arr < onsets[0])),
+            "unmatched_flags": int(np.sum(~matched))}
+
+
+def print_session(out: dict) -> None:
+    print(f"Baxter session: train on the first N of {out['train_names']}, test on "
+          f"{out['held_out_names']}; preset {out['preset']}; every {out['step']} sample(s)")
+    coll = "collisions_detected" in out["rows"][0]
+    head = (f"{'N':>3} {'model':7} {'detector':9} {'held-out trials w/ FA':>21} {'FA events':>9} "
+            f"{'pulses hit':>10} {'early':>6}")
+    print(head + (f" {'collisions hit':>14} {'before 1st':>10} {'unmatched':>9}" if coll else ""))
+    for r in out["rows"]:
+        line = (f"{r['n_train']:3d} {r['model']:7} {r['detector']:9} "
+                f"{r['held_out_trials_with_fa']:>17d}/{r['n_held_out']:<3d} "
+                f"{r['false_alarms']:9d} {r['pulses_detected']:>7d}/{r['n_exec']:<2d} "
+                f"{r['flagged_before_pulse']:6d}")
+        if coll:
+            line += (f" {r['collisions_detected']:>11d}/{r['n_collisions']:<2d} "
+                     f"{r['flags_before_first_collision']:10d} {r['unmatched_flags']:9d}")
+        print(line)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="HMM only, every 2nd sample")
@@ -144,12 +276,36 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", default=None, help="directory caching fitted models and folds")
     ap.add_argument("--detectors", default=",".join(DETECTORS),
                     help=f"comma-separated subset of {DETECTORS}")
+    ap.add_argument("--data", type=Path, default=None,
+                    help="a folder of nominal bags of one session (instead of the shipped three): "
+                         "train on the first N (sorted by name), test on the last --held-out")
+    ap.add_argument("--train", default="3,5,10", help="with --data: training sizes N")
+    ap.add_argument("--held-out", type=int, default=5, help="with --data: bags held out")
+    ap.add_argument("--preset", default="real-robot", help="with --data: library preset")
+    ap.add_argument("--collision", nargs=2, type=Path, metavar=("BAG", "CSV"), default=None,
+                    help="with --data: a recording with collisions and its onsets CSV "
+                         "(.stamp.secs, .stamp.nsecs columns)")
+    ap.add_argument("--reverse", action="store_true",
+                    help="with --data: sort the bags by name descending (the other split)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                    help="with --data: a SkillLibrary parameter over the preset's, e.g. "
+                         "outlier_ratio=10 or tare_samples=null")
     args = ap.parse_args(argv)
     detectors = tuple(d for d in args.detectors.split(",") if d)
     models = args.models.split(",") if args.models else (["hmm"] if args.quick else
                                                           ["hmm", "shdp"])
     step = args.step or (2 if args.quick else 1)
     t0 = time.perf_counter()
+    if args.data is not None:
+        sizes = tuple(int(n) for n in args.train.split(",") if n)
+        out = run_session(args.data, models, detectors, sizes, n_held_out=args.held_out,
+                          step=step, seed=args.seed, preset=args.preset, cache=args.cache,
+                          collision=args.collision, reverse=args.reverse,
+                          overrides={k: json.loads(v) for k, v in
+                                     (kv.split("=", 1) for kv in args.set)})
+        print_session(out)
+        print(f"\ntotal {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        return 0
     out = run(models, step=step, seed=args.seed, cache=args.cache, detectors=detectors)
     print(f"Baxter pick-and-place, 3 nominal trials, train on 2 / test on 1, 3 rotations; "
           f"skills {out['skills']}; every {step} sample(s)")

@@ -80,3 +80,49 @@ def test_a_force_burst_in_a_held_out_real_execution_is_flagged_during_the_burst(
     assert n_struck > n_clean, (
         f"{n_struck} flagged samples during the burst at {onset}..{onset + n_burst}, "
         f"{n_clean} without it; flags at {flag_times([v.anomalous for v in struck]).tolist()}")
+
+
+def test_session_mode_trains_on_the_first_bags_and_tests_the_last(baxter):
+    """`--data` on a folder of one session's bags: train on the first N (by name), test on the
+    last ones; every held-out trial and execution is counted."""
+    out = baxter.run_session(baxter.data_dir(), ["hmm"], ("f2",), (2,), n_held_out=1, step=4)
+    assert out["train_names"] == ["S04", "S05"] and out["held_out_names"] == ["S06"]
+    (row,) = out["rows"]
+    assert row["n_held_out"] == 1 and row["n_exec"] == 5
+    assert 0 <= row["held_out_trials_with_fa"] <= 1
+    assert row["held_out_trials_with_fa"] == int(row["false_alarms"] > 0)
+    with pytest.raises(ValueError, match="3 bags, need 1 held out \\+ 3"):
+        baxter.run_session(baxter.data_dir(), ["hmm"], ("f2",), (3,), n_held_out=1, step=4)
+
+
+def test_labelled_collisions_are_read_from_stamps_and_matched_to_flags(baxter, tmp_path):
+    """The lab's `*-anomaly_timestamp.csv` (header stamps) gives onsets on the recording's clock;
+    strong pushes injected at those onsets into a held-out real recording are each matched to a
+    flag within the tolerance, and every other flag is counted as unmatched or early."""
+    from revertive.io import read_bag
+
+    folder = baxter.data_dir()
+    trials = baxter.load_trials(folder, step=4)
+    lib = baxter._session_library("real-robot", "hmm", "f2", 0, 2, None).fit(
+        {s: [trials[0][s], trials[1][s]] for s in trials[0]})
+    rec, _ = read_bag(folder / "S06.bag", "baxter_tag_multimodal")
+    onsets = []
+    for skill, a, b in rec.segments():
+        if skill in ("pick", "pre_place", "place"):
+            i = a + (b - a) // 2
+            rec.X[i:i + 40, 7] += 40.0  # 0.4 s, 40 N along x
+            onsets.append(float(rec.t[i]))
+    t0 = int(rec.metadata["t0_unix_ns"])
+    stamps = [t0 + round(t * 1e9) for t in onsets]
+    csv = tmp_path / "A-anomaly_timestamp.csv"
+    csv.write_text("time,.seq,.stamp.secs,.stamp.nsecs,.frame_id\n" + "".join(
+        f"x,0,{s // 10**9},{s % 10**9},\n" for s in stamps))
+    read = baxter.read_onsets(csv, t0)
+    assert np.allclose(read, onsets, atol=1e-6)
+    scores = baxter._collision_scores(lib, rec, read, step=4, tolerance_s=1.0)
+    assert scores["n_collisions"] == 3 and scores["collisions_detected"] == 3
+    assert scores["unmatched_flags"] >= scores["flags_before_first_collision"] >= 0
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,secs\n1,2\n")
+    with pytest.raises(ValueError, match="'.stamp.secs'"):
+        baxter.read_onsets(bad, t0)

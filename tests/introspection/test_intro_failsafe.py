@@ -42,6 +42,39 @@ def test_preset_parameters_can_be_overridden():
         PRESETS["paper"].library_params(debounse=3)
 
 
+def _execution_at_rate(rate: float, rng: np.random.Generator, n: int = 200) -> np.ndarray:
+    """A smooth 13-D execution of one skill, run `rate` times as fast as the nominal one."""
+    t = np.arange(int(n / rate)) * rate / n
+    X = np.zeros((t.size, 13))
+    X[:, 0:3] = np.stack([0.3 * np.sin(2 * np.pi * t), 0.2 * t, 0.1 * np.cos(np.pi * t)], 1)
+    X[:, 6] = 1.0
+    X[:, 7:10] = np.stack([5 * np.sin(3 * np.pi * t), 2 * t, 3 * np.cos(2 * np.pi * t)], 1)
+    return X + rng.normal(scale=[1e-3] * 3 + [1e-4] * 4 + [0.2] * 3 + [0.02] * 3, size=X.shape)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_real_robot_envelope_tolerates_a_faster_execution_and_still_sees_a_push(seed):
+    """Real demonstrations differ in speed (docs/presets.md). Trained on five executions at
+    rates 0.97-1.03, the real-robot preset's envelope passes a nominal execution 12 % faster and
+    flags a 4 N push during it. The campaign's envelope (no rate tolerance, no pooled spread)
+    raises false alarms on the fast execution or misses the push on three of these four seeds
+    (seed 0: it misses the push)."""
+    rng = np.random.default_rng(seed)
+    train = {"reach": [_execution_at_rate(r, rng) for r in (0.97, 1.0, 1.03, 0.99, 1.01)]}
+    fast = _execution_at_rate(1.12, rng)
+    pushed = fast.copy()
+    pushed[len(fast) // 2:len(fast) // 2 + 15, 7] += 4.0
+    flags = {}
+    for name in ("campaign", "real-robot"):
+        params = {**get_preset(name).library_params(detector="envelope"), "frame": "world"}
+        lib = SkillLibrary(**params, random_state=0).fit(train)
+        flags[name] = [sum(v.anomalous for v in lib.monitor().run("reach", X))
+                       for X in (fast, pushed)]
+    assert flags["real-robot"][0] == 0 and flags["real-robot"][1] > 0, flags
+    if seed == 0:
+        assert flags["campaign"] == [0, 0], flags
+
+
 def test_too_few_executions_refused_three_warned(train_data, hmm_params, caplog):
     two = {"skill_0": train_data["skill_0"][:2], "skill_1": train_data["skill_1"][:4]}
     with pytest.raises(ValidationError,

@@ -133,6 +133,33 @@ def test_evaluate_library_counts_false_alarms_and_detections(small_library):
     assert res["per_skill"]["reach"]["n_nominal_executions"] == 0
 
 
+def test_evaluate_library_replays_the_monitor_the_library_deploys(small_library):
+    """Left unset, debounce and warmup are the library's own (a preset's), not 1 and 0."""
+    from revertive.introspection import SkillLibrary
+
+    _, _, ds = small_library
+    bumped = smooth_trial(21, events=[anomaly_event(0.9, 1.0, "bump")])
+    bumped.X[90:93] += 3.0  # a 3-sample excursion: flagged by debounce 1, not by debounce 5
+    ds.add(bumped, name="bumped3", overwrite=True)
+    try:
+        library = SkillLibrary(model="hmm", detector="f2", random_state=0,
+                               model_params={"n_states": 2, "n_iter": 10},
+                               monitor_params={"debounce": 5, "warmup": 2}
+                               ).fit(ds.samples_by_skill(ds.names[:3]))
+        deployed = library.monitor()
+        expected = 0
+        rec = ds.load("bumped3")
+        for skill, a, b in rec.segments():
+            flags = [v.anomalous for v in deployed.run(skill, rec.X[a:b])]
+            expected += int(np.sum(np.diff(np.concatenate([[0], np.asarray(flags, int)])) == 1))
+        got = evaluate_library(library, ds, ["bumped3"])
+        one = evaluate_library(library, ds, ["bumped3"], debounce=1, warmup=0)
+    finally:
+        ds.remove("bumped3")
+    assert sum(r["n_flags"] for r in got["trials"]) == expected
+    assert sum(r["n_flags"] for r in one["trials"]) > expected
+
+
 # ----------------------------------------------------------------- alarms, goals, rates, idling
 def _rows(out: io.StringIO) -> list[dict]:
     return [json.loads(v) for v in out.getvalue().splitlines()]

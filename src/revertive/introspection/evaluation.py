@@ -134,10 +134,13 @@ def evaluate_library(
     names: Sequence[str] | None = None,
     *,
     tolerance: float = 1.0,
-    debounce: int = 1,
-    warmup: int = 0,
+    debounce: int | None = None,
+    warmup: int | None = None,
 ) -> dict:
     """False alarms on nominal trials and detection on labelled anomalous ones, per skill.
+
+    `debounce` and `warmup` left None take the library's monitor settings (a preset's), so the
+    evaluation replays the monitor that `library.monitor()` deploys.
 
     Returns a JSON-ready dict: "per_skill" {skill: {n_executions, n_nominal_executions,
     n_false_alarms, n_executions_with_false_alarm, nominal_seconds, false_alarms_per_minute,

@@ -40,6 +40,12 @@ _CAMPAIGN_MODEL_PARAMS: dict[str, dict] = {
 _CAMPAIGN_DETECTOR_PARAMS: dict[str, dict] = {
     "f2": {"window": 5}, "f1": {}, "gradient": {"window": 5}, "envelope": {},
 }
+#: Real arms repeat a skill at speeds 10-15 % apart and with few demonstrations: the envelope
+#: tolerates rates and pools and shrinks its spread (docs/presets.md, "envelope on a real arm").
+_REAL_ROBOT_DETECTOR_PARAMS: dict[str, dict] = {
+    **_CAMPAIGN_DETECTOR_PARAMS,
+    "envelope": {"time_tolerance": 0.12, "spread_window": 5, "shrinkage": 2.0},
+}
 
 
 @dataclass(frozen=True)
@@ -123,7 +129,7 @@ PRESETS: dict[str, Preset] = {
             sign_continuity=True,
             tare_samples=10,
             model_params=_CAMPAIGN_MODEL_PARAMS,
-            detector_params=_CAMPAIGN_DETECTOR_PARAMS,
+            detector_params=_REAL_ROBOT_DETECTOR_PARAMS,
             monitor_params={"debounce": 10, "warmup": 5},
         ),
         Preset(
