@@ -19,6 +19,17 @@ to 30 %, at an onset uniform in 15-75 % of the execution. Reported: pulses flagg
     python benchmarks/baxter.py --quick    # HMM only, every 2nd sample
     python benchmarks/baxter.py --models hmm --detectors f2,envelope --step 4
 
+A session of many bags (`--data DIR`, e.g. the lab's 15 nominal trials of 2017-09-18): libraries
+with a preset (`--preset`, default real-robot; `--set key=json` overrides a parameter) trained on
+the first N bags by name (`--train 3,5,10`; `--reverse` sorts descending) and tested on the last
+`--held-out` (5): held-out trials with any false alarm, flag events, and the pulses above fixed
+in seconds (0.2-0.6 s bursts at every `--step`, detected within 0.8 s). `--collision BAG CSV`
+adds a recording with real collisions, their onsets in a CSV with `.stamp.secs` and
+`.stamp.nsecs` columns (the lab's `*-anomaly_timestamp.csv`): collisions flagged within 1 s,
+flags before the first collision, flags matched to none.
+
+    python benchmarks/baxter.py --data DIR --models shdp,hmm --detectors f2,envelope
+
 `<shared>` is `$REVERTIVE_SHARED`, else `../shared` next to the repository, else /work/shared.
 """
 
@@ -47,6 +58,9 @@ MODEL_PARAMS = {
 }
 BAGS = ("S04.bag", "S05.bag", "S06.bag")
 TOLERANCE = 20  # samples after an injected pulse's onset in which a flag counts as detection
+#: --data mode: pulses and tolerance are those of the three-bag mode at this step (0.2-0.6 s
+#: bursts, 0.8 s), stretched in samples at finer steps so they last as long in seconds
+PULSE_STEP = 4
 
 
 def data_dir() -> Path:
@@ -206,10 +220,12 @@ def run_session(folder: Path, models: list[str], detectors: tuple[str, ...],
                     for s in skills:
                         ev = flag_times([v.anomalous for v in monitor.run(s, trial[s])])
                         n += len(ev)
-                        Xd, dist = pulses.disturb(trial[s], rng, strength=1.0)
+                        Xd, dist = pulses.disturb(trial[s], rng, strength=1.0,
+                                                  time_scale=PULSE_STEP / step)
                         fl = flag_times([v.anomalous for v in monitor.run(s, Xd)])
                         n_early += bool(fl.size and fl[0] < dist.onset)
-                        n_hit += bool(fl.size and dist.onset <= fl[0] <= dist.onset + TOLERANCE)
+                        n_hit += bool(fl.size and dist.onset <= fl[0]
+                                      <= dist.onset + TOLERANCE * PULSE_STEP / step)
                         n_exec += 1
                     events += n
                     trials_fa += n > 0

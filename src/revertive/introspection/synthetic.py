@@ -172,12 +172,18 @@ class SyntheticSkills:
         return [self._one(skill, rng) for _ in range(n)]
 
     def disturb(self, X: np.ndarray, rng: np.random.Generator, *, strength: float = 1.0,
-                onset: int | None = None) -> tuple[np.ndarray, Disturbance]:
-        """A disturbed copy of one execution and the disturbance's ground truth."""
+                onset: int | None = None, time_scale: float = 1.0
+                ) -> tuple[np.ndarray, Disturbance]:
+        """A disturbed copy of one execution and the disturbance's ground truth.
+
+        `time_scale` stretches the burst (5-15 samples at 1) for data sampled `time_scale` times
+        faster, so that the same draws give the same pulse in seconds at every rate.
+        """
         check_scalar(strength, "strength", min_val=0.0)
+        check_scalar(time_scale, "time_scale", min_val=0.0, include_min=False)
         X = np.array(X, dtype=float)
         n = X.shape[0]
-        length = int(rng.integers(5, 16))
+        length = max(1, round(int(rng.integers(5, 16)) * time_scale))
         if onset is None:
             onset = int(rng.integers(int(0.15 * n), max(int(0.75 * n), int(0.15 * n) + 1)))
         if not 0 <= onset < n:
@@ -191,7 +197,8 @@ class SyntheticSkills:
         k = np.arange(n - onset)
         burst = np.where(k < length, np.sin(np.pi * (k + 0.5) / length), 0.0)
         ramp = np.minimum((k + 1) / length, 1.0)
-        decay = np.where(k < length, 1.0, 0.3 + 0.7 * np.exp(-(k - length) / 40.0))
+        decay = np.where(k < length, 1.0,
+                         0.3 + 0.7 * np.exp(-(k - length) / (40.0 * time_scale)))
         X[onset:, 7:10] += burst[:, None] * force
         X[onset:, 10:13] += burst[:, None] * torque
         X[onset:, 0:3] += (ramp * decay)[:, None] * shift
