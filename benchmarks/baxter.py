@@ -182,15 +182,22 @@ def run_session(folder: Path, models: list[str], detectors: tuple[str, ...],
                 train_sizes: tuple[int, ...], n_held_out: int = 5, step: int = 1,
                 seed: int = 0, preset: str = "real-robot", cache: str | None = None,
                 collision: tuple[Path, Path] | None = None, tolerance_s: float = 1.0,
-                overrides: dict | None = None, reverse: bool = False) -> dict:
+                overrides: dict | None = None, reverse: bool = False,
+                test_folder: Path | None = None) -> dict:
     """Train on the first N nominal bags of `folder` (sorted by name, descending with
     `reverse`), test on its last `n_held_out`; optionally on a recording with labelled
-    collisions (bag, onsets CSV)."""
+    collisions (bag, onsets CSV). With `test_folder`, the held-out trials are its bags instead."""
     from revertive.io import read_bag
 
     bags = sorted(folder.glob("*.bag"), reverse=reverse)
+    if test_folder is not None:  # held out: every bag of another folder (another session)
+        n_held_out = len(tests := sorted(test_folder.glob("*.bag")))
+        if not tests:
+            raise ValueError(f"{test_folder}: no .bag files")
+        bags = bags + tests
     if len(bags) < n_held_out + max(train_sizes):
-        raise ValueError(f"{folder}: {len(bags)} bags, need {n_held_out} held out + "
+        raise ValueError(f"{folder}: {len(bags) - (n_held_out if test_folder else 0)} bags, "
+                         f"need {'' if test_folder else f'{n_held_out} held out + '}"
                          f"{max(train_sizes)} for training")
     recs = [read_bag(b, "baxter_tag_multimodal")[0] for b in bags]
     trials = [{s: r.X[a:b:step] for s, a, b in r.segments()} for r in recs]
@@ -215,11 +222,13 @@ def run_session(folder: Path, models: list[str], detectors: tuple[str, ...],
                 monitor = lib.monitor()
                 rng = np.random.default_rng(seed)  # the same pulses for every row
                 trials_fa, events, n_hit, n_early, n_exec = 0, 0, 0, 0, 0
+                by_skill = dict.fromkeys(skills, 0)
                 for trial in held_out:
                     n = 0
                     for s in skills:
                         ev = flag_times([v.anomalous for v in monitor.run(s, trial[s])])
                         n += len(ev)
+                        by_skill[s] += len(ev) > 0
                         Xd, dist = pulses.disturb(trial[s], rng, strength=1.0,
                                                   time_scale=PULSE_STEP / step)
                         fl = flag_times([v.anomalous for v in monitor.run(s, Xd)])
@@ -232,7 +241,8 @@ def run_session(folder: Path, models: list[str], detectors: tuple[str, ...],
                 row = {"n_train": n_train, "model": model, "detector": detector,
                        "held_out_trials_with_fa": trials_fa, "n_held_out": len(held_out),
                        "false_alarms": events, "pulses_detected": n_hit,
-                       "flagged_before_pulse": n_early, "n_exec": n_exec}
+                       "flagged_before_pulse": n_early, "n_exec": n_exec,
+                       "executions_with_fa": by_skill}
                 if hit_rec is not None:
                     row.update(_collision_scores(lib, hit_rec, onsets, step, tolerance_s))
                 rows.append(row)
@@ -264,7 +274,7 @@ def _collision_scores(lib: SkillLibrary, rec, onsets: np.ndarray, step: int,
 
 
 def print_session(out: dict) -> None:
-    print(f"Baxter session: train on the first N of {out['train_names']}, test on "
+    print(f"Baxter: train on the first N of {out['train_names']}, test on "
           f"{out['held_out_names']}; preset {out['preset']}; every {out['step']} sample(s)")
     coll = "collisions_detected" in out["rows"][0]
     head = (f"{'N':>3} {'model':7} {'detector':9} {'held-out trials w/ FA':>21} {'FA events':>9} "
@@ -279,6 +289,9 @@ def print_session(out: dict) -> None:
             line += (f" {r['collisions_detected']:>11d}/{r['n_collisions']:<2d} "
                      f"{r['flags_before_first_collision']:10d} {r['unmatched_flags']:9d}")
         print(line)
+        if any(r["executions_with_fa"].values()):
+            print("      held-out executions with a false alarm: " + ", ".join(
+                f"{s} {n}" for s, n in r["executions_with_fa"].items() if n))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -301,6 +314,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--collision", nargs=2, type=Path, metavar=("BAG", "CSV"), default=None,
                     help="with --data: a recording with collisions and its onsets CSV "
                          "(.stamp.secs, .stamp.nsecs columns)")
+    ap.add_argument("--test-data", type=Path, default=None,
+                    help="with --data: hold out every bag of this folder (another session) "
+                         "instead of the last --held-out of --data")
     ap.add_argument("--reverse", action="store_true",
                     help="with --data: sort the bags by name descending (the other split)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
@@ -317,6 +333,7 @@ def main(argv: list[str] | None = None) -> int:
         out = run_session(args.data, models, detectors, sizes, n_held_out=args.held_out,
                           step=step, seed=args.seed, preset=args.preset, cache=args.cache,
                           collision=args.collision, reverse=args.reverse,
+                          test_folder=args.test_data,
                           overrides={k: json.loads(v) for k, v in
                                      (kv.split("=", 1) for kv in args.set)})
         print_session(out)
