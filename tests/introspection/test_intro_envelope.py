@@ -120,3 +120,43 @@ def test_round_trip(train_data):
     back = EnvelopeDetector.from_arrays(*det.to_arrays())
     np.testing.assert_array_equal(back.score_curve(seqs[0]), det.score_curve(seqs[0]))
     assert back.threshold_ == det.threshold_ and back.margin_ == det.margin_
+
+
+def test_threshold_is_a_tolerance_bound_unless_told_otherwise(train_data):
+    """By default the cross-validated threshold is the 95 % tolerance bound of the held-out peaks
+    (`threshold_for_false_alarm(confidence=0.95)`); `calibration_confidence=None` gives the point
+    estimate; a confidence passed by the caller (the library's `threshold_confidence`) wins."""
+    from revertive.introspection.thresholds import threshold_for_false_alarm
+
+    seqs = train_data["skill_2"]
+    bound = calibrate_envelope(EnvelopeDetector().fit(seqs), seqs, 0.01)
+    point = calibrate_envelope(EnvelopeDetector(calibration_confidence=None).fit(seqs), seqs, 0.01)
+    np.testing.assert_array_equal(bound.loo_peaks_, point.loo_peaks_)
+    assert bound.threshold_ == threshold_for_false_alarm(bound.loo_peaks_, 0.01, 0.95)
+    assert point.threshold_ == threshold_for_false_alarm(point.loo_peaks_, 0.01, None)
+    assert bound.threshold_ > point.threshold_
+    given = calibrate_envelope(EnvelopeDetector().fit(seqs), seqs, 0.01, confidence=0.6)
+    assert given.threshold_ == threshold_for_false_alarm(given.loo_peaks_, 0.01, 0.6)
+    with pytest.raises(ValidationError, match="calibration_confidence"):
+        EnvelopeDetector(calibration_confidence=1.0).fit(seqs)
+
+
+def test_a_record_without_calibration_confidence_loads_as_calibrated_without_one(train_data):
+    seqs = train_data["skill_0"]
+    meta, arrays = calibrate_envelope(EnvelopeDetector(calibration_confidence=None).fit(seqs),
+                                      seqs, 0.01).to_arrays()
+    del meta["params"]["calibration_confidence"]  # as written before the parameter existed
+    back = EnvelopeDetector.from_arrays(meta, arrays)
+    assert back.calibration_confidence is None
+    assert EnvelopeDetector.from_arrays(*EnvelopeDetector().fit(seqs).to_arrays()
+                                        ).calibration_confidence == 0.95
+
+
+def test_the_presets_keep_the_point_estimate():
+    """The campaigns ran with the point estimate, and with 3-5 real demonstrations the bound is
+    too wide to detect anything (docs/presets.md): both presets say None."""
+    from revertive.introspection.presets import get_preset
+
+    for name in ("campaign", "real-robot"):
+        params = get_preset(name).library_params(detector="envelope")["detector_params"]
+        assert params["calibration_confidence"] is None

@@ -308,7 +308,10 @@ def calibrate_envelope(detector: Detector, sequences: Sequence[np.ndarray],
                        target_false_alarm: float, confidence: float | None = None,
                        n_folds: int | None = None) -> Detector:
     """Calibrate a fitted detector that reads samples (the envelope) by cross-validation on the
-    raw executions (no model)."""
+    raw executions (no model). `confidence` None takes the detector's own
+    `calibration_confidence`, if it has one."""
+    if confidence is None:
+        confidence = getattr(detector, "calibration_confidence", None)
     seqs = list(sequences)
     peaks = np.full(len(seqs), np.nan)
     for idx in fold_indices(len(seqs), n_folds):

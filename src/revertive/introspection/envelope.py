@@ -132,6 +132,12 @@ class EnvelopeDetector(Detector):
         where all executions agree exactly do not make the detector fire on sensor noise.
     min_spread : float, default 1e-6
         Absolute floor on the spread (channel units).
+    calibration_confidence : float or None, default 0.95
+        The confidence of the tolerance bound its cross-validated threshold is (see
+        `threshold_for_false_alarm`) when the library sets no `threshold_confidence`; None: the
+        point estimate. The envelope's peaks (a maximum over every sample and channel) have a
+        heavier tail than ten held-out peaks show (docs/introspection.md); with 3-5 executions
+        the bound is very wide, and the real-robot preset sets None.
 
     Attributes
     ----------
@@ -158,6 +164,7 @@ class EnvelopeDetector(Detector):
         shrinkage: float = 0.0,
         relative_floor: float = 0.25,
         min_spread: float = 1e-6,
+        calibration_confidence: float | None = 0.95,
     ) -> None:
         self.k = k
         self.max_shift = max_shift
@@ -167,6 +174,14 @@ class EnvelopeDetector(Detector):
         self.shrinkage = shrinkage
         self.relative_floor = relative_floor
         self.min_spread = min_spread
+        self.calibration_confidence = calibration_confidence
+
+    @classmethod
+    def from_arrays(cls, meta: dict, arrays: dict[str, np.ndarray]) -> EnvelopeDetector:
+        # records written before `calibration_confidence` existed were calibrated without one
+        if isinstance(meta.get("params"), dict):
+            meta = {**meta, "params": {"calibration_confidence": None, **meta["params"]}}
+        return super().from_arrays(meta, arrays)
 
     @property
     def threshold(self) -> float:
@@ -180,6 +195,9 @@ class EnvelopeDetector(Detector):
         check_scalar(self.time_tolerance, "time_tolerance", min_val=0.0, max_val=0.5)
         check_scalar(self.relative_floor, "relative_floor", min_val=0.0)
         check_scalar(self.min_spread, "min_spread", min_val=0.0, include_min=False)
+        if self.calibration_confidence is not None:
+            check_scalar(self.calibration_confidence, "calibration_confidence", min_val=0.0,
+                         max_val=1.0, include_min=False, include_max=False)
 
     def fit(self, sequences: Sequence[np.ndarray], lengths: Sequence[int] | None = None
             ) -> EnvelopeDetector:

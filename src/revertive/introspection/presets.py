@@ -37,14 +37,17 @@ _CAMPAIGN_MODEL_PARAMS: dict[str, dict] = {
     "shdp": {"observation": "diagonal", "n_max_states": 6, "n_laps": 20, "min_covar": 0.1,
              "noise_floor": SENSOR_NOISE_FLOOR},
 }
+#: the envelope's point-estimate threshold: the committed campaigns were run with it
 _CAMPAIGN_DETECTOR_PARAMS: dict[str, dict] = {
-    "f2": {"window": 5}, "f1": {}, "gradient": {"window": 5}, "envelope": {},
+    "f2": {"window": 5}, "f1": {}, "gradient": {"window": 5},
+    "envelope": {"calibration_confidence": None},
 }
 #: Real arms repeat a skill at speeds 10-15 % apart and with few demonstrations: the envelope
 #: tolerates rates and pools and shrinks its spread (docs/presets.md, "envelope on a real arm").
 _REAL_ROBOT_DETECTOR_PARAMS: dict[str, dict] = {
     **_CAMPAIGN_DETECTOR_PARAMS,
-    "envelope": {"time_tolerance": 0.12, "spread_window": 5, "shrinkage": 2.0},
+    "envelope": {"time_tolerance": 0.12, "spread_window": 5, "shrinkage": 2.0,
+                 "calibration_confidence": None},
 }
 
 
