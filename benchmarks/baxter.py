@@ -112,9 +112,13 @@ def run(models: list[str], step: int = 1, seed: int = 0, cache: str | None = Non
                 train = {s: [trials[i][s] for i in range(3) if i != test] for s in skills}
                 # two executions per skill: below the library's minimum of 3, allowed here to
                 # measure leave-one-trial-out on the only three bags there are
+                # the envelope's tolerance-bound threshold with 2 executions is ~16 times the
+                # point estimate's: these rows keep the point estimate they were measured with
                 lib = SkillLibrary(model=model.split("-")[0], detector=detector,
                                    random_state=seed,
                                    model_params=MODEL_PARAMS[model], cache_dir=cache,
+                                   detector_params=({"calibration_confidence": None}
+                                                    if detector == "envelope" else None),
                                    min_executions=2).fit(train)
                 monitor = lib.monitor()
                 for s in skills:
@@ -160,8 +164,27 @@ def read_onsets(csv_path: Path, t0_unix_ns: int) -> np.ndarray:
         if not rows or col not in rows[0]:
             raise ValueError(f"{csv_path}: expected a column {col!r} and at least one row, "
                              f"found columns {list(rows[0]) if rows else []}")
-    ns = [int(r[".stamp.secs"]) * 10**9 + int(r[".stamp.nsecs"]) for r in rows]
+    ns = []
+    for i, r in enumerate(rows, start=2):  # line 1 is the header
+        try:
+            ns.append(int(r[".stamp.secs"]) * 10**9 + int(r[".stamp.nsecs"]))
+        except (TypeError, ValueError):
+            raise ValueError(f"{csv_path}, line {i}: .stamp.secs {r['.stamp.secs']!r} and "
+                             f".stamp.nsecs {r['.stamp.nsecs']!r} must be integers") from None
     return np.sort((np.asarray(ns, dtype=np.int64) - t0_unix_ns) * 1e-9)
+
+
+def _one_execution_per_skill(bag: Path, step: int) -> dict[str, np.ndarray]:
+    """{skill: X} of one nominal bag; a skill that runs twice is an error, not a silent drop."""
+    from revertive.io import read_bag
+
+    rec, _ = read_bag(bag, "baxter_tag_multimodal")
+    out: dict[str, np.ndarray] = {}
+    for skill, a, b in rec.segments():
+        if skill in out:
+            raise ValueError(f"{bag}: skill {skill!r} runs twice (a nominal trial runs each once)")
+        out[skill] = rec.X[a:b:step]
+    return out
 
 
 def _session_library(preset: str, model: str, detector: str, seed: int, n_train: int,
@@ -169,7 +192,11 @@ def _session_library(preset: str, model: str, detector: str, seed: int, n_train:
     from revertive.introspection.presets import get_preset
 
     params = get_preset(preset).library_params(model=model.split("-")[0], detector=detector)
-    params.update(overrides or {})
+    for key, val in (overrides or {}).items():  # parameter dicts merge key by key
+        if key in ("model_params", "detector_params", "monitor_params") and isinstance(val, dict):
+            params[key] = {**(params.get(key) or {}), **val}
+        else:
+            params[key] = val
     if model == "shdp-ar":
         params["model_params"] = {**(params["model_params"] or {}),
                                   "observation": "autoregressive"}
@@ -189,6 +216,11 @@ def run_session(folder: Path, models: list[str], detectors: tuple[str, ...],
     collisions (bag, onsets CSV). With `test_folder`, the held-out trials are its bags instead."""
     from revertive.io import read_bag
 
+    if n_held_out < 1 or not train_sizes or min(train_sizes) < 2:
+        raise ValueError(f"need --held-out >= 1 and training sizes >= 2, got {n_held_out} and "
+                         f"{list(train_sizes)}")
+    if not detectors or not models:
+        raise ValueError("no model or no detector to run")
     bags = sorted(folder.glob("*.bag"), reverse=reverse)
     if test_folder is not None:  # held out: every bag of another folder (another session)
         n_held_out = len(tests := sorted(test_folder.glob("*.bag")))
@@ -199,10 +231,14 @@ def run_session(folder: Path, models: list[str], detectors: tuple[str, ...],
         raise ValueError(f"{folder}: {len(bags) - (n_held_out if test_folder else 0)} bags, "
                          f"need {'' if test_folder else f'{n_held_out} held out + '}"
                          f"{max(train_sizes)} for training")
-    recs = [read_bag(b, "baxter_tag_multimodal")[0] for b in bags]
-    trials = [{s: r.X[a:b:step] for s, a, b in r.segments()} for r in recs]
+    trials = [_one_execution_per_skill(b, step) for b in bags]
     held_out, pool = trials[-n_held_out:], trials[:-n_held_out]
     names = [b.stem for b in bags]
+    skills = list(pool[0])
+    for name, trial in zip(names, trials, strict=True):
+        if set(trial) != set(skills):
+            raise ValueError(f"{name}: skills {sorted(trial)}, expected those of {names[0]}: "
+                             f"{sorted(skills)}")
     hit_rec = None
     if collision is not None:
         hit_rec = read_bag(collision[0], "baxter_tag_multimodal")[0]
@@ -211,7 +247,6 @@ def run_session(folder: Path, models: list[str], detectors: tuple[str, ...],
     rows = []
     for n_train in train_sizes:
         train = pool[:n_train]
-        skills = list(train[0])
         data = {s: [t[s] for t in train] for s in skills}
         for model in models:
             for detector in detectors:
@@ -255,22 +290,23 @@ def _collision_scores(lib: SkillLibrary, rec, onsets: np.ndarray, step: int,
                       tolerance_s: float) -> dict:
     """Collisions with a flag within `tolerance_s` after their onset, flags before the first
     collision, and flags matched to no collision, over every skill execution of `rec`."""
+    from revertive.introspection.metrics import match_trial
+
     monitor = lib.monitor()
-    flags = []
+    flags, unmonitored = [], 0.0
     for skill, a, b in rec.segments():
-        if skill not in lib.skills_:
+        if skill not in lib.skills_:  # untagged samples or a skill without a model
+            unmonitored += float(rec.t[b - 1] - rec.t[a])
             continue
         idx = np.arange(a, b, step)
         flags += flag_times([v.anomalous for v in monitor.run(skill, rec.X[idx])],
                             rec.t[idx]).tolist()
     flags_arr = np.asarray(sorted(flags))
-    hit = [bool(np.any((flags_arr >= c) & (flags_arr <= c + tolerance_s))) for c in onsets]
-    matched = np.zeros(flags_arr.size, bool)
-    for c in onsets:
-        matched |= (flags_arr >= c) & (flags_arr <= c + tolerance_s)
-    return {"collisions_detected": int(sum(hit)), "n_collisions": int(onsets.size),
+    m = match_trial(onsets, flags_arr, tolerance_s)  # one flag per collision at most
+    return {"collisions_detected": m.n_tp, "n_collisions": int(onsets.size),
             "flags_before_first_collision": int(np.sum(flags_arr < onsets[0])),
-            "unmatched_flags": int(np.sum(~matched))}
+            "unmatched_flags": m.n_fp, "delays_s": list(m.delays),
+            "unmonitored_s": unmonitored}
 
 
 def print_session(out: dict) -> None:
@@ -279,15 +315,20 @@ def print_session(out: dict) -> None:
     coll = "collisions_detected" in out["rows"][0]
     head = (f"{'N':>3} {'model':7} {'detector':9} {'held-out trials w/ FA':>21} {'FA events':>9} "
             f"{'pulses hit':>10} {'early':>6}")
-    print(head + (f" {'collisions hit':>14} {'before 1st':>10} {'unmatched':>9}" if coll else ""))
+    print(head + (f" {'collisions hit':>14} {'before 1st':>10} {'unmatched':>9} "
+                  f"{'delay s':>7}" if coll else ""))
     for r in out["rows"]:
         line = (f"{r['n_train']:3d} {r['model']:7} {r['detector']:9} "
                 f"{r['held_out_trials_with_fa']:>17d}/{r['n_held_out']:<3d} "
                 f"{r['false_alarms']:9d} {r['pulses_detected']:>7d}/{r['n_exec']:<2d} "
                 f"{r['flagged_before_pulse']:6d}")
         if coll:
+            delay = float(np.median(r["delays_s"])) if r["delays_s"] else float("nan")
             line += (f" {r['collisions_detected']:>11d}/{r['n_collisions']:<2d} "
-                     f"{r['flags_before_first_collision']:10d} {r['unmatched_flags']:9d}")
+                     f"{r['flags_before_first_collision']:10d} {r['unmatched_flags']:9d} "
+                     f"{delay:7.2f}")
+            if r["unmonitored_s"] > 0:
+                line += f"  ({r['unmonitored_s']:.1f} s of the recording unmonitored)"
         print(line)
         if any(r["executions_with_fa"].values()):
             print("      held-out executions with a false alarm: " + ", ".join(

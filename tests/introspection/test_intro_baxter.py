@@ -82,17 +82,33 @@ def test_a_force_burst_in_a_held_out_real_execution_is_flagged_during_the_burst(
         f"{n_clean} without it; flags at {flag_times([v.anomalous for v in struck]).tolist()}")
 
 
-def test_session_mode_trains_on_the_first_bags_and_tests_the_last(baxter):
-    """`--data` on a folder of one session's bags: train on the first N (by name), test on the
-    last ones; every held-out trial and execution is counted."""
-    out = baxter.run_session(baxter.data_dir(), ["hmm"], ("f2",), (2,), n_held_out=1, step=4)
+def test_session_mode_trains_on_the_first_bags_and_tests_the_last(baxter, tmp_path):
+    """`--data` on a folder of one session's bags: train on the first N (by name, or descending
+    with `--reverse`), test on the last ones, or on every bag of `--test-data`; bad sizes and
+    folders are refused with the reason."""
+    folder = baxter.data_dir()
+    out = baxter.run_session(folder, ["hmm"], ("f2",), (2,), n_held_out=1, step=4)
     assert out["train_names"] == ["S04", "S05"] and out["held_out_names"] == ["S06"]
     (row,) = out["rows"]
     assert row["n_held_out"] == 1 and row["n_exec"] == 5
-    assert 0 <= row["held_out_trials_with_fa"] <= 1
-    assert row["held_out_trials_with_fa"] == int(row["false_alarms"] > 0)
+    assert sum(row["executions_with_fa"].values()) <= 5
+    rev = baxter.run_session(folder, ["hmm"], ("f2",), (2,), n_held_out=1, step=4, reverse=True)
+    assert rev["train_names"] == ["S06", "S05"] and rev["held_out_names"] == ["S04"]
+    train_dir, test_dir = tmp_path / "train", tmp_path / "test"
+    train_dir.mkdir()
+    test_dir.mkdir()
+    for name in ("S04", "S06"):
+        (train_dir / f"{name}.bag").symlink_to(folder / f"{name}.bag")
+    (test_dir / "S05.bag").symlink_to(folder / "S05.bag")
+    other = baxter.run_session(train_dir, ["hmm"], ("f2",), (2,), step=4, test_folder=test_dir)
+    assert other["train_names"] == ["S04", "S06"] and other["held_out_names"] == ["S05"]
+    assert other["rows"][0]["n_held_out"] == 1
     with pytest.raises(ValueError, match="3 bags, need 1 held out \\+ 3"):
-        baxter.run_session(baxter.data_dir(), ["hmm"], ("f2",), (3,), n_held_out=1, step=4)
+        baxter.run_session(folder, ["hmm"], ("f2",), (3,), n_held_out=1, step=4)
+    with pytest.raises(ValueError, match="--held-out >= 1"):
+        baxter.run_session(folder, ["hmm"], ("f2",), (2,), n_held_out=0, step=4)
+    with pytest.raises(ValueError, match="no .bag files"):
+        baxter.run_session(folder, ["hmm"], ("f2",), (2,), step=4, test_folder=tmp_path)
 
 
 def test_labelled_collisions_are_read_from_stamps_and_matched_to_flags(baxter, tmp_path):
@@ -121,8 +137,12 @@ def test_labelled_collisions_are_read_from_stamps_and_matched_to_flags(baxter, t
     assert np.allclose(read, onsets, atol=1e-6)
     scores = baxter._collision_scores(lib, rec, read, step=4, tolerance_s=1.0)
     assert scores["n_collisions"] == 3 and scores["collisions_detected"] == 3
-    assert scores["unmatched_flags"] >= scores["flags_before_first_collision"] >= 0
+    assert all(0 <= d <= 1.0 for d in scores["delays_s"]) and len(scores["delays_s"]) == 3
+    assert scores["unmonitored_s"] == 0.0  # every segment is one of the five known skills
     bad = tmp_path / "bad.csv"
     bad.write_text("time,secs\n1,2\n")
     with pytest.raises(ValueError, match="'.stamp.secs'"):
+        baxter.read_onsets(bad, t0)
+    bad.write_text(".stamp.secs,.stamp.nsecs\n12,x\n")
+    with pytest.raises(ValueError, match="line 2: .stamp.secs '12' and .stamp.nsecs 'x'"):
         baxter.read_onsets(bad, t0)

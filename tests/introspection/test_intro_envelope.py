@@ -152,11 +152,17 @@ def test_a_record_without_calibration_confidence_loads_as_calibrated_without_one
                                         ).calibration_confidence == 0.95
 
 
-def test_the_presets_keep_the_point_estimate():
-    """The campaigns ran with the point estimate, and with 3-5 real demonstrations the bound is
-    too wide to detect anything (docs/presets.md): both presets say None."""
+def test_real_robot_keeps_the_point_estimate_and_campaigns_pass_their_confidence():
+    """With 3-5 real demonstrations the bound is too wide to detect anything (docs/presets.md):
+    the real-robot preset says None. The campaigns pass their plan's `threshold_confidence`
+    (0.95), which a caller's confidence overrides the detector's with, so their envelope
+    libraries (and the folder names hashed from their parameters) are unchanged."""
+    from revertive.experiments.conditions import CampaignPlan
+    from revertive.experiments.pipeline import DEFAULT_DETECTOR_PARAMS
     from revertive.introspection.presets import get_preset
 
-    for name in ("campaign", "real-robot"):
-        params = get_preset(name).library_params(detector="envelope")["detector_params"]
-        assert params["calibration_confidence"] is None
+    real = get_preset("real-robot").library_params(detector="envelope")
+    assert real["detector_params"]["calibration_confidence"] is None
+    assert real["threshold_confidence"] is None
+    assert DEFAULT_DETECTOR_PARAMS["envelope"] == {}
+    assert CampaignPlan().threshold_confidence == 0.95

@@ -56,9 +56,8 @@ def _execution_at_rate(rate: float, rng: np.random.Generator, n: int = 200) -> n
 def test_real_robot_envelope_tolerates_a_faster_execution_and_still_sees_a_push(seed):
     """Real demonstrations differ in speed (docs/presets.md). Trained on five executions at
     rates 0.97-1.03, the real-robot preset's envelope passes a nominal execution 12 % faster and
-    flags a 4 N push during it. The campaign's envelope (no rate tolerance, no pooled spread)
-    raises false alarms on the fast execution or misses the push on three of these four seeds
-    (seed 0: it misses the push)."""
+    flags a 4 N push during it. On seed 0 the campaign's envelope (no rate tolerance, no pooled
+    spread) does neither: it passes the fast execution and misses the push."""
     rng = np.random.default_rng(seed)
     train = {"reach": [_execution_at_rate(r, rng) for r in (0.97, 1.0, 1.03, 0.99, 1.01)]}
     fast = _execution_at_rate(1.12, rng)

@@ -37,13 +37,12 @@ _CAMPAIGN_MODEL_PARAMS: dict[str, dict] = {
     "shdp": {"observation": "diagonal", "n_max_states": 6, "n_laps": 20, "min_covar": 0.1,
              "noise_floor": SENSOR_NOISE_FLOOR},
 }
-#: the envelope's point-estimate threshold: the committed campaigns were run with it
 _CAMPAIGN_DETECTOR_PARAMS: dict[str, dict] = {
-    "f2": {"window": 5}, "f1": {}, "gradient": {"window": 5},
-    "envelope": {"calibration_confidence": None},
+    "f2": {"window": 5}, "f1": {}, "gradient": {"window": 5}, "envelope": {},
 }
 #: Real arms repeat a skill at speeds 10-15 % apart and with few demonstrations: the envelope
-#: tolerates rates and pools and shrinks its spread (docs/presets.md, "envelope on a real arm").
+#: tolerates rates, pools and shrinks its spread, and keeps the point-estimate threshold
+#: (docs/presets.md, "envelope on a real arm").
 _REAL_ROBOT_DETECTOR_PARAMS: dict[str, dict] = {
     **_CAMPAIGN_DETECTOR_PARAMS,
     "envelope": {"time_tolerance": 0.12, "spread_window": 5, "shrinkage": 2.0,
@@ -126,7 +125,8 @@ PRESETS: dict[str, Preset] = {
             purpose="recordings of a real arm without goal events (bags, CSV); the command "
                     "line's default",
             validated_on="the three Baxter pick-and-place bags by leave-one-out trial "
-                         "(docs/presets.md); model, detector and monitor as in 'campaign'",
+                         "(docs/presets.md) and a 15-trial session of the lab's; model, F2 and "
+                         "monitor as in 'campaign', the envelope for real arms",
             frame="world",
             cv_folds=5,
             sign_continuity=True,
