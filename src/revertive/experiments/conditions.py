@@ -97,6 +97,9 @@ class CampaignPlan:
         "Wrench tare of the revert motions' models, with --monitor-reverts: each revert's "
         "wrench relative to the mean of its first this many samples (0: none).",
         zero_is_none=True))
+    revert_warmup: int | None = field(default=None, metadata=_opt(
+        "Monitor warmup of the revert motions, with --monitor-reverts: no flag in a revert's "
+        "first this many samples (0: the nodes' warmup).", zero_is_none=True))
     escalate_after: int | None = field(default=2, metadata=_opt(
         "Revert one chart step further per anomaly after this many in a row in one node "
         "(0: never, the paper's behaviour).", zero_is_none=True))
@@ -156,6 +159,11 @@ class CampaignPlan:
             if not self.monitor_reverts:
                 raise ValidationError("revert_tare applies to the revert motions' models: it "
                                       "needs monitor_reverts (--monitor-reverts)")
+        if self.revert_warmup is not None:
+            check_scalar(self.revert_warmup, "revert_warmup", kind=int, min_val=1)
+            if not self.monitor_reverts:
+                raise ValidationError("revert_warmup applies to the revert motions' monitors: it "
+                                      "needs monitor_reverts (--monitor-reverts)")
         if self.coverage is not None:
             check_scalar(self.coverage, "coverage", min_val=0.0, include_min=False)
         check_scalar(self.n_demos, "n_demos", kind=int, min_val=3)
@@ -166,9 +174,11 @@ class CampaignPlan:
         """Plain JSON values: tuples as lists, `trials` as sorted [task, disturbance, condition, n]."""
         d = {f.name: getattr(self, f.name) for f in fields(self)}
         if not self.monitor_reverts:  # they change nothing then: configurations keep their hash
-            del d["revert_frame"], d["revert_tare"]
-        elif self.revert_tare is None:  # added later: unset, configurations keep their hash
-            del d["revert_tare"]
+            del d["revert_frame"], d["revert_tare"], d["revert_warmup"]
+        else:  # added later: unset, configurations keep their hash
+            for key in ("revert_tare", "revert_warmup"):
+                if d[key] is None:
+                    del d[key]
         d["trials"] = [[*k, n] for k, n in sorted(self.trials.items())]
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
@@ -208,6 +218,8 @@ class CampaignPlan:
         params = {"anomalies_per_node": self.anomalies_per_node,
                   "monitor_reverts": self.monitor_reverts, "escalate_after": self.escalate_after,
                   "coverage": self.coverage, "regime": self.regime, "wrench": self.wrench}
+        if self.revert_warmup is not None:  # (left out unset: trial specs stay as they were)
+            params["revert_warmup"] = self.revert_warmup
         for (task, dist, cond), n in sorted(self.trials.items()):
             if task not in self.tasks:
                 continue

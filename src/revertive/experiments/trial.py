@@ -52,6 +52,7 @@ from revertive.introspection.metrics import match_trial
 from revertive.skills.library import MotionLibrary
 from revertive.task import Episode, Executor, LearnedRevertPolicy, load_task
 from revertive.task.policies import POLICIES, make_policy
+from revertive.task.recovery import REVERT_PREFIX
 
 __all__ = ["PREPARE_SEED", "cache_dir", "disturbance_schedule", "parse_disturbance",
            "run_trial", "simulate_episode", "simulated_trial", "unjudged_time"]
@@ -111,11 +112,13 @@ def _timeline(events: list[dict], t_end: float) -> list[dict]:
     return segs
 
 
-def unjudged_time(events: list[dict], timeline: list[dict], warmup_s: float) -> list[dict]:
+def unjudged_time(events: list[dict], timeline: list[dict], warmup_s: float,
+                  revert_warmup_s: float | None = None) -> list[dict]:
     """Spans of an episode that the monitor did not judge: whole executions, and warmups.
 
     An execution the executor logged as "introspection_unavailable" is unjudged from that event to
-    the end of its timeline segment; every other execution is unjudged for its first `warmup_s`.
+    the end of its timeline segment; every other execution is unjudged for its first `warmup_s`
+    (revert segments: `revert_warmup_s`, when given).
     """
     spans, whole = [], set()
     for e in events:
@@ -133,8 +136,10 @@ def unjudged_time(events: list[dict], timeline: list[dict], warmup_s: float) -> 
         span.update({k: e[k] for k in ("start_distance", "goal_distance") if k in e})
         spans.append(span)
     for i, s in enumerate(timeline):
-        if i not in whole and warmup_s > 0:
-            t_end = min(s["t_start"] + warmup_s, s["t_end"])
+        w = (revert_warmup_s if revert_warmup_s is not None and s.get("kind") == "revert"
+             else warmup_s)
+        if i not in whole and w > 0:
+            t_end = min(s["t_start"] + w, s["t_end"])
             spans.append({"node": s["node"], "reason": "warmup", "t_start": s["t_start"],
                           "t_end": t_end, "duration_s": t_end - s["t_start"]})
     return sorted(spans, key=lambda x: (x["t_start"], x["reason"]))
@@ -171,7 +176,10 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     rng = spec.rng()
     schedule = _schedule(spec, regime.uses_hard_schedule, graph, rng)
     library = _library(str(prepared["libraries"][spec.model]))
-    monitor_params = context.get("monitor_params", DEFAULT_MONITOR_PARAMS)
+    monitor_params = dict(context.get("monitor_params", DEFAULT_MONITOR_PARAMS))
+    revert_warmup = spec.params.get("revert_warmup")
+    if revert_warmup is not None:  # the revert motions' own warmup (--revert-warmup)
+        monitor_params["skill_warmup"] = {REVERT_PREFIX: int(revert_warmup)}
     monitor = library.monitor(**monitor_params, coverage=spec.params.get("coverage"))
     n_per_node = int(spec.params.get("anomalies_per_node", 5))
     executor = Executor(
@@ -185,7 +193,8 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     episode, env = simulate_episode(graph, spec.task, spec.seed(), schedule, monitor,
                                     make_policy(spec.policy), executor, rng, env_options)
     record = trial_result(episode, env, int(monitor_params.get("warmup", 0)),
-                          float(context.get("tolerance", DEFAULT_TOLERANCE_S)))
+                          float(context.get("tolerance", DEFAULT_TOLERANCE_S)),
+                          revert_warmup=revert_warmup)
     if regime.uses_hard_schedule:
         record["physics"] = env.drawn_physics
         record["reflexes"] = env.reflex_log()
@@ -205,11 +214,15 @@ def _schedule(spec: TrialSpec, hard: bool, graph, rng: np.random.Generator) -> l
                          {n.name: n.duration for n in graph}, draws)
 
 
-def trial_result(episode: Episode, env, warmup: int, tolerance: float) -> dict:
-    """A campaign trial's record: outcome, ground truth, flags, reverts, timeline, unjudged time."""
+def trial_result(episode: Episode, env, warmup: int, tolerance: float,
+                 revert_warmup: int | None = None) -> dict:
+    """A campaign trial's record: outcome, ground truth, flags, reverts, timeline, unjudged time
+    (`warmup`, `revert_warmup`: the monitor's warmups in samples, nodes' and reverts')."""
     t_end = float(episode.t[-1]) if episode.t else 0.0
     timeline = _timeline(episode.events, t_end)
-    unjudged = unjudged_time(episode.events, timeline, warmup / float(env.rate_hz))
+    rate = float(env.rate_hz)
+    unjudged = unjudged_time(episode.events, timeline, warmup / rate,
+                             None if revert_warmup is None else revert_warmup / rate)
     truth = [
         {"t": float(d["onset"]), "node": d["node"], "kind": d["kind"],
          "magnitude": float(d["magnitude"]), "link": d.get("link"), "duration": float(d["duration"]),

@@ -56,6 +56,8 @@ from revertive._persist import atomic_savez, atomic_write_json, check_header, he
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
 from revertive.hygiene import QUATERNION, continuous_quaternions, tare_wrench
+from revertive.introspection._prefix import by_prefix as _by_prefix
+from revertive.introspection._prefix import check_prefix_map as _check_prefix_map
 from revertive.introspection.calibration import (
     calibration_statistics,
     cross_validation_folds,
@@ -85,7 +87,7 @@ _UNKNOWN_POLICIES = ("raise", "unmonitored")
 #: Fewest executions per skill a library trains on, and fewest it trains on without a warning.
 MIN_EXECUTIONS = 3
 RECOMMENDED_EXECUTIONS = 5
-_MONITOR_KEYS = ("debounce", "max_dropouts", "warmup", "coverage")
+_MONITOR_KEYS = ("debounce", "max_dropouts", "warmup", "coverage", "skill_warmup")
 
 
 class UnknownSkillError(ValidationError, KeyError):
@@ -192,28 +194,6 @@ def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: s
     return out
 
 
-
-def _check_prefix_map(mapping: Any, name: str, what: str) -> Mapping[str, Any]:
-    """`mapping` ({skill name prefix: value} or None) checked for its type and keys."""
-    if mapping is None:
-        return {}
-    if not isinstance(mapping, Mapping):
-        raise ValidationError(f"{name} must be a mapping {{skill name prefix: {what}}}, "
-                              f"got {type(mapping).__name__}")
-    for prefix in mapping:
-        if not isinstance(prefix, str) or not prefix:
-            raise ValidationError(f"{name}: keys are non-empty skill name prefixes, got {prefix!r}")
-    return mapping
-
-
-def _by_prefix(mapping: Mapping[str, Any] | None, skill: str | None, default: Any) -> Any:
-    """The value of `skill`'s longest matching prefix in `mapping`, else `default`."""
-    if skill is not None:
-        matches = [p for p in (mapping or {}) if skill.startswith(p)]
-        if matches:
-            return mapping[max(matches, key=len)]
-    return default
-
 class SkillLibrary(BaseEstimator):
     """Nominal models and calibrated detectors for a set of skills.
 
@@ -262,7 +242,8 @@ class SkillLibrary(BaseEstimator):
         Choose each execution's quaternion signs for continuity (`revertive.hygiene`), in
         training and in the monitors.
     monitor_params : dict or None
-        Defaults of `monitor()` (debounce, warmup, max_dropouts, coverage), e.g. a preset's.
+        Defaults of `monitor()` (debounce, warmup, max_dropouts, coverage, skill_warmup), e.g. a
+        preset's; saved in the manifest's params and loaded with them.
     preset : str or None
         The name of the preset these parameters came from (recorded, not used).
     outlier_ratio : float or None, default None
@@ -585,15 +566,17 @@ class SkillLibrary(BaseEstimator):
         return max(scores, key=scores.__getitem__)
 
     def monitor(self, *, debounce: int | None = None, max_dropouts: int | None = None,
-                warmup: int | None = None, coverage: float | None = None) -> OnlineMonitor:
+                warmup: int | None = None, coverage: float | None = None,
+                skill_warmup: dict[str, int] | None = None) -> OnlineMonitor:
         """A new `OnlineMonitor` on this library (see its docstring for the parameters).
 
         A parameter left None takes the library's `monitor_params` value (a preset's), else the
-        monitor's own default (debounce 1, max_dropouts 5, warmup 0, no coverage).
+        monitor's own default (debounce 1, max_dropouts 5, warmup 0, no coverage, no
+        per-skill warmup).
         """
         check_is_fitted(self, "skills_")
         given = {"debounce": debounce, "max_dropouts": max_dropouts, "warmup": warmup,
-                 "coverage": coverage}
+                 "coverage": coverage, "skill_warmup": skill_warmup}
         params = {**(self.monitor_params or {}),
                   **{k: v for k, v in given.items() if v is not None}}
         return OnlineMonitor(self, **params)
@@ -661,7 +644,9 @@ class SkillLibrary(BaseEstimator):
         mon = self.monitor()  # the settings its monitors start with, defaults included
         manifest = {**header(FORMAT_NAME, FORMAT_VERSION), "params": self._file_params(),
                     "training": getattr(self, "training_", {}),
-                    "monitor": {k: getattr(mon, k) for k in _MONITOR_KEYS},
+                    # (skill_warmup left out when unset: manifests stay as they were)
+                    "monitor": {k: getattr(mon, k) for k in _MONITOR_KEYS
+                                if k != "skill_warmup" or mon.skill_warmup},
                     "skills": entries}
         atomic_write_json(root / "manifest.json", manifest, indent=1)
         return root

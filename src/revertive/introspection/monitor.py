@@ -14,7 +14,9 @@ reason="dropout"` until a valid sample arrives. The count of dropouts since `sta
 
 Debounce: the detector must exceed its threshold on `debounce` consecutive valid samples before a
 verdict is anomalous. During the first `warmup` valid samples a crossing is reported with
-`reason="warmup"` and `anomalous=False`.
+`reason="warmup"` and `anomalous=False`. `skill_warmup` ({skill name prefix: samples}, the
+longest prefix wins, as `SkillLibrary.skill_frames`) gives some skills another warmup, e.g.
+`{"revert:": 60}` for revert motions, which start wherever a collision left the arm.
 
 Hygiene: with a library trained with `sign_continuity` or `tare_samples`, every execution's
 quaternion signs and wrench are treated as in training (`revertive.hygiene`), from its first
@@ -34,6 +36,7 @@ distances (m) to the nearest training start and goal (NaN when not compared).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -41,6 +44,7 @@ import numpy as np
 from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
 from revertive.hygiene import QuaternionContinuity, WrenchTare
+from revertive.introspection._prefix import by_prefix, check_prefix_map
 from revertive.introspection.coverage import coverage_radius, start_distance
 from revertive.introspection.frames import PathFrame, frame_needs_goal
 from revertive.robot import N_CHANNELS, Observation, goal_position
@@ -63,6 +67,9 @@ class OnlineMonitor:
         Consecutive missing samples after which verdicts flag a dropout.
     warmup : int, default 0
         Valid samples after `start` during which crossings are not flagged.
+    skill_warmup : dict or None, default None
+        {skill name prefix: warmup} for the skills whose name starts with a prefix (the longest
+        matching prefix wins); other skills take `warmup` (`warmup_of`).
     coverage : float or None, default None
         Leave executions that start outside the skill's training coverage unmonitored: farther
         from every training start than `coverage` x the largest nearest-neighbour distance
@@ -72,16 +79,20 @@ class OnlineMonitor:
     """
 
     def __init__(self, library: Any, *, debounce: int = 1, max_dropouts: int = 5,
-                 warmup: int = 0, coverage: float | None = None) -> None:
+                 warmup: int = 0, coverage: float | None = None,
+                 skill_warmup: Mapping[str, int] | None = None) -> None:
         check_scalar(debounce, "debounce", kind=int, min_val=1)
         check_scalar(max_dropouts, "max_dropouts", kind=int, min_val=1)
         check_scalar(warmup, "warmup", kind=int, min_val=0)
+        for prefix, n in check_prefix_map(skill_warmup, "skill_warmup", "samples").items():
+            check_scalar(n, f"skill_warmup[{prefix!r}]", kind=int, min_val=0)
         if coverage is not None:
             check_scalar(coverage, "coverage", min_val=0.0, include_min=False)
         self.library = library
         self.debounce = debounce
         self.max_dropouts = max_dropouts
         self.warmup = warmup
+        self.skill_warmup = dict(skill_warmup) if skill_warmup else None
         self.coverage = coverage
         # (training positions, coverage radius) per (skill, "starts" / "goals"), computed once
         self._coverage: dict[tuple[str, str], tuple[np.ndarray, float] | None] = {}
@@ -90,6 +101,11 @@ class OnlineMonitor:
         self.n_dropouts = 0
         self.start_distance = _NAN
         self.goal_distance = _NAN
+
+    def warmup_of(self, skill: str | None) -> int:
+        """The warmup (valid samples) of `skill`: its longest `skill_warmup` prefix, else
+        `warmup`."""
+        return by_prefix(self.skill_warmup, skill, self.warmup)
 
     @property
     def uses_goal(self) -> bool:
@@ -106,6 +122,7 @@ class OnlineMonitor:
         self.skill = skill
         self.n_dropouts = 0
         self.n_samples = 0  # samples received since start, missing included
+        self._warmup = self.warmup_of(skill)
         self._n_valid = 0
         self._consecutive_missing = 0
         self._over = 0
@@ -204,7 +221,7 @@ class OnlineMonitor:
         over = score > self._detector.threshold_ or math.isnan(score)
         self._over = self._over + 1 if over else 0
         if self._over >= self.debounce:
-            if self._n_valid <= self.warmup:
+            if self._n_valid <= self._warmup:
                 return Verdict(t, self.skill, False, metric, threshold, self._log_lik, "warmup")
             return Verdict(t, self.skill, True, metric, threshold, self._log_lik, "threshold")
         return Verdict(t, self.skill, False, metric, threshold, self._log_lik, "nominal")
