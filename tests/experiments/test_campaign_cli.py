@@ -42,6 +42,8 @@ def test_every_plan_field_but_the_trial_counts_is_an_option():
     (["--escalate-after", "-1"], "escalate_after"),
     (["--revert-frame", "tool"], "revert_frame: 'tool' is not allowed; allowed values: goal, path"),
     (["--revert-tare", "-2"], "revert_tare"),
+    (["--revert-warmup", "-3"], "revert_warmup"),
+    (["--revert-warmup", "60"], "revert_warmup applies to the revert motions' monitors"),
 ])
 def test_bad_options_name_the_field_and_the_allowed_values(tmp_path, args, message):
     result = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "r"), *args])
@@ -90,6 +92,14 @@ def test_the_revert_frame_is_part_of_the_configuration_only_when_reverts_are_mon
     assert "revert_tare" not in path.to_dict()
     tared = quick_plan(seed=0, monitor_reverts=True, revert_tare=10)
     assert tared.to_dict()["revert_tare"] == 10 and tared.config_hash() != path.config_hash()
+    # likewise the revert warmup: unset, configurations and trial specs stay as they were
+    with pytest.raises(ValidationError, match="revert_warmup .* needs monitor_reverts"):
+        quick_plan(seed=0, revert_warmup=60)
+    assert "revert_warmup" not in path.to_dict()
+    assert all("revert_warmup" not in s.params for s in path.specs())
+    warm = quick_plan(seed=0, monitor_reverts=True, revert_warmup=60)
+    assert warm.to_dict()["revert_warmup"] == 60 and warm.config_hash() != path.config_hash()
+    assert all(s.params["revert_warmup"] == 60 for s in warm.specs())
 
 
 def _other_code(code: dict, **changes) -> dict:

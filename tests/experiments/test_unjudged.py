@@ -42,3 +42,14 @@ def test_unjudged_spans_have_their_reason_and_duration():
     assert reason(0.01) == "warmup" and reason(2.5) == "outside_coverage"
     assert reason(3.2) == "between_executions"  # the hold after the anomaly
     assert reason(4.0) == "revert_unmonitored"
+
+
+def test_a_revert_warmup_spans_the_reverts_first_seconds():
+    events = [e for e in _events() if not (e["type"] == "introspection_unavailable"
+                                            and e["skill"] == "revert:pre_pick")]
+    timeline = _timeline(events, 6.0)
+    spans = unjudged_time(events, timeline, warmup_s=0.025, revert_warmup_s=0.3)
+    warm = {s["node"]: s["duration_s"] for s in spans if s["reason"] == "warmup"}
+    assert warm["revert:pre_pick"] == pytest.approx(0.3) and warm["pre_pick"] == pytest.approx(0.025)
+    assert _unjudged_reason(3.7, spans, timeline) == "warmup"
+    assert _unjudged_reason(3.9, spans, timeline) is None

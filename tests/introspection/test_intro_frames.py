@@ -215,3 +215,65 @@ def test_skill_tare_samples_pick_the_longest_prefix_round_trip_and_are_checked(
         with pytest.raises(ValidationError, match=match):
             SkillLibrary(model="hmm", model_params=_PARAMS, skill_tare_samples=bad).fit(
                 {"revert:place": [np.zeros((10, 13))] * 3})
+
+
+@pytest.fixture(scope="module")
+def node_and_revert_library(reverts):
+    """The same motions known as a node ("place") and as a revert ("revert:place")."""
+    data = {"place": reverts, "revert:place": reverts}
+    goals = {k: [GOAL] * len(reverts) for k in data}
+    return SkillLibrary(model="hmm", detector="f2", model_params=_PARAMS, random_state=0,
+                        frame="goal", skill_frames={"revert:": "path"}).fit(data, goals)
+
+
+def _struck_early(seed: int, at: int) -> np.ndarray:
+    """A nominal reach with a force pulse from sample `at` on (15 samples)."""
+    rng = np.random.default_rng(seed)
+    X = _reach(_start(rng, np.array([0.1, 1.0, 0.0]), 0.2), rng)
+    X[at:at + 15, 7] += 25.0
+    return X
+
+
+def test_a_revert_warmup_suppresses_early_flags_in_reverts_only(node_and_revert_library):
+    lib = node_and_revert_library
+    X = _struck_early(4, at=10)
+    for skill in ("place", "revert:place"):  # without skill_warmup both are flagged early
+        flags = [i for i, v in enumerate(lib.monitor(warmup=5).run(skill, X, goal=GOAL))
+                 if v.anomalous]
+        assert flags and flags[0] < 30
+    monitor = lib.monitor(warmup=5, skill_warmup={"revert:": 40})
+    assert monitor.warmup_of("revert:place/retrace") == 40 and monitor.warmup_of("place") == 5
+    verdicts = monitor.run("revert:place", X, goal=GOAL)
+    assert not any(v.anomalous for v in verdicts[:40])
+    assert any(v.reason == "warmup" for v in verdicts[10:40])  # reported, not flagged
+    node = [i for i, v in enumerate(monitor.run("place", X, goal=GOAL)) if v.anomalous]
+    assert node and node[0] < 30  # the node keeps its warmup of 5
+    # a collision after the revert's warmup is caught
+    late = [i for i, v in enumerate(monitor.run("revert:place", _struck_early(4, at=50),
+                                                goal=GOAL)) if v.anomalous]
+    assert late and 50 <= late[0] < 65
+    # the longest prefix wins
+    longer = lib.monitor(warmup=5, skill_warmup={"revert:": 40, "revert:pl": 0})
+    assert longer.warmup_of("revert:place") == 0 and longer.warmup_of("revert:pick") == 40
+
+
+def test_a_skill_warmup_round_trips_with_the_monitor_params_and_is_checked(
+        node_and_revert_library, tmp_path):
+    lib = node_and_revert_library
+    manifest = json.loads((lib.save(tmp_path / "plain") / "manifest.json").read_text())
+    assert "skill_warmup" not in manifest["monitor"]  # unset: manifests as before
+    lib.monitor_params = {"warmup": 5, "skill_warmup": {"revert:": 60}}
+    try:
+        manifest = json.loads((lib.save(tmp_path / "wu") / "manifest.json").read_text())
+    finally:
+        lib.monitor_params = None
+    assert manifest["monitor"]["skill_warmup"] == {"revert:": 60}
+    assert manifest["params"]["monitor_params"]["skill_warmup"] == {"revert:": 60}
+    back = SkillLibrary.load(tmp_path / "wu").monitor()
+    assert back.warmup_of("revert:place") == 60 and back.warmup_of("place") == 5
+    for bad, match in (({"revert:": -1}, r"skill_warmup\['revert:'\]"),
+                       ({"revert:": 2.5}, r"skill_warmup\['revert:'\]"),
+                       ({"": 5}, "skill_warmup: keys are non-empty skill name prefixes"),
+                       (5, "skill_warmup must be a mapping")):
+        with pytest.raises(ValidationError, match=match):
+            lib.monitor(skill_warmup=bad)
