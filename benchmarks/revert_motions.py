@@ -12,6 +12,11 @@ seed, in whatever frame), with the campaign's monitor settings:
   pulse's end, none before it. Seconds become samples at each recording's own rate
   (`Recording.sample_rate`), which must be the rate a library was trained at when it records one.
 
+`--revert-warmup N` gives the reverts' monitors a warmup of N samples (`skill_warmup`, campaigns'
+`--revert-warmup`); the table then also counts the pulses whose onset falls in it. `--onset LO HI`
+draws the onsets at LO-HI of the execution instead (e.g. `0 0.2`: a collision early in the revert,
+what a warmup can miss).
+
     python benchmarks/revert_motions.py RESULTS_9100/artefacts/pick_and_place/training \
         RESULTS_5_GOAL/artefacts/pick_and_place/libraries/shdp-f2-goal-c... \
         RESULTS_5_PATH/artefacts/pick_and_place/libraries/shdp-f2-goal-c...
@@ -51,13 +56,14 @@ def revert_executions(training: Path) -> list[tuple[str, np.ndarray, np.ndarray,
     return out
 
 
-def pulses(n: int, seed: int) -> list[tuple[float, float, float, np.ndarray]]:
+def pulses(n: int, seed: int, onset: tuple[float, float] = (0.2, 0.8)
+           ) -> list[tuple[float, float, float, np.ndarray]]:
     """(onset fraction, peak force N, duration s, unit direction) per execution."""
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
         d = rng.normal(size=3)
-        out.append((rng.uniform(0.2, 0.8), rng.uniform(20, 60), rng.uniform(0.1, 0.3),
+        out.append((rng.uniform(*onset), rng.uniform(20, 60), rng.uniform(0.1, 0.3),
                     d / np.linalg.norm(d)))
     return out
 
@@ -82,9 +88,12 @@ def _check_rate(library: SkillLibrary, rate_hz: float, skill: str) -> None:
                               f"{trained:.1f} Hz: the monitor's sample counts would mean other times")
 
 
-def score(library: SkillLibrary, executions, drawn) -> dict:
-    monitor = library.monitor(**DEFAULT_MONITOR_PARAMS)
-    n = false_alarms = detected = 0
+def score(library: SkillLibrary, executions, drawn, revert_warmup: int | None = None) -> dict:
+    params = dict(DEFAULT_MONITOR_PARAMS)
+    if revert_warmup is not None:
+        params["skill_warmup"] = {REVERT_PREFIX: revert_warmup}
+    monitor = library.monitor(**params)
+    n = false_alarms = detected = in_warmup = in_warmup_detected = 0
     delays = []
     for (skill, X, goal, rate), pulse in zip(executions, drawn, strict=True):
         if skill not in library:
@@ -94,10 +103,14 @@ def score(library: SkillLibrary, executions, drawn) -> dict:
         false_alarms += any(v.anomalous for v in monitor.run(skill, X, goal))
         Y, i0, i1 = with_pulse(X, pulse, rate)
         flags = [i for i, v in enumerate(monitor.run(skill, Y, goal)) if v.anomalous]
+        early = i0 < monitor.warmup_of(skill)  # its onset inside the warmup
+        in_warmup += early
         if flags and flags[0] >= i0 and flags[0] < i1 + int(0.5 * rate):
             detected += 1
+            in_warmup_detected += early
             delays.append((flags[0] - i0) / rate)
     return {"n": n, "false_alarms": false_alarms, "detected": detected,
+            "in_warmup": in_warmup, "in_warmup_detected": in_warmup_detected,
             "median_delay_s": float(np.median(delays)) if delays else float("nan")}
 
 
@@ -111,16 +124,29 @@ def main() -> None:
     ap.add_argument("training", type=Path)
     ap.add_argument("libraries", type=Path, nargs="+")
     ap.add_argument("--seed", type=int, default=2024)
+    ap.add_argument("--revert-warmup", type=int, default=None,
+                    help="the reverts' monitor warmup in samples (default: the nodes')")
+    ap.add_argument("--onset", type=float, nargs=2, default=(0.2, 0.8), metavar=("LO", "HI"),
+                    help="pulse onsets drawn at LO-HI of the execution (default 0.2 0.8)")
     args = ap.parse_args()
+    if args.revert_warmup is not None and args.revert_warmup < 0:
+        raise ValidationError(f"--revert-warmup must be >= 0, got {args.revert_warmup}")
+    if not 0.0 <= args.onset[0] < args.onset[1] <= 1.0:
+        raise ValidationError(f"--onset needs 0 <= LO < HI <= 1, got {args.onset}")
     executions = revert_executions(args.training)
-    drawn = pulses(len(executions), args.seed)
+    drawn = pulses(len(executions), args.seed, tuple(args.onset))
+    lengths = np.array([len(X) for _, X, _, _ in executions])
+    print(f"{len(executions)} held-out reverts, {int(np.min(lengths))}-{int(np.max(lengths))} "
+          f"samples (median {int(np.median(lengths))}); pulse onsets at "
+          f"{args.onset[0]:.2f}-{args.onset[1]:.2f}; revert warmup {args.revert_warmup}")
     print("| library | revert frame | held-out reverts with a false alarm | pulses detected | "
-          "median delay (s) |\n|---|---|---|---|---|")
+          "onsets in the warmup (of them detected) | median delay (s) |\n|---|---|---|---|---|---|")
     for path in args.libraries:
         lib = SkillLibrary.load(path)
-        r = score(lib, executions, drawn)
+        r = score(lib, executions, drawn, args.revert_warmup)
         print(f"| {path.name} | {lib.frame_of(REVERT_PREFIX)} | {_ci(r['false_alarms'], r['n'])} | "
-              f"{_ci(r['detected'], r['n'])} | {r['median_delay_s']:.3f} |")
+              f"{_ci(r['detected'], r['n'])} | {r['in_warmup']} ({r['in_warmup_detected']}) | "
+              f"{r['median_delay_s']:.3f} |")
 
 
 if __name__ == "__main__":
