@@ -125,12 +125,14 @@ def main() -> None:
     ap.add_argument("libraries", type=Path, nargs="+")
     ap.add_argument("--seed", type=int, default=2024)
     ap.add_argument("--revert-warmup", type=int, default=None,
-                    help="the reverts' monitor warmup in samples (default: the nodes')")
+                    help="the reverts' monitor warmup in samples (default or 0: the nodes')")
     ap.add_argument("--onset", type=float, nargs=2, default=(0.2, 0.8), metavar=("LO", "HI"),
                     help="pulse onsets drawn at LO-HI of the execution (default 0.2 0.8)")
     args = ap.parse_args()
     if args.revert_warmup is not None and args.revert_warmup < 0:
         raise ValidationError(f"--revert-warmup must be >= 0, got {args.revert_warmup}")
+    if args.revert_warmup == 0:  # as in campaigns: 0 is the nodes' warmup
+        args.revert_warmup = None
     if not 0.0 <= args.onset[0] < args.onset[1] <= 1.0:
         raise ValidationError(f"--onset needs 0 <= LO < HI <= 1, got {args.onset}")
     executions = revert_executions(args.training)
@@ -138,7 +140,8 @@ def main() -> None:
     lengths = np.array([len(X) for _, X, _, _ in executions])
     print(f"{len(executions)} held-out reverts, {int(np.min(lengths))}-{int(np.max(lengths))} "
           f"samples (median {int(np.median(lengths))}); pulse onsets at "
-          f"{args.onset[0]:.2f}-{args.onset[1]:.2f}; revert warmup {args.revert_warmup}")
+          f"{args.onset[0]:.2f}-{args.onset[1]:.2f}; revert warmup "
+          f"{'the nodes' if args.revert_warmup is None else args.revert_warmup}")
     print("| library | revert frame | held-out reverts with a false alarm | pulses detected | "
           "onsets in the warmup (of them detected) | median delay (s) |\n|---|---|---|---|---|---|")
     for path in args.libraries:

@@ -53,3 +53,21 @@ def test_a_revert_warmup_spans_the_reverts_first_seconds():
     assert warm["revert:pre_pick"] == pytest.approx(0.3) and warm["pre_pick"] == pytest.approx(0.025)
     assert _unjudged_reason(3.7, spans, timeline) == "warmup"
     assert _unjudged_reason(3.9, spans, timeline) is None
+
+
+def test_each_later_leg_of_a_revert_restarts_its_warmup():
+    """The monitor restarts at a retrace leg, so the leg's first seconds are unjudged too (with a
+    revert warmup; records without one keep their old spans)."""
+    events = [e for e in _events() if not (e["type"] == "introspection_unavailable"
+                                            and e["skill"] == "revert:pre_pick")]
+    leg = {"t": 4.0, "type": "revert_leg", "node": "pick", "skill": "revert:pre_pick",
+           "target": "pre_pick"}
+    events.insert(events.index(next(e for e in events if e["type"] == "revert_done")), leg)
+    timeline = _timeline(events, 6.0)
+    spans = unjudged_time(events, timeline, warmup_s=0.025, revert_warmup_s=0.3)
+    legs = [s for s in spans if s["reason"] == "warmup" and s["node"] == "revert:pre_pick"]
+    assert [(s["t_start"], round(s["duration_s"], 6)) for s in legs] == [(3.5, 0.3), (4.0, 0.3)]
+    assert _unjudged_reason(4.2, spans, timeline) == "warmup"
+    assert _unjudged_reason(4.4, spans, timeline) is None
+    before = unjudged_time(events, timeline, warmup_s=0.025)
+    assert [s["t_start"] for s in before if s["reason"] == "warmup"] == [0.0, 3.5, 4.5]

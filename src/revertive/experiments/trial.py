@@ -118,7 +118,7 @@ def unjudged_time(events: list[dict], timeline: list[dict], warmup_s: float,
 
     An execution the executor logged as "introspection_unavailable" is unjudged from that event to
     the end of its timeline segment; every other execution is unjudged for its first `warmup_s`
-    (revert segments: `revert_warmup_s`, when given).
+    (revert segments: `revert_warmup_s`, when given, and then also from each later leg's start).
     """
     spans, whole = [], set()
     for e in events:
@@ -142,6 +142,20 @@ def unjudged_time(events: list[dict], timeline: list[dict], warmup_s: float,
             t_end = min(s["t_start"] + w, s["t_end"])
             spans.append({"node": s["node"], "reason": "warmup", "t_start": s["t_start"],
                           "t_end": t_end, "duration_s": t_end - s["t_start"]})
+    if revert_warmup_s:
+        # the monitor restarts at every later leg of a revert (a retrace), and so does its
+        # warmup; counted only with a revert warmup, so that records without one stay as they were
+        for e in events:
+            if e["type"] != Event.REVERT_LEG:
+                continue
+            t = float(e["t"])
+            seg = next((i for i in reversed(range(len(timeline)))
+                        if timeline[i]["t_start"] <= t <= timeline[i]["t_end"]), None)
+            if seg is None or seg in whole:
+                continue
+            t_end = min(t + revert_warmup_s, timeline[seg]["t_end"])
+            spans.append({"node": timeline[seg]["node"], "reason": "warmup", "t_start": t,
+                          "t_end": t_end, "duration_s": t_end - t})
     return sorted(spans, key=lambda x: (x["t_start"], x["reason"]))
 
 
@@ -179,7 +193,8 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     monitor_params = dict(context.get("monitor_params", DEFAULT_MONITOR_PARAMS))
     revert_warmup = spec.params.get("revert_warmup")
     if revert_warmup is not None:  # the revert motions' own warmup (--revert-warmup)
-        monitor_params["skill_warmup"] = {REVERT_PREFIX: int(revert_warmup)}
+        monitor_params["skill_warmup"] = {**monitor_params.get("skill_warmup", {}),
+                                          REVERT_PREFIX: int(revert_warmup)}
     monitor = library.monitor(**monitor_params, coverage=spec.params.get("coverage"))
     n_per_node = int(spec.params.get("anomalies_per_node", 5))
     executor = Executor(

@@ -16,7 +16,9 @@ Debounce: the detector must exceed its threshold on `debounce` consecutive valid
 verdict is anomalous. During the first `warmup` valid samples a crossing is reported with
 `reason="warmup"` and `anomalous=False`. `skill_warmup` ({skill name prefix: samples}, the
 longest prefix wins, as `SkillLibrary.skill_frames`) gives some skills another warmup, e.g.
-`{"revert:": 60}` for revert motions, which start wherever a collision left the arm.
+`{"revert:": 60}` for revert motions, which start wherever a collision left the arm; it takes
+precedence over `warmup` for those skills. The debounce count runs on through the warmup, so a
+crossing that lasts past it flags at its first sample; a dropout flags during it.
 
 Hygiene: with a library trained with `sign_continuity` or `tare_samples`, every execution's
 quaternion signs and wrench are treated as in training (`revertive.hygiene`), from its first
@@ -85,7 +87,7 @@ class OnlineMonitor:
         check_scalar(max_dropouts, "max_dropouts", kind=int, min_val=1)
         check_scalar(warmup, "warmup", kind=int, min_val=0)
         for prefix, n in check_prefix_map(skill_warmup, "skill_warmup", "samples").items():
-            check_scalar(n, f"skill_warmup[{prefix!r}]", kind=int, min_val=0)
+            check_scalar(n, f"skill_warmup[{prefix!r}]", kind=(int, np.integer), min_val=0)
         if coverage is not None:
             check_scalar(coverage, "coverage", min_val=0.0, include_min=False)
         self.library = library
