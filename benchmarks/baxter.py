@@ -81,18 +81,7 @@ def data_dir() -> Path:
 
 def load_trials(folder: Path, step: int = 1) -> list[dict[str, np.ndarray]]:
     """One {skill: X (n, 13)} per bag, in bag order; `step` > 1 keeps every step-th sample."""
-    from revertive.io import read_bag
-
-    trials = []
-    for name in BAGS:
-        rec, _ = read_bag(folder / name, "baxter_tag_multimodal")
-        segments = {}
-        for skill, a, b in rec.segments():
-            if skill in segments:  # one execution per skill per trial in these bags
-                raise ValueError(f"{name}: skill {skill!r} runs twice")
-            segments[skill] = rec.X[a:b:step]
-        trials.append(segments)
-    return trials
+    return [_one_execution_per_skill(folder / name, step) for name in BAGS]
 
 
 def run(models: list[str], step: int = 1, seed: int = 0, cache: str | None = None,

@@ -125,9 +125,7 @@ def unjudged_time(events: list[dict], timeline: list[dict], warmup_s: float,
         if e["type"] != Event.INTROSPECTION_UNAVAILABLE:
             continue
         t = float(e["t"])
-        # the last segment holding t: an execution's event comes at its start, its predecessor's end
-        seg = next((i for i in reversed(range(len(timeline)))
-                    if timeline[i]["t_start"] <= t <= timeline[i]["t_end"]), None)
+        seg = _segment_at(timeline, t)
         t_end = timeline[seg]["t_end"] if seg is not None else t
         whole.add(seg)
         span = {"node": e.get("skill") or e["node"],
@@ -139,24 +137,29 @@ def unjudged_time(events: list[dict], timeline: list[dict], warmup_s: float,
         w = (revert_warmup_s if revert_warmup_s is not None and s.get("kind") == "revert"
              else warmup_s)
         if i not in whole and w > 0:
-            t_end = min(s["t_start"] + w, s["t_end"])
-            spans.append({"node": s["node"], "reason": "warmup", "t_start": s["t_start"],
-                          "t_end": t_end, "duration_s": t_end - s["t_start"]})
+            spans.append(_warmup_span(s, s["t_start"], w))
     if revert_warmup_s:
         # the monitor restarts at every later leg of a revert (a retrace), and so does its
         # warmup; counted only with a revert warmup, so that records without one stay as they were
         for e in events:
-            if e["type"] != Event.REVERT_LEG:
-                continue
-            t = float(e["t"])
-            seg = next((i for i in reversed(range(len(timeline)))
-                        if timeline[i]["t_start"] <= t <= timeline[i]["t_end"]), None)
-            if seg is None or seg in whole:
-                continue
-            t_end = min(t + revert_warmup_s, timeline[seg]["t_end"])
-            spans.append({"node": timeline[seg]["node"], "reason": "warmup", "t_start": t,
-                          "t_end": t_end, "duration_s": t_end - t})
+            seg = _segment_at(timeline, float(e["t"])) if e["type"] == Event.REVERT_LEG else None
+            if seg is not None and seg not in whole:
+                spans.append(_warmup_span(timeline[seg], float(e["t"]), revert_warmup_s))
     return sorted(spans, key=lambda x: (x["t_start"], x["reason"]))
+
+
+def _segment_at(timeline: list[dict], t: float) -> int | None:
+    """The last timeline segment holding `t` (an execution's event comes at its start, which is
+    its predecessor's end), None if none does."""
+    return next((i for i in reversed(range(len(timeline)))
+                 if timeline[i]["t_start"] <= t <= timeline[i]["t_end"]), None)
+
+
+def _warmup_span(segment: dict, t_start: float, warmup_s: float) -> dict:
+    """The unjudged warmup from `t_start` in `segment`, at most to the segment's end."""
+    t_end = min(t_start + warmup_s, segment["t_end"])
+    return {"node": segment["node"], "reason": "warmup", "t_start": t_start, "t_end": t_end,
+            "duration_s": t_end - t_start}
 
 
 def _unjudged_reason(t: float, spans: list[dict], timeline: list[dict]) -> str | None:
