@@ -31,6 +31,7 @@ class Event(StrEnum):
     STAND_UP_UNAVAILABLE = "stand_up_unavailable"
     INTROSPECTION_UNAVAILABLE = "introspection_unavailable"
     SETTLE_TIMEOUT = "settle_timeout"
+    STILL_TIMEOUT = "still_timeout"  # the hand was still moving when `Executor.still_timeout` ran out
     GOAL_UNREACHABLE = "goal_unreachable"
     PRECONDITION_FAILED = "precondition_failed"
     RECOVERY_FAILED = "recovery_failed"

@@ -100,6 +100,9 @@ class CampaignPlan:
     revert_warmup: int | None = field(default=None, metadata=_opt(
         "Monitor warmup of the revert motions, with --monitor-reverts: no flag in a revert's "
         "first this many samples (0: the nodes' warmup).", zero_is_none=True))
+    still_speed: float | None = field(default=None, metadata=_opt(
+        "Start each revert only once the hand is still: moving slower than this (m/s) over "
+        "0.1 s after the hold (0: when the hold ends).", zero_is_none=True))
     escalate_after: int | None = field(default=2, metadata=_opt(
         "Revert one chart step further per anomaly after this many in a row in one node "
         "(0: never, the paper's behaviour).", zero_is_none=True))
@@ -166,6 +169,8 @@ class CampaignPlan:
                                       "needs monitor_reverts (--monitor-reverts)")
         if self.coverage is not None:
             check_scalar(self.coverage, "coverage", min_val=0.0, include_min=False)
+        if self.still_speed is not None:
+            check_scalar(self.still_speed, "still_speed", min_val=0.0, include_min=False)
         check_scalar(self.n_demos, "n_demos", kind=int, min_val=3)
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
@@ -179,6 +184,8 @@ class CampaignPlan:
             for key in ("revert_tare", "revert_warmup"):
                 if d[key] is None:
                     del d[key]
+        if self.still_speed is None:  # added later: unset, configurations keep their hash
+            del d["still_speed"]
         d["trials"] = [[*k, n] for k, n in sorted(self.trials.items())]
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
@@ -220,6 +227,8 @@ class CampaignPlan:
                   "coverage": self.coverage, "regime": self.regime, "wrench": self.wrench}
         if self.revert_warmup is not None:  # (left out unset: trial specs stay as they were)
             params["revert_warmup"] = self.revert_warmup
+        if self.still_speed is not None:
+            params["still_speed"] = self.still_speed
         for (task, dist, cond), n in sorted(self.trials.items()):
             if task not in self.tasks:
                 continue

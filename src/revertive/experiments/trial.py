@@ -207,6 +207,7 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         max_duration=float(context.get("max_duration", 120.0)),
         monitor_reverts=bool(spec.params.get("monitor_reverts", False)),
         escalate_after=spec.params.get("escalate_after"),
+        still_speed=spec.params.get("still_speed"),
     )
     episode, env = simulate_episode(graph, spec.task, spec.seed(), schedule, monitor,
                                     make_policy(spec.policy), executor, rng, env_options)

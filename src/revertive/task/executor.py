@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from revertive._validation import check_random_state, check_scalar
 from revertive.events import Event
@@ -82,6 +83,8 @@ __all__ = ["Executor", "Phase", "REVERT_PREFIX", "revert_skill_name"]
 
 #: Seconds over which a fallen object's perceived motion is compared with `settle_speed`.
 _SETTLE_WINDOW = 0.5
+#: Seconds over which the hand's motion is compared with `still_speed` and `still_turn_rate`.
+_STILL_WINDOW = 0.1
 #: What the executor asks of a policy (`revertive.task.policies.RecoveryPolicy`).
 _POLICY_HOOKS = ("name", "response", "escalates", "select_target", "on_arrival", "update")
 #: Skill settings a node may set in its task file (else the executor's `skill_params`, else defaults).
@@ -109,6 +112,14 @@ class Executor:
         than one sample, or the arm still swinging after it, would otherwise flag the revert
         motion at once (seen in the simulator with 0.3 s; 1 s lets a human collision end).
         The world is perceived at the end of the hold.
+    still_speed, still_turn_rate, still_timeout : float or None, float, float
+        With `still_speed` (m/s), the hold after an anomaly also lasts until the hand is still:
+        over the latest 0.1 s it moved less than `still_speed` and turned less than
+        `still_turn_rate` (rad/s). After a strike the stopped arm springs back to where it
+        stopped; a revert started during that starts moving, from a pose and with a wrench no
+        revert of the training runs had (docs/introspection.md, "Revert motions"). After
+        `still_timeout` s beyond the hold the revert starts anyway ("still_timeout" event).
+        None (default): the revert starts when the hold ends.
     monitor_reverts : bool
         Introspect revert motions (default; under the name "revert:<target>"). False runs them
         unmonitored, as the paper did (an "introspection_unavailable" event is logged).
@@ -183,6 +194,9 @@ class Executor:
         recovery: bool = True,
         max_duration: float = 300.0,
         hold_after_anomaly: float = 1.0,
+        still_speed: float | None = None,
+        still_turn_rate: float = 0.2,
+        still_timeout: float = 3.0,
         final_settle: float = 0.5,
         monitor_reverts: bool = True,
         escalate_after: int | None = None,
@@ -202,6 +216,9 @@ class Executor:
         self.recovery = recovery
         self.max_duration = max_duration
         self.hold_after_anomaly = hold_after_anomaly
+        self.still_speed = still_speed
+        self.still_turn_rate = still_turn_rate
+        self.still_timeout = still_timeout
         self.final_settle = final_settle
         self.monitor_reverts = monitor_reverts
         self.escalate_after = escalate_after
@@ -222,6 +239,10 @@ class Executor:
         check_scalar(self.max_recoveries, "max_recoveries", kind=int, min_val=0)
         check_scalar(self.max_duration, "max_duration", min_val=0.0, include_min=False)
         check_scalar(self.hold_after_anomaly, "hold_after_anomaly", min_val=0.0)
+        if self.still_speed is not None:
+            check_scalar(self.still_speed, "still_speed", min_val=0.0, include_min=False)
+        check_scalar(self.still_turn_rate, "still_turn_rate", min_val=0.0, include_min=False)
+        check_scalar(self.still_timeout, "still_timeout", min_val=0.0)
         check_scalar(self.final_settle, "final_settle", min_val=0.0)
         check_scalar(self.revert_speed, "revert_speed", min_val=0.0, include_min=False)
         check_scalar(self.min_revert_duration, "min_revert_duration", min_val=0.0, include_min=False)
@@ -287,12 +308,17 @@ class Phase(Enum):
 
 @dataclass
 class _Hold:
-    """Between an anomaly at `t` in `node` (while `skill` ran) and the start of its recovery."""
+    """Between an anomaly at `t` in `node` (while `skill` ran) and the start of its recovery;
+    with `Executor.still_speed`, the hand's pose `ref` at `t_ref` and whether it was `still` over
+    the latest whole window."""
 
     until: float
     node: str
     skill: str
     t: float
+    ref: np.ndarray | None = None
+    t_ref: float = 0.0
+    still: bool = False
 
 
 @dataclass
@@ -433,8 +459,31 @@ class _Run:
         return _STEPS[self.phase](self, obs)
 
     def _step_hold(self, obs: Observation) -> None:
-        if obs.t >= self.hold.until:
-            self._start_recovery(obs)
+        hold, ex = self.hold, self.ex
+        if ex.still_speed is not None:
+            self._track_stillness(hold, obs)
+            if obs.t < hold.until or (not hold.still and obs.t < hold.until + ex.still_timeout):
+                return
+            if not hold.still:
+                self.ep.log(obs.t, Event.STILL_TIMEOUT, hold.node, waited=ex.still_timeout)
+        elif obs.t < hold.until:
+            return
+        self._start_recovery(obs)
+
+    def _track_stillness(self, hold: _Hold, obs: Observation) -> None:
+        """Compare the hand's pose with the one a whole `_STILL_WINDOW` ago (as `_settle` does
+        for a fallen object): `hold.still` is whether it moved and turned less than allowed."""
+        if hold.ref is None:
+            hold.ref, hold.t_ref = obs.pose.copy(), obs.t
+            return
+        dt = obs.t - hold.t_ref
+        if dt < _STILL_WINDOW - 1e-9:
+            return
+        moved = float(np.linalg.norm(obs.pose[:3] - hold.ref[:3]))
+        turned = float((Rotation.from_quat(hold.ref[3:7]).inv()
+                        * Rotation.from_quat(obs.pose[3:7])).magnitude())
+        hold.still = moved < self.ex.still_speed * dt and turned < self.ex.still_turn_rate * dt
+        hold.ref, hold.t_ref = obs.pose.copy(), obs.t
 
     def _step_rest(self, obs: Observation) -> Episode | None:
         return self._end_recovery(obs.t) if obs.t >= self.rest_until else None
