@@ -102,6 +102,18 @@ def test_the_revert_frame_is_part_of_the_configuration_only_when_reverts_are_mon
     assert all(s.params["revert_warmup"] == 60 for s in warm.specs())
 
 
+def test_still_speed_reaches_every_trial_executor_and_unset_changes_no_configuration():
+    plain = quick_plan(seed=0)
+    assert "still_speed" not in plain.to_dict()
+    assert all("still_speed" not in s.params for s in plain.specs())
+    still = quick_plan(seed=0, still_speed=0.02)
+    assert still.to_dict()["still_speed"] == 0.02 and still.config_hash() != plain.config_hash()
+    assert all(s.params["still_speed"] == 0.02 for s in still.specs())
+    for bad in (0.0, -0.1):
+        with pytest.raises(ValidationError, match="still_speed"):
+            quick_plan(seed=0, still_speed=bad)
+
+
 def _other_code(code: dict, **changes) -> dict:
     return {**code, **changes}
 

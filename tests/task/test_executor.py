@@ -646,3 +646,34 @@ def test_a_robot_without_contact_declarations_runs_stand_ups_as_before():
     ep = Executor(max_stand_ups=1).run(fast_pick_and_place(), Lying(), None, None, np.random.default_rng(0))
     assert ep.outcome == "precondition_failed"
     assert [e["type"] for e in ep.events].count("stand_up_start") == 1
+
+
+def test_with_still_speed_a_revert_waits_for_the_hand_to_stop_springing_back():
+    # A slow-tracking hand pushed 5 cm: stopped at the flag, it drifts back to where it stopped
+    # for about a second after the push ends.
+    def first_revert(**kw):
+        r = FakeRobot(pick_and_place_world(), place_frame="place_zone", tracking_time=0.4,
+                      bursts=[WrenchBurst(node="pick", after=0.3, duration=0.3, push=(0.05, 0.0, 0.0))])
+        ep = Executor(hold_after_anomaly=0.4, **kw).run(fast_pick_and_place(), r, WrenchMonitor(),
+                                                         None, np.random.default_rng(0))
+        assert ep.success
+        flag = ep.anomalies[0]["t"]
+        start = next(e["t"] for e in ep.events if e["type"] == "revert_start")
+        t, pos = np.asarray(ep.t), np.asarray(ep.recording.X)[:, :3]
+        i = int(np.searchsorted(t, start))
+        speed = np.linalg.norm(pos[i] - pos[i - 10]) / (t[i] - t[i - 10])
+        return ep, start - flag, speed
+
+    _, wait0, speed0 = first_revert()
+    ep, wait, speed = first_revert(still_speed=0.02)
+    assert abs(wait0 - 0.4) < 0.02 and speed0 > 0.02  # the hold alone: the hand still moving
+    assert wait > wait0 + 0.1 and speed < 0.02  # the revert started once it was still
+    assert not any(e["type"] == "still_timeout" for e in ep.events)
+    # a hand that never gets still enough: the revert starts still_timeout after the hold
+    ep, wait, _ = first_revert(still_speed=1e-9, still_timeout=0.5)
+    assert abs(wait - 0.9) < 0.02
+    assert [e["type"] for e in ep.events].count("still_timeout") == 1
+    for bad in ({"still_speed": 0.0}, {"still_speed": 0.02, "still_turn_rate": -1.0},
+                {"still_speed": 0.02, "still_timeout": -1.0}):
+        with pytest.raises(ValidationError, match=next(iter(bad)) if len(bad) == 1 else list(bad)[1]):
+            Executor(**bad).run(fast_pick_and_place(), robot(()), None, None, np.random.default_rng(0))
