@@ -13,7 +13,9 @@ seed, in whatever frame), with the campaign's monitor settings:
   (`Recording.sample_rate`), which must be the rate a library was trained at when it records one.
 
 `--revert-warmup N` gives the reverts' monitors a warmup of N samples (`skill_warmup`, campaigns'
-`--revert-warmup`); the table then also counts the pulses whose onset falls in it. `--onset LO HI`
+`--revert-warmup`); the table then also counts the pulses whose onset falls in it.
+`--warmup-factor F` flags the crossings of F x the threshold during it (`warmup_factor`,
+campaigns' `--revert-warmup-factor`). `--onset LO HI`
 draws the onsets at LO-HI of the execution instead (e.g. `0 0.2`: a collision early in the revert,
 what a warmup can miss).
 
@@ -88,10 +90,13 @@ def _check_rate(library: SkillLibrary, rate_hz: float, skill: str) -> None:
                               f"{trained:.1f} Hz: the monitor's sample counts would mean other times")
 
 
-def score(library: SkillLibrary, executions, drawn, revert_warmup: int | None = None) -> dict:
+def score(library: SkillLibrary, executions, drawn, revert_warmup: int | None = None,
+          warmup_factor: float | None = None) -> dict:
     params = dict(DEFAULT_MONITOR_PARAMS)
     if revert_warmup is not None:
         params["skill_warmup"] = {REVERT_PREFIX: revert_warmup}
+    if warmup_factor is not None:
+        params["warmup_factor"] = warmup_factor
     monitor = library.monitor(**params)
     n = false_alarms = detected = in_warmup = in_warmup_detected = 0
     delays = []
@@ -126,6 +131,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=2024)
     ap.add_argument("--revert-warmup", type=int, default=None,
                     help="the reverts' monitor warmup in samples (default or 0: the nodes')")
+    ap.add_argument("--warmup-factor", type=float, default=None,
+                    help="during the warmup, flag crossings of this many times the threshold "
+                         "(campaigns' --revert-warmup-factor; default: none)")
     ap.add_argument("--onset", type=float, nargs=2, default=(0.2, 0.8), metavar=("LO", "HI"),
                     help="pulse onsets drawn at LO-HI of the execution (default 0.2 0.8)")
     args = ap.parse_args()
@@ -133,6 +141,8 @@ def main() -> None:
         raise ValidationError(f"--revert-warmup must be >= 0, got {args.revert_warmup}")
     if args.revert_warmup == 0:  # as in campaigns: 0 is the nodes' warmup
         args.revert_warmup = None
+    if args.warmup_factor is not None and args.warmup_factor < 1:
+        raise ValidationError(f"--warmup-factor must be >= 1, got {args.warmup_factor}")
     if not 0.0 <= args.onset[0] < args.onset[1] <= 1.0:
         raise ValidationError(f"--onset needs 0 <= LO < HI <= 1, got {args.onset}")
     executions = revert_executions(args.training)
@@ -141,12 +151,13 @@ def main() -> None:
     print(f"{len(executions)} held-out reverts, {int(np.min(lengths))}-{int(np.max(lengths))} "
           f"samples (median {int(np.median(lengths))}); pulse onsets at "
           f"{args.onset[0]:.2f}-{args.onset[1]:.2f}; revert warmup "
-          f"{'the nodes' if args.revert_warmup is None else args.revert_warmup}")
+          f"{'the nodes' if args.revert_warmup is None else args.revert_warmup}"
+          f"{'' if args.warmup_factor is None else f', flags in it above {args.warmup_factor:g} x the threshold'}")
     print("| library | revert frame | held-out reverts with a false alarm | pulses detected | "
           "onsets in the warmup (of them detected) | median delay (s) |\n|---|---|---|---|---|---|")
     for path in args.libraries:
         lib = SkillLibrary.load(path)
-        r = score(lib, executions, drawn, args.revert_warmup)
+        r = score(lib, executions, drawn, args.revert_warmup, args.warmup_factor)
         print(f"| {path.name} | {lib.frame_of(REVERT_PREFIX)} | {_ci(r['false_alarms'], r['n'])} | "
               f"{_ci(r['detected'], r['n'])} | {r['in_warmup']} ({r['in_warmup_detected']}) | "
               f"{r['median_delay_s']:.3f} |")

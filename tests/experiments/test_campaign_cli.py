@@ -100,6 +100,15 @@ def test_the_revert_frame_is_part_of_the_configuration_only_when_reverts_are_mon
     warm = quick_plan(seed=0, monitor_reverts=True, revert_warmup=60)
     assert warm.to_dict()["revert_warmup"] == 60 and warm.config_hash() != path.config_hash()
     assert all(s.params["revert_warmup"] == 60 for s in warm.specs())
+    # and its factor, which needs the warmup
+    with pytest.raises(ValidationError, match="revert_warmup_factor .* needs revert_warmup"):
+        quick_plan(seed=0, monitor_reverts=True, revert_warmup_factor=10.0)
+    assert "revert_warmup_factor" not in warm.to_dict()
+    assert all("revert_warmup_factor" not in s.params for s in warm.specs())
+    strong = quick_plan(seed=0, monitor_reverts=True, revert_warmup=60, revert_warmup_factor=10.0)
+    assert strong.to_dict()["revert_warmup_factor"] == 10.0
+    assert strong.config_hash() != warm.config_hash()
+    assert all(s.params["revert_warmup_factor"] == 10.0 for s in strong.specs())
 
 
 def test_still_speed_reaches_every_trial_executor_and_unset_changes_no_configuration():

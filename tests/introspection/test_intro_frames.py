@@ -257,20 +257,49 @@ def test_a_revert_warmup_suppresses_early_flags_in_reverts_only(node_and_revert_
     assert longer.warmup_of("revert:place") == 0 and longer.warmup_of("revert:pick") == 40
 
 
+def _pulsed(magnitude: float) -> np.ndarray:
+    X = _struck_early(4, at=10)
+    X[10:25, 7] += magnitude - 25.0  # the same reach, a pulse of `magnitude` N instead
+    return X
+
+
+def test_a_warmup_factor_lets_a_collision_through_the_warmup_but_not_a_mild_start(
+        node_and_revert_library):
+    lib = node_and_revert_library
+    plain = lib.monitor(warmup=5, skill_warmup={"revert:": 40})
+    mild, strong = _pulsed(3.0), _pulsed(25.0)
+    for X in (mild, strong):  # a warmup alone hides both
+        verdicts = plain.run("revert:place", X, goal=GOAL)
+        assert not any(v.anomalous for v in verdicts[:40])
+        assert any(v.reason == "warmup" for v in verdicts[10:40])
+    peak_mild = max(v.metric / v.threshold for v in plain.run("revert:place", mild, goal=GOAL)[:40])
+    assert 1.0 < peak_mild < 10.0  # over the threshold, under 10 x it
+    factor = lib.monitor(warmup=5, skill_warmup={"revert:": 40}, warmup_factor=10.0)
+    assert not any(v.anomalous for v in factor.run("revert:place", mild, goal=GOAL)[:40])
+    flags = [i for i, v in enumerate(factor.run("revert:place", strong, goal=GOAL)) if v.anomalous]
+    assert flags and 10 <= flags[0] < 25 and factor.run("revert:place", strong, goal=GOAL)[
+        flags[0]].reason == "threshold"
+    with pytest.raises(ValidationError, match="warmup_factor"):
+        lib.monitor(warmup_factor=0.5)
+
+
 def test_a_skill_warmup_round_trips_with_the_monitor_params_and_is_checked(
         node_and_revert_library, tmp_path):
     lib = node_and_revert_library
     manifest = json.loads((lib.save(tmp_path / "plain") / "manifest.json").read_text())
     assert "skill_warmup" not in manifest["monitor"]  # unset: manifests as before
-    lib.monitor_params = {"warmup": 5, "skill_warmup": {"revert:": 60}}
+    assert "warmup_factor" not in manifest["monitor"]
+    lib.monitor_params = {"warmup": 5, "skill_warmup": {"revert:": 60}, "warmup_factor": 10.0}
     try:
         manifest = json.loads((lib.save(tmp_path / "wu") / "manifest.json").read_text())
     finally:
         lib.monitor_params = None
     assert manifest["monitor"]["skill_warmup"] == {"revert:": 60}
     assert manifest["params"]["monitor_params"]["skill_warmup"] == {"revert:": 60}
+    assert manifest["monitor"]["warmup_factor"] == 10.0
     back = SkillLibrary.load(tmp_path / "wu").monitor()
     assert back.warmup_of("revert:place") == 60 and back.warmup_of("place") == 5
+    assert back.warmup_factor == 10.0
     for bad, match in (({"revert:": -1}, r"skill_warmup\['revert:'\]"),
                        ({"revert:": 2.5}, r"skill_warmup\['revert:'\]"),
                        ({"": 5}, "skill_warmup: keys are non-empty skill name prefixes"),

@@ -103,6 +103,9 @@ class CampaignPlan:
     still_speed: float | None = field(default=None, metadata=_opt(
         "Start each revert only once the hand is still: moving slower than this (m/s) over "
         "0.1 s after the hold (0: when the hold ends).", zero_is_none=True))
+    revert_warmup_factor: float | None = field(default=None, metadata=_opt(
+        "With --revert-warmup: during a revert's warmup, flag the crossings of this many times "
+        "its threshold (0: none).", zero_is_none=True))
     escalate_after: int | None = field(default=2, metadata=_opt(
         "Revert one chart step further per anomaly after this many in a row in one node "
         "(0: never, the paper's behaviour).", zero_is_none=True))
@@ -167,6 +170,11 @@ class CampaignPlan:
             if not self.monitor_reverts:
                 raise ValidationError("revert_warmup applies to the revert motions' monitors: it "
                                       "needs monitor_reverts (--monitor-reverts)")
+        if self.revert_warmup_factor is not None:
+            check_scalar(self.revert_warmup_factor, "revert_warmup_factor", min_val=1.0)
+            if self.revert_warmup is None:
+                raise ValidationError("revert_warmup_factor applies during the reverts' warmup: "
+                                      "it needs revert_warmup (--revert-warmup)")
         if self.coverage is not None:
             check_scalar(self.coverage, "coverage", min_val=0.0, include_min=False)
         if self.still_speed is not None:
@@ -179,9 +187,9 @@ class CampaignPlan:
         """Plain JSON values: tuples as lists, `trials` as sorted [task, disturbance, condition, n]."""
         d = {f.name: getattr(self, f.name) for f in fields(self)}
         if not self.monitor_reverts:  # they change nothing then: configurations keep their hash
-            del d["revert_frame"], d["revert_tare"], d["revert_warmup"]
+            del d["revert_frame"], d["revert_tare"], d["revert_warmup"], d["revert_warmup_factor"]
         else:  # added later: unset, configurations keep their hash
-            for key in ("revert_tare", "revert_warmup"):
+            for key in ("revert_tare", "revert_warmup", "revert_warmup_factor"):
                 if d[key] is None:
                     del d[key]
         if self.still_speed is None:  # added later: unset, configurations keep their hash
@@ -227,6 +235,8 @@ class CampaignPlan:
                   "coverage": self.coverage, "regime": self.regime, "wrench": self.wrench}
         if self.revert_warmup is not None:  # (left out unset: trial specs stay as they were)
             params["revert_warmup"] = self.revert_warmup
+        if self.revert_warmup_factor is not None:
+            params["revert_warmup_factor"] = self.revert_warmup_factor
         if self.still_speed is not None:
             params["still_speed"] = self.still_speed
         for (task, dist, cond), n in sorted(self.trials.items()):

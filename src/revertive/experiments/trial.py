@@ -198,6 +198,8 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     if revert_warmup is not None:  # the revert motions' own warmup (--revert-warmup)
         monitor_params["skill_warmup"] = {**monitor_params.get("skill_warmup", {}),
                                           REVERT_PREFIX: int(revert_warmup)}
+    if spec.params.get("revert_warmup_factor") is not None:  # (--revert-warmup-factor)
+        monitor_params["warmup_factor"] = float(spec.params["revert_warmup_factor"])
     monitor = library.monitor(**monitor_params, coverage=spec.params.get("coverage"))
     n_per_node = int(spec.params.get("anomalies_per_node", 5))
     executor = Executor(

@@ -87,7 +87,9 @@ _UNKNOWN_POLICIES = ("raise", "unmonitored")
 #: Fewest executions per skill a library trains on, and fewest it trains on without a warning.
 MIN_EXECUTIONS = 3
 RECOMMENDED_EXECUTIONS = 5
-_MONITOR_KEYS = ("debounce", "max_dropouts", "warmup", "coverage", "skill_warmup")
+_MONITOR_KEYS = ("debounce", "max_dropouts", "warmup", "coverage", "skill_warmup", "warmup_factor")
+#: Monitor settings added later: saved only when set, so older manifests stay as they were.
+_LATER_MONITOR_KEYS = ("skill_warmup", "warmup_factor")
 
 
 class UnknownSkillError(ValidationError, KeyError):
@@ -242,7 +244,8 @@ class SkillLibrary(BaseEstimator):
         Choose each execution's quaternion signs for continuity (`revertive.hygiene`), in
         training and in the monitors.
     monitor_params : dict or None
-        Defaults of `monitor()` (debounce, warmup, max_dropouts, coverage, skill_warmup), e.g. a
+        Defaults of `monitor()` (debounce, warmup, max_dropouts, coverage, skill_warmup,
+        warmup_factor), e.g. a
         preset's; saved in the manifest's params and loaded with them.
     preset : str or None
         The name of the preset these parameters came from (recorded, not used).
@@ -567,16 +570,17 @@ class SkillLibrary(BaseEstimator):
 
     def monitor(self, *, debounce: int | None = None, max_dropouts: int | None = None,
                 warmup: int | None = None, coverage: float | None = None,
-                skill_warmup: dict[str, int] | None = None) -> OnlineMonitor:
+                skill_warmup: dict[str, int] | None = None,
+                warmup_factor: float | None = None) -> OnlineMonitor:
         """A new `OnlineMonitor` on this library (see its docstring for the parameters).
 
         A parameter left None takes the library's `monitor_params` value (a preset's), else the
         monitor's own default (debounce 1, max_dropouts 5, warmup 0, no coverage, no
-        per-skill warmup).
+        per-skill warmup, no flag during a warmup).
         """
         check_is_fitted(self, "skills_")
         given = {"debounce": debounce, "max_dropouts": max_dropouts, "warmup": warmup,
-                 "coverage": coverage, "skill_warmup": skill_warmup}
+                 "coverage": coverage, "skill_warmup": skill_warmup, "warmup_factor": warmup_factor}
         params = {**(self.monitor_params or {}),
                   **{k: v for k, v in given.items() if v is not None}}
         return OnlineMonitor(self, **params)
@@ -644,9 +648,10 @@ class SkillLibrary(BaseEstimator):
         mon = self.monitor()  # the settings its monitors start with, defaults included
         manifest = {**header(FORMAT_NAME, FORMAT_VERSION), "params": self._file_params(),
                     "training": getattr(self, "training_", {}),
-                    # (skill_warmup left out when unset: manifests stay as they were)
+                    # (skill_warmup, warmup_factor left out when unset: manifests stay as
+                    # they were)
                     "monitor": {k: getattr(mon, k) for k in _MONITOR_KEYS
-                                if k != "skill_warmup" or mon.skill_warmup},
+                                if k not in _LATER_MONITOR_KEYS or getattr(mon, k)},
                     "skills": entries}
         atomic_write_json(root / "manifest.json", manifest, indent=1)
         return root

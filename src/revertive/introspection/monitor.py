@@ -72,6 +72,11 @@ class OnlineMonitor:
     skill_warmup : dict or None, default None
         {skill name prefix: warmup} for the skills whose name starts with a prefix (the longest
         matching prefix wins); other skills take `warmup` (`warmup_of`).
+    warmup_factor : float or None, default None
+        During a warmup, flag the crossings of `warmup_factor` x the threshold (for `debounce`
+        samples in a row, reason "threshold"): a warmup that hides a start no training execution
+        had still catches a collision there, which scores far higher. None: no threshold flag
+        during a warmup.
     coverage : float or None, default None
         Leave executions that start outside the skill's training coverage unmonitored: farther
         from every training start than `coverage` x the largest nearest-neighbour distance
@@ -82,7 +87,8 @@ class OnlineMonitor:
 
     def __init__(self, library: Any, *, debounce: int = 1, max_dropouts: int = 5,
                  warmup: int = 0, coverage: float | None = None,
-                 skill_warmup: Mapping[str, int] | None = None) -> None:
+                 skill_warmup: Mapping[str, int] | None = None,
+                 warmup_factor: float | None = None) -> None:
         check_scalar(debounce, "debounce", kind=int, min_val=1)
         check_scalar(max_dropouts, "max_dropouts", kind=int, min_val=1)
         check_scalar(warmup, "warmup", kind=int, min_val=0)
@@ -90,11 +96,14 @@ class OnlineMonitor:
             check_scalar(n, f"skill_warmup[{prefix!r}]", kind=(int, np.integer), min_val=0)
         if coverage is not None:
             check_scalar(coverage, "coverage", min_val=0.0, include_min=False)
+        if warmup_factor is not None:
+            check_scalar(warmup_factor, "warmup_factor", min_val=1.0)
         self.library = library
         self.debounce = debounce
         self.max_dropouts = max_dropouts
         self.warmup = warmup
         self.skill_warmup = dict(skill_warmup) if skill_warmup else None
+        self.warmup_factor = warmup_factor
         self.coverage = coverage
         # (training positions, coverage radius) per (skill, "starts" / "goals"), computed once
         self._coverage: dict[tuple[str, str], tuple[np.ndarray, float] | None] = {}
@@ -128,6 +137,7 @@ class OnlineMonitor:
         self._n_valid = 0
         self._consecutive_missing = 0
         self._over = 0
+        self._over_strong = 0  # consecutive crossings of warmup_factor x the threshold
         self._last_metric = _NAN
         self._last_threshold = _NAN
         self.start_distance = _NAN
@@ -222,8 +232,11 @@ class OnlineMonitor:
         self._last_metric, self._last_threshold = metric, threshold
         over = score > self._detector.threshold_ or math.isnan(score)
         self._over = self._over + 1 if over else 0
+        if self.warmup_factor is not None:
+            strong = math.isnan(score) or score > self.warmup_factor * self._detector.threshold_
+            self._over_strong = self._over_strong + 1 if strong else 0
         if self._over >= self.debounce:
-            if self._n_valid <= self._warmup:
+            if self._n_valid <= self._warmup and self._over_strong < self.debounce:
                 return Verdict(t, self.skill, False, metric, threshold, self._log_lik, "warmup")
             return Verdict(t, self.skill, True, metric, threshold, self._log_lik, "threshold")
         return Verdict(t, self.skill, False, metric, threshold, self._log_lik, "nominal")
