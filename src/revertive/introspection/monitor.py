@@ -74,9 +74,9 @@ class OnlineMonitor:
         matching prefix wins); other skills take `warmup` (`warmup_of`).
     warmup_factor : float or None, default None
         During a warmup, flag the crossings of `warmup_factor` x the threshold (for `debounce`
-        samples in a row, reason "threshold"): a warmup that hides a start no training execution
-        had still catches a collision there, which scores far higher. None: no threshold flag
-        during a warmup.
+        samples in a row, reason "threshold"; a threshold <= 0 is raised by (factor - 1) x its
+        magnitude): a warmup that hides a start no training execution had still catches a
+        collision there, which scores far higher. None: no threshold flag during a warmup.
     coverage : float or None, default None
         Leave executions that start outside the skill's training coverage unmonitored: farther
         from every training start than `coverage` x the largest nearest-neighbour distance
@@ -233,7 +233,8 @@ class OnlineMonitor:
         over = score > self._detector.threshold_ or math.isnan(score)
         self._over = self._over + 1 if over else 0
         if self.warmup_factor is not None:
-            strong = math.isnan(score) or score > self.warmup_factor * self._detector.threshold_
+            thr = self._detector.threshold_  # raised by (factor - 1) x its magnitude, whatever its sign
+            strong = math.isnan(score) or score > thr + (self.warmup_factor - 1.0) * abs(thr)
             self._over_strong = self._over_strong + 1 if strong else 0
         if self._over >= self.debounce:
             if self._n_valid <= self._warmup and self._over_strong < self.debounce:
