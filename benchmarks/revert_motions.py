@@ -13,9 +13,9 @@ seed, in whatever frame), with the campaign's monitor settings:
   (`Recording.sample_rate`), which must be the rate a library was trained at when it records one.
 
 `--revert-warmup N` gives the reverts' monitors a warmup of N samples (`skill_warmup`, campaigns'
-`--revert-warmup`); the table then also counts the pulses whose onset falls in it.
-`--warmup-factor F` flags the crossings of F x the threshold during it (`warmup_factor`,
-campaigns' `--revert-warmup-factor`). `--onset LO HI`
+`--revert-warmup`, whose default it takes; 0: the nodes'); the table then also counts the pulses
+whose onset falls in it. `--warmup-factor F` flags the crossings of F x the threshold during it
+(`warmup_factor`, campaigns' `--revert-warmup-factor`, default likewise; 0: none). `--onset LO HI`
 draws the onsets at LO-HI of the execution instead (e.g. `0 0.2`: a collision early in the revert,
 what a warmup can miss).
 
@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from revertive.exceptions import ValidationError
+from revertive.experiments.conditions import CampaignPlan
 from revertive.experiments.pipeline import DEFAULT_MONITOR_PARAMS
 from revertive.experiments.scoring import wilson_interval
 from revertive.introspection import SkillLibrary
@@ -129,20 +130,22 @@ def main() -> None:
     ap.add_argument("training", type=Path)
     ap.add_argument("libraries", type=Path, nargs="+")
     ap.add_argument("--seed", type=int, default=2024)
-    ap.add_argument("--revert-warmup", type=int, default=None,
-                    help="the reverts' monitor warmup in samples (default or 0: the nodes')")
-    ap.add_argument("--warmup-factor", type=float, default=None,
+    campaign = CampaignPlan(monitor_reverts=True)
+    ap.add_argument("--revert-warmup", type=int, default=campaign.revert_warmup,
+                    help="the reverts' monitor warmup in samples (default: the campaigns', "
+                         f"{campaign.revert_warmup}; 0: the nodes')")
+    ap.add_argument("--warmup-factor", type=float, default=campaign.revert_warmup_factor,
                     help="during the warmup, flag crossings of this many times the threshold "
-                         "(campaigns' --revert-warmup-factor; default: none)")
+                         f"(default: the campaigns', {campaign.revert_warmup_factor:g}; 0: none)")
     ap.add_argument("--onset", type=float, nargs=2, default=(0.2, 0.8), metavar=("LO", "HI"),
                     help="pulse onsets drawn at LO-HI of the execution (default 0.2 0.8)")
     args = ap.parse_args()
-    if args.revert_warmup is not None and args.revert_warmup < 0:
+    if args.revert_warmup < 0:
         raise ValidationError(f"--revert-warmup must be >= 0, got {args.revert_warmup}")
-    if args.revert_warmup == 0:  # as in campaigns: 0 is the nodes' warmup
-        args.revert_warmup = None
-    if args.warmup_factor is not None and args.warmup_factor < 1:
-        raise ValidationError(f"--warmup-factor must be >= 1, got {args.warmup_factor}")
+    if args.warmup_factor != 0 and args.warmup_factor < 1:
+        raise ValidationError(f"--warmup-factor must be 0 or >= 1, got {args.warmup_factor}")
+    args.revert_warmup = args.revert_warmup or None  # as in campaigns: 0 is the nodes' warmup
+    args.warmup_factor = (args.warmup_factor or None) if args.revert_warmup else None
     if not 0.0 <= args.onset[0] < args.onset[1] <= 1.0:
         raise ValidationError(f"--onset needs 0 <= LO < HI <= 1, got {args.onset}")
     executions = revert_executions(args.training)

@@ -40,10 +40,17 @@ def test_every_plan_field_but_the_trial_counts_is_an_option():
     (["--regime", "soft"], "regime: 'soft' is not allowed; allowed values: paper, hard"),
     (["--wrench", "imu"], "wrench: 'imu' is not allowed; allowed values: ft, joint_torque"),
     (["--escalate-after", "-1"], "escalate_after"),
-    (["--revert-frame", "tool"], "revert_frame: 'tool' is not allowed; allowed values: goal, path"),
-    (["--revert-tare", "-2"], "revert_tare"),
-    (["--revert-warmup", "-3"], "revert_warmup"),
-    (["--revert-warmup", "60"], "revert_warmup applies to the revert motions' monitors"),
+    (["--monitor-reverts", "--revert-frame", "tool"],
+     "revert_frame: 'tool' is not allowed; allowed values: goal, path"),
+    (["--monitor-reverts", "--revert-tare", "-2"], "revert_tare"),
+    (["--monitor-reverts", "--revert-warmup", "-3"], "revert_warmup"),
+    (["--monitor-reverts", "--still-speed", "-0.1"], "still_speed"),
+    (["--revert-warmup", "60"],
+     "--revert-warmup applies to the revert motions' monitors: it needs --monitor-reverts"),
+    (["--still-speed", "0.05", "--revert-frame", "goal"],
+     "--revert-frame, --still-speed apply to the revert motions' monitors: they need"),
+    (["--monitor-reverts", "--revert-warmup", "0", "--revert-warmup-factor", "5"],
+     "--revert-warmup-factor applies during the reverts' warmup: it needs a --revert-warmup"),
 ])
 def test_bad_options_name_the_field_and_the_allowed_values(tmp_path, args, message):
     result = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "r"), *args])
@@ -92,35 +99,51 @@ def test_the_revert_frame_is_part_of_the_configuration_only_when_reverts_are_mon
     assert "revert_tare" not in path.to_dict()
     tared = quick_plan(seed=0, monitor_reverts=True, revert_tare=10)
     assert tared.to_dict()["revert_tare"] == 10 and tared.config_hash() != path.config_hash()
-    # likewise the revert warmup: unset, configurations and trial specs stay as they were
-    with pytest.raises(ValidationError, match="revert_warmup .* needs monitor_reverts"):
-        quick_plan(seed=0, revert_warmup=60)
-    assert "revert_warmup" not in path.to_dict()
-    assert all("revert_warmup" not in s.params for s in path.specs())
-    warm = quick_plan(seed=0, monitor_reverts=True, revert_warmup=60)
-    assert warm.to_dict()["revert_warmup"] == 60 and warm.config_hash() != path.config_hash()
-    assert all(s.params["revert_warmup"] == 60 for s in warm.specs())
-    # and its factor, which needs the warmup
-    with pytest.raises(ValidationError, match="revert_warmup_factor .* needs revert_warmup"):
-        quick_plan(seed=0, monitor_reverts=True, revert_warmup_factor=10.0)
-    assert "revert_warmup_factor" not in warm.to_dict()
-    assert all("revert_warmup_factor" not in s.params for s in warm.specs())
-    strong = quick_plan(seed=0, monitor_reverts=True, revert_warmup=60, revert_warmup_factor=10.0)
-    assert strong.to_dict()["revert_warmup_factor"] == 10.0
-    assert strong.config_hash() != warm.config_hash()
-    assert all(s.params["revert_warmup_factor"] == 10.0 for s in strong.specs())
 
 
-def test_still_speed_reaches_every_trial_executor_and_unset_changes_no_configuration():
+def test_the_command_line_monitors_reverts_with_the_validated_settings_and_zero_switches_each_off(
+        tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    claim_results_dir(out, quick_plan(seed=0, monitor_reverts=True, revert_warmup=None,
+                                      revert_warmup_factor=None, still_speed=None))
+    result = CliRunner().invoke(app, ["reproduce", "--quick", "--out", str(out),
+                                      "--monitor-reverts", "--still-speed", "0"])
+    assert result.exit_code == 2, result.output
+    assert "revert_warmup: None -> 140" in result.output
+    assert "revert_warmup_factor: None -> 10.0" in result.output
+    assert "still_speed" not in result.output  # 0 switched it off, as the claimed configuration
+
+
+def test_monitored_reverts_take_the_validated_warmup_factor_and_still_speed_unless_switched_off():
+    validated = quick_plan(seed=0, monitor_reverts=True)
+    assert validated.revert_settings() == {"revert_tare": None, "revert_warmup": 140,
+                                           "revert_warmup_factor": 10.0, "still_speed": 0.02}
+    assert all(s.params["revert_warmup"] == 140 and s.params["revert_warmup_factor"] == 10.0
+               and s.params["still_speed"] == 0.02 for s in validated.specs())
+    # switched off, each leaves the configuration and the trial specs: with all three off it is
+    # the monitored configuration of before they existed (its hash then: d92d5eda539c)
+    raw = quick_plan(seed=0, monitor_reverts=True, revert_warmup=None, revert_warmup_factor=None,
+                     still_speed=None)
+    assert raw.config_hash() == "d92d5eda539c"
+    assert all(k not in raw.to_dict() and k not in s.params for s in raw.specs()
+               for k in ("revert_warmup", "revert_warmup_factor", "still_speed"))
+    assert "revert_warmup: 140 -> None" in raw.differences(validated.to_dict())
+    # the factor applies during a warmup only: without one it changes nothing
+    no_warmup = quick_plan(seed=0, monitor_reverts=True, revert_warmup=None)
+    assert no_warmup.revert_settings()["revert_warmup_factor"] is None
+    assert all("revert_warmup_factor" not in s.params for s in no_warmup.specs())
+    # unmonitored, none of them changes a configuration or a trial (Table I's hashes stay)
     plain = quick_plan(seed=0)
-    assert "still_speed" not in plain.to_dict()
-    assert all("still_speed" not in s.params for s in plain.specs())
-    still = quick_plan(seed=0, still_speed=0.02)
-    assert still.to_dict()["still_speed"] == 0.02 and still.config_hash() != plain.config_hash()
-    assert all(s.params["still_speed"] == 0.02 for s in still.specs())
-    for bad in (0.0, -0.1):
-        with pytest.raises(ValidationError, match="still_speed"):
-            quick_plan(seed=0, still_speed=bad)
+    assert plain.config_hash() == quick_plan(seed=0, still_speed=0.5, revert_warmup=60,
+                                             revert_warmup_factor=3.0).config_hash()
+    assert all(k not in s.params for s in plain.specs()
+               for k in ("revert_warmup", "revert_warmup_factor", "still_speed"))
+    for name, bad in (("still_speed", 0.0), ("still_speed", -0.1), ("revert_warmup", 0),
+                      ("revert_warmup_factor", 0.5)):
+        with pytest.raises(ValidationError, match=name):
+            quick_plan(seed=0, monitor_reverts=True, **{name: bad})
+
 
 
 def _other_code(code: dict, **changes) -> dict:

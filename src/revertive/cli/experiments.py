@@ -91,6 +91,7 @@ def plan_options(base: Callable[[], CampaignPlan]) -> Callable:
                         if hasattr(a, "get_parameter_source")), None)
             config = {f.name: _to_plan_value(f, kwargs.pop(f.name)) for f in plan_fields}
             given = tuple(n for n in names if ctx is not None and _given(ctx, n))
+            _check_needs_monitor_reverts(plan_fields, config, given)
             return fn(*args, plan_config=config, given=given, **kwargs)
 
         params = [*own, *extra]
@@ -99,6 +100,25 @@ def plan_options(base: Callable[[], CampaignPlan]) -> Callable:
         return wrapper
 
     return decorate
+
+
+def _check_needs_monitor_reverts(plan_fields: list[dataclasses.Field], config: dict,
+                                 given: tuple[str, ...]) -> None:
+    """Options of the revert motions' monitors change nothing without --monitor-reverts: say so."""
+    if config.get("monitor_reverts"):
+        if "revert_warmup_factor" in given and config.get("revert_warmup") is None:
+            typer.echo("error: --revert-warmup-factor applies during the reverts' warmup: it "
+                       "needs a --revert-warmup above 0", err=True)
+            raise typer.Exit(code=2)
+        return
+    idle = [f.metadata.get("flag") or "--" + f.name.replace("_", "-") for f in plan_fields
+            if f.name in given and f.metadata.get("needs_monitor_reverts")]
+    if idle:
+        many = len(idle) > 1
+        typer.echo(f"error: {', '.join(idle)} {'apply' if many else 'applies'} to the revert "
+                   f"motions' monitors: {'they need' if many else 'it needs'} --monitor-reverts",
+                   err=True)
+        raise typer.Exit(code=2)
 
 
 def _given(ctx: typer.Context, name: str) -> bool:

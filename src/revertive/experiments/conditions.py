@@ -57,9 +57,11 @@ COUNTERFACTUAL_POLICY = "none"
 
 
 def _opt(help: str, flag: str | None = None, zero_is_none: bool = False,
-         aliases: tuple[str, ...] = ()) -> dict:
-    """Field metadata from which `revertive reproduce` builds its option (see cli/experiments)."""
-    return {"help": help, "flag": flag, "zero_is_none": zero_is_none, "aliases": aliases}
+         aliases: tuple[str, ...] = (), needs_monitor_reverts: bool = False) -> dict:
+    """Field metadata from which `revertive reproduce` builds its option (see cli/experiments);
+    `needs_monitor_reverts`: the field changes nothing without `monitor_reverts`."""
+    return {"help": help, "flag": flag, "zero_is_none": zero_is_none, "aliases": aliases,
+            "needs_monitor_reverts": needs_monitor_reverts}
 
 
 @dataclass(frozen=True)
@@ -92,20 +94,23 @@ class CampaignPlan:
         "Also introspect the revert motions (trains models of them)."))
     revert_frame: str = field(default="path", metadata=_opt(
         f"Position frame of the revert motions' models, with --monitor-reverts: "
-        f"{' or '.join(REVERT_FRAMES)}."))
+        f"{' or '.join(REVERT_FRAMES)}.", needs_monitor_reverts=True))
     revert_tare: int | None = field(default=None, metadata=_opt(
         "Wrench tare of the revert motions' models, with --monitor-reverts: each revert's "
         "wrench relative to the mean of its first this many samples (0: none).",
-        zero_is_none=True))
-    revert_warmup: int | None = field(default=None, metadata=_opt(
+        zero_is_none=True, needs_monitor_reverts=True))
+    revert_warmup: int | None = field(default=140, metadata=_opt(
         "Monitor warmup of the revert motions, with --monitor-reverts: no flag in a revert's "
-        "first this many samples (0: the nodes' warmup).", zero_is_none=True))
-    still_speed: float | None = field(default=None, metadata=_opt(
-        "Start each revert only once the hand is still: moving slower than this (m/s) over "
-        "0.1 s after the hold (0: when the hold ends).", zero_is_none=True))
-    revert_warmup_factor: float | None = field(default=None, metadata=_opt(
-        "With --revert-warmup: during a revert's warmup, flag the crossings of this many times "
-        "its threshold (0: none).", zero_is_none=True))
+        "first this many samples but a strong one (0: the nodes' warmup).", zero_is_none=True,
+        needs_monitor_reverts=True))
+    revert_warmup_factor: float | None = field(default=10.0, metadata=_opt(
+        "With --monitor-reverts and a revert warmup: during a revert's warmup, flag the "
+        "crossings of this many times its threshold (0: none).", zero_is_none=True,
+        needs_monitor_reverts=True))
+    still_speed: float | None = field(default=0.02, metadata=_opt(
+        "With --monitor-reverts: start each revert only once the hand is still, moving slower "
+        "than this (m/s) over 0.1 s after the hold (0: when the hold ends).", zero_is_none=True,
+        needs_monitor_reverts=True))
     escalate_after: int | None = field(default=2, metadata=_opt(
         "Revert one chart step further per anomaly after this many in a row in one node "
         "(0: never, the paper's behaviour).", zero_is_none=True))
@@ -167,14 +172,8 @@ class CampaignPlan:
                                       "needs monitor_reverts (--monitor-reverts)")
         if self.revert_warmup is not None:
             check_scalar(self.revert_warmup, "revert_warmup", kind=int, min_val=1)
-            if not self.monitor_reverts:
-                raise ValidationError("revert_warmup applies to the revert motions' monitors: it "
-                                      "needs monitor_reverts (--monitor-reverts)")
         if self.revert_warmup_factor is not None:
             check_scalar(self.revert_warmup_factor, "revert_warmup_factor", min_val=1.0)
-            if self.revert_warmup is None:
-                raise ValidationError("revert_warmup_factor applies during the reverts' warmup: "
-                                      "it needs revert_warmup (--revert-warmup)")
         if self.coverage is not None:
             check_scalar(self.coverage, "coverage", min_val=0.0, include_min=False)
         if self.still_speed is not None:
@@ -183,17 +182,23 @@ class CampaignPlan:
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
 
+    def revert_settings(self) -> dict:
+        """The revert motions' tare, warmup, warmup factor and still speed in effect: each None
+        when off, all None without `monitor_reverts`; the factor applies only with a warmup."""
+        on = self.monitor_reverts
+        warmup = self.revert_warmup if on else None
+        return {"revert_tare": self.revert_tare if on else None, "revert_warmup": warmup,
+                "revert_warmup_factor": self.revert_warmup_factor if warmup else None,
+                "still_speed": self.still_speed if on else None}
+
     def to_dict(self) -> dict:
         """Plain JSON values: tuples as lists, `trials` as sorted [task, disturbance, condition, n]."""
         d = {f.name: getattr(self, f.name) for f in fields(self)}
-        if not self.monitor_reverts:  # they change nothing then: configurations keep their hash
-            del d["revert_frame"], d["revert_tare"], d["revert_warmup"], d["revert_warmup_factor"]
-        else:  # added later: unset, configurations keep their hash
-            for key in ("revert_tare", "revert_warmup", "revert_warmup_factor"):
-                if d[key] is None:
-                    del d[key]
-        if self.still_speed is None:  # added later: unset, configurations keep their hash
-            del d["still_speed"]
+        for key, value in self.revert_settings().items():
+            if value is None:  # off or without monitor_reverts: configurations keep their hash
+                del d[key]
+        if not self.monitor_reverts:
+            del d["revert_frame"]
         d["trials"] = [[*k, n] for k, n in sorted(self.trials.items())]
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
@@ -233,12 +238,8 @@ class CampaignPlan:
         params = {"anomalies_per_node": self.anomalies_per_node,
                   "monitor_reverts": self.monitor_reverts, "escalate_after": self.escalate_after,
                   "coverage": self.coverage, "regime": self.regime, "wrench": self.wrench}
-        if self.revert_warmup is not None:  # (left out unset: trial specs stay as they were)
-            params["revert_warmup"] = self.revert_warmup
-        if self.revert_warmup_factor is not None:
-            params["revert_warmup_factor"] = self.revert_warmup_factor
-        if self.still_speed is not None:
-            params["still_speed"] = self.still_speed
+        params.update({k: v for k, v in self.revert_settings().items()  # (left out when off:
+                       if v is not None and k != "revert_tare"})  # trial specs stay as they were)
         for (task, dist, cond), n in sorted(self.trials.items()):
             if task not in self.tasks:
                 continue
