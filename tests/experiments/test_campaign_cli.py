@@ -113,6 +113,13 @@ def test_the_command_line_monitors_reverts_with_the_validated_settings_and_zero_
     assert "revert_warmup: None -> 140" in result.output
     assert "revert_warmup_factor: None -> 10.0" in result.output
     assert "still_speed" not in result.output  # 0 switched it off, as the claimed configuration
+    # all three switched off: the claimed configuration but for the seed (given so that the
+    # command stops at the check instead of running the campaign)
+    result = CliRunner().invoke(app, ["reproduce", "--quick", "--out", str(out), "--monitor-reverts",
+                                      "--revert-warmup", "0", "--revert-warmup-factor", "0",
+                                      "--still-speed", "0", "--seed", "7"])
+    assert result.exit_code == 2 and "seed: 0 -> 7" in result.output, result.output
+    assert "revert_warmup" not in result.output and "still_speed" not in result.output
 
 
 def test_monitored_reverts_take_the_validated_warmup_factor_and_still_speed_unless_switched_off():
@@ -140,7 +147,7 @@ def test_monitored_reverts_take_the_validated_warmup_factor_and_still_speed_unle
     assert all(k not in s.params for s in plain.specs()
                for k in ("revert_warmup", "revert_warmup_factor", "still_speed"))
     for name, bad in (("still_speed", 0.0), ("still_speed", -0.1), ("revert_warmup", 0),
-                      ("revert_warmup_factor", 0.5)):
+                      ("revert_warmup_factor", 0.5), ("revert_warmup_factor", 1.0)):
         with pytest.raises(ValidationError, match=name):
             quick_plan(seed=0, monitor_reverts=True, **{name: bad})
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -677,3 +678,47 @@ def test_with_still_speed_a_revert_waits_for_the_hand_to_stop_springing_back():
                 {"still_speed": 0.02, "still_timeout": -1.0}):
         with pytest.raises(ValidationError, match=next(iter(bad)) if len(bad) == 1 else list(bad)[1]):
             Executor(**bad).run(fast_pick_and_place(), robot(()), None, None, np.random.default_rng(0))
+
+
+class _SeenPose(FakeRobot):
+    """Reports `offset(t)` added to the hand's position (None: a dropout, no pose at all)."""
+
+    def __init__(self, offset, **kw):
+        super().__init__(pick_and_place_world(), place_frame="place_zone", **kw)
+        self.offset = offset
+
+    def observe(self):
+        obs = super().observe()
+        extra = self.offset(obs.t)
+        pose = obs.pose.copy()
+        if extra is None:
+            pose[:] = np.nan
+        else:
+            pose[:3] += extra
+        return dataclasses.replace(obs, pose=pose)
+
+
+def test_the_still_check_judges_the_latest_tenth_of_a_second_and_waits_through_pose_dropouts():
+    # A wrench-only burst: the hand itself never moves, so the revert starts when the hold ends
+    # (0.45 s: not a whole number of windows after the flag).
+    def revert_wait(offset):
+        r = _SeenPose(offset, bursts=[WrenchBurst(node="pick", after=0.3, duration=0.3)])
+        ep = Executor(hold_after_anomaly=0.45, still_speed=0.02).run(
+            fast_pick_and_place(), r, WrenchMonitor(), None, np.random.default_rng(0))
+        assert ep.success
+        flag = ep.anomalies[0]["t"]
+        return flag, next(e["t"] for e in ep.events if e["type"] == "revert_start") - flag
+
+    flag, wait = revert_wait(lambda t: np.zeros(3))
+    assert abs(wait - 0.45) < 0.02
+    # seen drifting at 0.1 m/s from 30 ms before the hold's end for 0.3 s: the revert waits
+    # until a whole window after the drift, however the windows fall
+    until = flag + 0.45
+
+    def drift(t):
+        return np.array([0.1 * min(max(t - (until - 0.03), 0.0), 0.3), 0.0, 0.0])
+
+    assert 0.45 - 0.03 + 0.3 + 0.05 < revert_wait(drift)[1] < 0.45 - 0.03 + 0.3 + 0.15
+    # no pose from 50 ms before the hold's end for 0.25 s: no crash, and the wait restarts
+    _, wait = revert_wait(lambda t: None if until - 0.05 <= t < until + 0.2 else np.zeros(3))
+    assert 0.45 + 0.2 + 0.05 < wait < 0.45 + 0.2 + 0.15

@@ -106,7 +106,8 @@ def _check_needs_monitor_reverts(plan_fields: list[dataclasses.Field], config: d
                                  given: tuple[str, ...]) -> None:
     """Options of the revert motions' monitors change nothing without --monitor-reverts: say so."""
     if config.get("monitor_reverts"):
-        if "revert_warmup_factor" in given and config.get("revert_warmup") is None:
+        if ("revert_warmup_factor" in given and config.get("revert_warmup_factor") is not None
+                and config.get("revert_warmup") is None):
             typer.echo("error: --revert-warmup-factor applies during the reverts' warmup: it "
                        "needs a --revert-warmup above 0", err=True)
             raise typer.Exit(code=2)

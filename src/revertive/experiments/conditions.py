@@ -173,7 +173,8 @@ class CampaignPlan:
         if self.revert_warmup is not None:
             check_scalar(self.revert_warmup, "revert_warmup", kind=int, min_val=1)
         if self.revert_warmup_factor is not None:
-            check_scalar(self.revert_warmup_factor, "revert_warmup_factor", min_val=1.0)
+            check_scalar(self.revert_warmup_factor, "revert_warmup_factor", min_val=1.0,
+                         include_min=False)
         if self.coverage is not None:
             check_scalar(self.coverage, "coverage", min_val=0.0, include_min=False)
         if self.still_speed is not None:

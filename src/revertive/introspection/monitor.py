@@ -76,7 +76,8 @@ class OnlineMonitor:
         During a warmup, flag the crossings of `warmup_factor` x the threshold (for `debounce`
         samples in a row, reason "threshold"; a threshold <= 0 is raised by (factor - 1) x its
         magnitude): a warmup that hides a start no training execution had still catches a
-        collision there, which scores far higher. None: no threshold flag during a warmup.
+        collision there, which scores far higher. It acts in every warmup, `warmup`'s and
+        `skill_warmup`'s alike. None: no threshold flag during a warmup.
     coverage : float or None, default None
         Leave executions that start outside the skill's training coverage unmonitored: farther
         from every training start than `coverage` x the largest nearest-neighbour distance
@@ -97,7 +98,7 @@ class OnlineMonitor:
         if coverage is not None:
             check_scalar(coverage, "coverage", min_val=0.0, include_min=False)
         if warmup_factor is not None:
-            check_scalar(warmup_factor, "warmup_factor", min_val=1.0)
+            check_scalar(warmup_factor, "warmup_factor", min_val=1.0, include_min=False)
         self.library = library
         self.debounce = debounce
         self.max_dropouts = max_dropouts

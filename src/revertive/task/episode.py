@@ -120,7 +120,7 @@ class Episode:
         node_start, node_done, anomaly, anomaly_ignored (a flag under a policy that ignores
         them: the node goes on), skill_failed, revert_start, revert_leg, revert_done,
         revert_extended, introspection_unavailable, recovery_failed, anomaly_stopped,
-        reflex_stop, timeout, goal_unreachable, precondition_failed, settle_timeout,
+        reflex_stop, timeout, goal_unreachable, precondition_failed, settle_timeout, still_timeout,
         stand_up_start, stand_up_leg, stand_up_done, stand_up_missed, stand_up_unavailable, end.
     anomalies : list of dict
         Every verdict that fired (t, node, skill running, metric, threshold, log_lik, reason),

@@ -35,8 +35,9 @@ coverage distances when it reports them (`SupportsCoverage`; NaN otherwise).
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
@@ -309,15 +310,14 @@ class Phase(Enum):
 @dataclass
 class _Hold:
     """Between an anomaly at `t` in `node` (while `skill` ran) and the start of its recovery;
-    with `Executor.still_speed`, the hand's pose `ref` at `t_ref` and whether it was `still` over
-    the latest whole window."""
+    with `Executor.still_speed`, the hand's latest (time, pose) samples, back to the newest one
+    at least a `_STILL_WINDOW` old, and whether it was `still` over that window."""
 
     until: float
     node: str
     skill: str
     t: float
-    ref: np.ndarray | None = None
-    t_ref: float = 0.0
+    poses: deque = field(default_factory=deque)
     still: bool = False
 
 
@@ -471,19 +471,26 @@ class _Run:
         self._start_recovery(obs)
 
     def _track_stillness(self, hold: _Hold, obs: Observation) -> None:
-        """Compare the hand's pose with the one a whole `_STILL_WINDOW` ago (as `_settle` does
-        for a fallen object): `hold.still` is whether it moved and turned less than allowed."""
-        if hold.ref is None:
-            hold.ref, hold.t_ref = obs.pose.copy(), obs.t
+        """`hold.still`: whether the hand moved and turned less than allowed between the newest
+        pose at least a `_STILL_WINDOW` old and this one. A pose that is not finite or has no
+        orientation (a dropout) starts the window again."""
+        poses = hold.poses
+        if not np.all(np.isfinite(obs.pose)) or not np.linalg.norm(obs.pose[3:7]) > 0:
+            poses.clear()
+            hold.still = False
             return
-        dt = obs.t - hold.t_ref
+        poses.append((obs.t, obs.pose.copy()))
+        while len(poses) > 1 and obs.t - poses[1][0] >= _STILL_WINDOW - 1e-9:
+            poses.popleft()
+        t_ref, ref = poses[0]
+        dt = obs.t - t_ref
         if dt < _STILL_WINDOW - 1e-9:
+            hold.still = False
             return
-        moved = float(np.linalg.norm(obs.pose[:3] - hold.ref[:3]))
-        turned = float((Rotation.from_quat(hold.ref[3:7]).inv()
+        moved = float(np.linalg.norm(obs.pose[:3] - ref[:3]))
+        turned = float((Rotation.from_quat(ref[3:7]).inv()
                         * Rotation.from_quat(obs.pose[3:7])).magnitude())
         hold.still = moved < self.ex.still_speed * dt and turned < self.ex.still_turn_rate * dt
-        hold.ref, hold.t_ref = obs.pose.copy(), obs.t
 
     def _step_rest(self, obs: Observation) -> Episode | None:
         return self._end_recovery(obs.t) if obs.t >= self.rest_until else None
