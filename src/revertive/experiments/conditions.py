@@ -70,7 +70,9 @@ class CampaignPlan:
 
     Every field but `trials` is also an option of `revertive reproduce` (built from the fields'
     metadata); why each default is what it is: docs/campaign_config.md. `config_hash()` names the
-    configuration; a results directory keeps it and refuses to resume under another.
+    configuration; a results directory keeps it and refuses to resume under another. The revert
+    motions' frame, warmup, warmup factor and still speed act only with `monitor_reverts`
+    (`revert_settings()`; the command line refuses them without it).
     """
 
     seed: int = field(default=0, metadata=_opt("Campaign seed."))
