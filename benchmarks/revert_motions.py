@@ -142,8 +142,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.revert_warmup < 0:
         raise ValidationError(f"--revert-warmup must be >= 0, got {args.revert_warmup}")
-    if args.warmup_factor != 0 and args.warmup_factor < 1:
-        raise ValidationError(f"--warmup-factor must be 0 or >= 1, got {args.warmup_factor}")
+    if args.warmup_factor != 0 and args.warmup_factor <= 1:
+        raise ValidationError(f"--warmup-factor must be 0 or > 1, got {args.warmup_factor}")
     args.revert_warmup = args.revert_warmup or None  # as in campaigns: 0 is the nodes' warmup
     args.warmup_factor = (args.warmup_factor or None) if args.revert_warmup else None
     if not 0.0 <= args.onset[0] < args.onset[1] <= 1.0:

@@ -279,8 +279,9 @@ def test_a_warmup_factor_lets_a_collision_through_the_warmup_but_not_a_mild_star
     flags = [i for i, v in enumerate(factor.run("revert:place", strong, goal=GOAL)) if v.anomalous]
     assert flags and 10 <= flags[0] < 25 and factor.run("revert:place", strong, goal=GOAL)[
         flags[0]].reason == "threshold"
-    with pytest.raises(ValidationError, match="warmup_factor"):
-        lib.monitor(warmup_factor=0.5)
+    for bad in (0.5, 1.0):  # 1 x the threshold would end the warmup: refused
+        with pytest.raises(ValidationError, match="warmup_factor"):
+            lib.monitor(warmup_factor=bad)
 
 
 def test_a_skill_warmup_round_trips_with_the_monitor_params_and_is_checked(
