@@ -46,9 +46,14 @@ def _base_type(f: dataclasses.Field) -> type:
     return tuple if typing.get_origin(hint) is tuple else hint
 
 
+def _flag(f: dataclasses.Field) -> str:
+    """The field's command-line option: its metadata's "flag", else --field-name."""
+    return f.metadata.get("flag") or "--" + f.name.replace("_", "-")
+
+
 def _option(f: dataclasses.Field, base: CampaignPlan) -> inspect.Parameter:
     kind, value = _base_type(f), getattr(base, f.name)
-    flag = f.metadata.get("flag") or "--" + f.name.replace("_", "-")
+    flag = _flag(f)
     names, help = (flag, *f.metadata.get("aliases", ())), f.metadata["help"]
     if kind is bool:
         opt, annotation = typer.Option(f"{flag}/--no-{flag[2:]}", help=help), bool
@@ -112,7 +117,7 @@ def _check_needs_monitor_reverts(plan_fields: list[dataclasses.Field], config: d
                        "needs a --revert-warmup above 0", err=True)
             raise typer.Exit(code=2)
         return
-    idle = [f.metadata.get("flag") or "--" + f.name.replace("_", "-") for f in plan_fields
+    idle = [_flag(f) for f in plan_fields
             if f.name in given and f.metadata.get("needs_monitor_reverts")]
     if idle:
         many = len(idle) > 1

@@ -138,7 +138,7 @@ class OnlineMonitor:
         self._n_valid = 0
         self._consecutive_missing = 0
         self._over = 0
-        self._over_strong = 0  # consecutive crossings of warmup_factor x the threshold
+        self._over_strong = 0  # consecutive crossings of warmup_factor x the threshold, in the warmup
         self._last_metric = _NAN
         self._last_threshold = _NAN
         self.start_distance = _NAN
@@ -233,7 +233,7 @@ class OnlineMonitor:
         self._last_metric, self._last_threshold = metric, threshold
         over = score > self._detector.threshold_ or math.isnan(score)
         self._over = self._over + 1 if over else 0
-        if self.warmup_factor is not None:
+        if self.warmup_factor is not None and self._n_valid <= self._warmup:  # (only read there)
             thr = self._detector.threshold_  # raised by (factor - 1) x its magnitude, whatever its sign
             strong = math.isnan(score) or score > thr + (self.warmup_factor - 1.0) * abs(thr)
             self._over_strong = self._over_strong + 1 if strong else 0

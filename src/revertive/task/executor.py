@@ -311,14 +311,13 @@ class Phase(Enum):
 class _Hold:
     """Between an anomaly at `t` in `node` (while `skill` ran) and the start of its recovery;
     with `Executor.still_speed`, the hand's latest (time, pose) samples, back to the newest one
-    at least a `_STILL_WINDOW` old, and whether it was `still` over that window."""
+    at least a `_STILL_WINDOW` old."""
 
     until: float
     node: str
     skill: str
     t: float
     poses: deque = field(default_factory=deque)
-    still: bool = False
 
 
 @dataclass
@@ -461,36 +460,34 @@ class _Run:
     def _step_hold(self, obs: Observation) -> None:
         hold, ex = self.hold, self.ex
         if ex.still_speed is not None:
-            self._track_stillness(hold, obs)
-            if obs.t < hold.until or (not hold.still and obs.t < hold.until + ex.still_timeout):
+            still = self._hand_still(hold, obs)
+            if obs.t < hold.until or (not still and obs.t < hold.until + ex.still_timeout):
                 return
-            if not hold.still:
+            if not still:
                 self.ep.log(obs.t, Event.STILL_TIMEOUT, hold.node, waited=ex.still_timeout)
         elif obs.t < hold.until:
             return
         self._start_recovery(obs)
 
-    def _track_stillness(self, hold: _Hold, obs: Observation) -> None:
-        """`hold.still`: whether the hand moved and turned less than allowed between the newest
-        pose at least a `_STILL_WINDOW` old and this one. A pose that is not finite or has no
-        orientation (a dropout) starts the window again."""
+    def _hand_still(self, hold: _Hold, obs: Observation) -> bool:
+        """Whether the hand moved and turned less than allowed between the newest pose in
+        `hold.poses` at least a `_STILL_WINDOW` old and this one. A pose that is not finite or
+        has no orientation (a dropout) starts the window again."""
         poses = hold.poses
         if not np.all(np.isfinite(obs.pose)) or not np.linalg.norm(obs.pose[3:7]) > 0:
             poses.clear()
-            hold.still = False
-            return
+            return False
         poses.append((obs.t, obs.pose.copy()))
         while len(poses) > 1 and obs.t - poses[1][0] >= _STILL_WINDOW - 1e-9:
             poses.popleft()
         t_ref, ref = poses[0]
         dt = obs.t - t_ref
         if dt < _STILL_WINDOW - 1e-9:
-            hold.still = False
-            return
+            return False
         moved = float(np.linalg.norm(obs.pose[:3] - ref[:3]))
         turned = float((Rotation.from_quat(ref[3:7]).inv()
                         * Rotation.from_quat(obs.pose[3:7])).magnitude())
-        hold.still = moved < self.ex.still_speed * dt and turned < self.ex.still_turn_rate * dt
+        return moved < self.ex.still_speed * dt and turned < self.ex.still_turn_rate * dt
 
     def _step_rest(self, obs: Observation) -> Episode | None:
         return self._end_recovery(obs.t) if obs.t >= self.rest_until else None
