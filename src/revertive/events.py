@@ -9,7 +9,11 @@ from __future__ import annotations
 
 from enum import StrEnum
 
-__all__ = ["SEGMENT_STARTS", "Event"]
+__all__ = ["REVERT_PREFIX", "SEGMENT_STARTS", "Event"]
+
+#: Prefix of the executor's skill labels of revert motions ("revert:<target>"), in episodes,
+#: recordings and libraries alike.
+REVERT_PREFIX = "revert:"
 
 
 class Event(StrEnum):

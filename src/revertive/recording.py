@@ -122,3 +122,9 @@ class Recording:
         if len(self) < 2:
             return None
         return float(1.0 / np.median(np.diff(self.t)))
+
+
+def median_sample_rate(recordings) -> float | None:
+    """The median of the recordings' sample rates (Hz); None when none has one."""
+    rates = [r for r in (rec.sample_rate() for rec in recordings) if r is not None]
+    return float(np.median(rates)) if rates else None

@@ -90,6 +90,56 @@ def test_import_errors_leave_no_dataset(tmp_path):
     assert not (tmp_path / "ds").exists()
 
 
+def _train(tmp_path, skills, *options):
+    ds_path = tmp_path / "ds"
+    if not ds_path.exists():
+        ds = Dataset.create(ds_path)
+        for seed in range(3):
+            ds.add(smooth_trial(seed, skills=skills), name=f"s{seed}")
+    return runner.invoke(app, ["train", str(ds_path), "--model", "hmm", "--out",
+                               str(tmp_path / "lib"), "--model-param", "n_states=2",
+                               "--model-param", "n_iter=5", *options])
+
+
+def test_train_records_the_validated_revert_monitoring_when_the_trials_have_revert_motions(
+        tmp_path):
+    """0.7 s at the trials' 100 Hz is 70 samples, with the factor 10; the monitors the library
+    makes use them (a revert's warmup differs from a node's); options override; 0 turns off."""
+    res = _train(tmp_path, ("reach", "revert:reach"))
+    assert res.exit_code == 0, res.output
+    assert "revert motions: warmup 70 samples, flagging 10 x the threshold in it" in res.output
+    lib = SkillLibrary.load(tmp_path / "lib")
+    assert lib.monitor_params == {"debounce": 10, "warmup": 5,
+                                  "skill_warmup": {"revert:": 70}, "warmup_factor": 10.0}
+    monitor = lib.monitor()
+    assert (monitor.warmup_of("revert:reach"), monitor.warmup_of("reach")) == (70, 5)
+    assert monitor.warmup_factor == 10.0
+    res = _train(tmp_path, ("reach", "revert:reach"), "--revert-warmup", "30",
+                 "--revert-warmup-factor", "4")
+    assert res.exit_code == 0, res.output
+    assert SkillLibrary.load(tmp_path / "lib").monitor_params["skill_warmup"] == {"revert:": 30}
+    assert SkillLibrary.load(tmp_path / "lib").monitor_params["warmup_factor"] == 4.0
+    res = _train(tmp_path, ("reach", "revert:reach"), "--revert-warmup", "0")
+    assert res.exit_code == 0, res.output
+    assert SkillLibrary.load(tmp_path / "lib").monitor_params == {"debounce": 10, "warmup": 5}
+    assert "revert motions" not in res.output
+
+
+@pytest.mark.parametrize("skills, options, message", [
+    (("reach", "grasp"), ["--revert-warmup", "30"],
+     "--revert-warmup and --revert-warmup-factor apply to revert motions (skills named "
+     "revert:...), and the trials have none; their skills: ['reach', 'grasp']"),
+    (("reach", "revert:reach"), ["--revert-warmup", "0", "--revert-warmup-factor", "5"],
+     "a revert warmup factor needs a revert warmup"),
+    (("reach", "revert:reach"), ["--revert-warmup-factor", "1"], "revert warmup factor"),
+    (("reach", "revert:reach"), ["--revert-warmup", "-3"], "revert warmup"),
+])
+def test_train_refuses_revert_monitoring_it_cannot_apply(tmp_path, skills, options, message):
+    res = _train(tmp_path, skills, *options)
+    assert res.exit_code == 1 and message in res.output, res.output
+    assert not (tmp_path / "lib").exists()
+
+
 def test_train_evaluate_and_monitor_through_a_pipe(tmp_path):
     ds = Dataset.create(tmp_path / "ds")
     for seed in range(3):

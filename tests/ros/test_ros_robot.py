@@ -6,42 +6,19 @@ from __future__ import annotations
 
 import subprocess
 
-import numpy as np
 import pytest
 
+from helpers.learned import TASK, learn_task
 from helpers.ros import Collector, revertive_command, stop, subscribed, wait_for
 
 pytestmark = pytest.mark.sim
 
-TASK, SEED, DISTURBED = "pick_and_place", 4, "pre_place"
+SEED, DISTURBED = 4, "pre_place"
 
 
 @pytest.fixture(scope="module")
 def learned_task(tmp_path_factory):
-    """A folder with skills learned from three expert demonstrations (motions.json) and a
-    library (HMMs, F2, goal frame) trained on four nominal in-process executions of them."""
-    import revertive.sim as sim  # the dev extra installs the simulator: no skip
-    from revertive.introspection import SkillLibrary
-    from revertive.skills import MotionLibrary
-    from revertive.task import Executor, load_task
-
-    demos = [sim.make(TASK, seed=s).demonstrate() for s in range(100, 103)]
-    base = load_task(TASK)
-    motions = MotionLibrary.from_recordings(demos, kinds={n.name: n.motion for n in base})
-    graph = base.with_motions(motions)
-    runs = []
-    for seed in range(200, 204):
-        env = sim.make(TASK, seed=seed)
-        ep = Executor().run(graph, env, None, None, np.random.default_rng(seed))
-        assert ep.success and env.success()
-        runs.append(ep.recording)
-    library = SkillLibrary(model="hmm", detector="f2", frame="goal", random_state=0,
-                           unknown_skill="unmonitored",
-                           model_params={"n_states": 4, "n_iter": 10}).fit(runs)
-    folder = tmp_path_factory.mktemp("learned")
-    library.save(folder / "library")
-    motions.save(folder / "motions.json")
-    return folder
+    return learn_task(tmp_path_factory.mktemp("learned"))
 
 
 @pytest.mark.slow

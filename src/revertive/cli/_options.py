@@ -7,7 +7,11 @@ import contextlib
 import logging
 from collections.abc import Iterator
 from enum import Enum
+from typing import Annotated
 
+import typer
+
+from revertive.exceptions import ValidationError
 from revertive.introspection.presets import PRESETS
 
 
@@ -30,6 +34,31 @@ NonFinite = _choices("NonFinite", _policy_choices("nan"))
 DuplicateStamps = _choices("DuplicateStamps", _policy_choices("duplicate_stamps"))
 NonMonotonic = _choices("NonMonotonic", _policy_choices("non_monotonic"))
 UnknownLabel = _choices("UnknownLabel", _policy_choices("unknown_label"))
+
+
+#: The executor's options of the commands that run episodes (`executor_settings`); their defaults
+#: are the simulated campaigns' validated settings, not the executor's own (the paper's).
+MonitorReverts = Annotated[bool, typer.Option(
+    help="Introspect the revert motions too (with the library's models of them).")]
+StillSpeed = Annotated[float, typer.Option(
+    help="With revert monitoring, start each revert only once the hand is still: moving slower "
+         "than this (m/s) over 0.1 s, after the hold (validated in the simulated campaigns; 0: "
+         "when the hold ends).")]
+EscalateAfter = Annotated[int, typer.Option(
+    help="Revert one chart step further per anomaly after this many in a row in one node "
+         "(validated in the simulated campaigns; 0: never, the paper's behaviour).")]
+
+
+def executor_settings(monitor_reverts: bool, still_speed: float, escalate_after: int) -> dict:
+    """`Executor` keyword arguments of those options: 0 is None (off); the still speed acts
+    only with revert monitoring, as in the campaigns that validated it."""
+    if still_speed < 0:
+        raise ValidationError(f"--still-speed must be >= 0 (0: off), got {still_speed:g}")
+    if escalate_after < 0:
+        raise ValidationError(f"--escalate-after must be >= 0 (0: never), got {escalate_after}")
+    return {"monitor_reverts": monitor_reverts,
+            "still_speed": (still_speed or None) if monitor_reverts else None,
+            "escalate_after": escalate_after or None}
 
 
 def value(choice: Enum | None) -> str | None:

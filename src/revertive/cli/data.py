@@ -200,12 +200,29 @@ def train(
     warmup: Annotated[
         int | None, typer.Option(help="Monitors' warmup, recorded in the library (default: the preset's).")
     ] = None,
+    revert_warmup: Annotated[
+        int | None,
+        typer.Option(help="Monitors' warmup of the revert motions (skills named revert:...) in "
+                          "samples, recorded in the library (default, with revert motions in the "
+                          "trials: 0.7 s at their sample rate, as validated in the simulated "
+                          "campaigns; 0: the nodes' warmup)."),
+    ] = None,
+    revert_warmup_factor: Annotated[
+        float | None,
+        typer.Option(help="During a revert warmup, flag the crossings of this many times the "
+                          "threshold, recorded in the library (default 10 with a revert warmup; "
+                          "0: none)."),
+    ] = None,
     n_jobs: Annotated[int, typer.Option(help="Processes for the calibration refits.")] = 1,
 ) -> None:
-    """Train per-skill models with cross-validated thresholds; save the library."""
+    """Train per-skill models with cross-validated thresholds; save the library.
+
+    With revert motions in the trials, the library's monitors take the revert warmup and factor
+    validated in the simulated campaigns (docs/introspection.md, "Revert motions") unless told
+    otherwise."""
+    from revertive.events import REVERT_PREFIX
     from revertive.introspection import SkillLibrary
     from revertive.io import Dataset
-    from revertive.task.recovery import REVERT_PREFIX
 
     try:
         ds = Dataset.open(dataset)
@@ -233,14 +250,21 @@ def train(
             if revert_tare < 0:
                 raise ValidationError(f"--revert-tare must be >= 0 (0: no tare), got {revert_tare}")
             params["skill_tare_samples"] = {REVERT_PREFIX: revert_tare or None}
-        library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
         recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
+        params["monitor_params"] = {**(params["monitor_params"] or {}), **_revert_monitoring(
+            recordings, ds.skills(names), revert_warmup, revert_warmup_factor)} or None
+        library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
         with progress_bar("training", len(ds.skills(names))) as advance:
             library.fit(recordings, trial_names=names, dataset=str(dataset), progress=advance)
         library.save(out)
     except (RevertiveError, OSError) as exc:
         raise _fail(exc) from None
     typer.echo(f"trained {len(library)} skills on {len(names)} trials (preset {value(preset)}) -> {out}")
+    reverts = (library.monitor_params or {}).get("skill_warmup", {}).get(REVERT_PREFIX)
+    if reverts:
+        factor = library.monitor_params.get("warmup_factor")
+        typer.echo(f"  revert motions: warmup {reverts} samples"
+                   + (f", flagging {factor:g} x the threshold in it" if factor else ""))
     for skill, cal in library.calibration_.items():
         fa = "-" if cal["warnings"] and "by construction" in cal["warnings"][0] else \
             f"{cal['loo_false_alarm_rate']:.3f}"
@@ -248,6 +272,35 @@ def train(
             f"  {skill:<20} executions {cal['n_sequences']:>3}  folds {cal['n_folds']:>3}  "
             f"threshold {cal['threshold']:.4g}  held-out false alarms {fa}"
         )
+
+
+def _revert_monitoring(recordings: list, skills: list[str], warmup: int | None,
+                       factor: float | None) -> dict:
+    """The monitor parameters of the revert motions `revertive train` records: the validated
+    ones where not given; none without revert motions in `skills` (giving them is an error)."""
+    from revertive.events import REVERT_PREFIX
+    from revertive.introspection.presets import (
+        REVERT_WARMUP_FACTOR,
+        revert_monitor_params,
+        revert_warmup_samples,
+    )
+    from revertive.recording import median_sample_rate
+
+    if not any(s.startswith(REVERT_PREFIX) for s in skills):
+        if warmup is not None or factor is not None:
+            raise ValidationError(
+                f"--revert-warmup and --revert-warmup-factor apply to revert motions (skills "
+                f"named {REVERT_PREFIX}...), and the trials have none; their skills: {skills}")
+        return {}
+    if warmup is None:
+        rate = median_sample_rate(recordings)
+        if rate is None:
+            raise ValidationError("the trials have no sample rate (fewer than 2 samples each): "
+                                  "give --revert-warmup in samples")
+        warmup = revert_warmup_samples(rate)
+    if factor is None:
+        factor = REVERT_WARMUP_FACTOR if warmup else None
+    return revert_monitor_params(warmup, factor or None)
 
 
 def _check_against_training(lib, ds, names: list[str]) -> None:

@@ -9,7 +9,9 @@ from typing import Annotated
 import typer
 
 from revertive.cli import app
+from revertive.cli._options import EscalateAfter, MonitorReverts, StillSpeed, executor_settings
 from revertive.exceptions import RevertiveError
+from revertive.task.executor import ESCALATE_AFTER, STILL_SPEED
 
 ros_app = typer.Typer(no_args_is_help=True, help="Run revertive on a ROS 1 graph (needs rospy).")
 app.add_typer(ros_app, name="ros")
@@ -77,10 +79,14 @@ def robot(
     lockstep: Annotated[
         bool, typer.Option(help="Step the served simulator in lock-step with the executor.")
     ] = False,
+    monitor_reverts: MonitorReverts = True,
+    still_speed: StillSpeed = STILL_SPEED,
+    escalate_after: EscalateAfter = ESCALATE_AFTER,
     as_json: Annotated[bool, typer.Option("--json", help="Print the episode as JSON.")] = False,
 ) -> None:
     """Run one episode of TASK through the executor on a robot over ROS topics (RosRobot;
-    topic names in revertive.ros.rospy_robot.RobotTopics), e.g. `revertive sim serve --ros`."""
+    topic names in revertive.ros.rospy_robot.RobotTopics), e.g. `revertive sim serve --ros`.
+    The monitors take the library's settings (`revertive train` records them)."""
     import numpy as np
 
     from revertive.experiments.trial import cache_dir
@@ -93,6 +99,7 @@ def robot(
     try:
         if policy not in ("revert", "retry"):
             raise typer.BadParameter(f"policy must be revert or retry, got {policy!r}")
+        executor = Executor(**executor_settings(monitor_reverts, still_speed, escalate_after))
         path = motions if motions is not None else cache_dir() / task / "motions.json"
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no learned motions (give --motions, or run "
@@ -104,7 +111,7 @@ def robot(
                         disable_signals=True)
         ros_robot = RosRobot(timeout=timeout, lockstep=lockstep)
         chosen = RevertPolicy() if policy == "revert" else RetryPolicy()
-        episode = Executor().run(graph, ros_robot, monitor, chosen, np.random.default_rng(seed))
+        episode = executor.run(graph, ros_robot, monitor, chosen, np.random.default_rng(seed))
     except (RevertiveError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=1) from None

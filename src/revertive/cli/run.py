@@ -9,7 +9,13 @@ from typing import Annotated
 import typer
 
 from revertive.cli import app
+from revertive.cli._options import EscalateAfter, StillSpeed, executor_settings
 from revertive.cli.data import LIVE_VIEW_HELP, live_view
+from revertive.introspection.presets import get_preset
+from revertive.task.executor import ESCALATE_AFTER, STILL_SPEED
+
+#: The monitor settings of the campaigns (`revertive.experiments.pipeline.DEFAULT_MONITOR_PARAMS`).
+_CAMPAIGN_MONITOR = get_preset("campaign").monitor_params
 
 
 @app.command()
@@ -27,9 +33,17 @@ def run(
     policy: str = typer.Option("revert", help="Recovery policy: none, stop, retry, restart, revert or learned."),
     wrench: str = typer.Option("ft", help="Wrench source: ft (wrist sensor) or joint_torque."),
     model: str = typer.Option("hmm", help="Model of the cached library: hmm or shdp."),
-    warmup: int = typer.Option(0, help="Samples after each skill start that the monitor never flags."),
-    debounce: int = typer.Option(1, help="Consecutive over-threshold samples needed to flag."),
-    revert_monitoring: bool = typer.Option(True, help="Introspect revert motions too."),
+    warmup: Annotated[int | None, typer.Option(
+        help="Samples after each skill start that the monitor never flags (default: the "
+             f"library's, else the campaigns' {_CAMPAIGN_MONITOR['warmup']}).")] = None,
+    debounce: Annotated[int | None, typer.Option(
+        help="Consecutive over-threshold samples needed to flag (default: the library's, else "
+             f"the campaigns' {_CAMPAIGN_MONITOR['debounce']}).")] = None,
+    revert_monitoring: bool = typer.Option(
+        True, help="Introspect revert motions too (with the library's models of them; the "
+                   "cached library has none)."),
+    still_speed: StillSpeed = STILL_SPEED,
+    escalate_after: EscalateAfter = ESCALATE_AFTER,
     no_recovery: bool = typer.Option(False, "--no-recovery", help="Stop at the first anomaly."),
     as_json: bool = typer.Option(False, "--json", help="Print success, policy, the disturbance "
                                                       "log, anomalies and reverts as JSON."),
@@ -60,7 +74,7 @@ def run(
         episode = run_trial(task, library=library, seed=seed, disturb=disturb or (), policy=policy,
                             wrench=wrench, model=model, recovery=not no_recovery,
                             monitor_params={"warmup": warmup, "debounce": debounce},
-                            monitor_reverts=revert_monitoring,
+                            **executor_settings(revert_monitoring, still_speed, escalate_after),
                             wrap_monitor=wrap if mcap or view else None)
         if mcap is not None:
             _episode_log(mcap, episode, observed[0].verdicts)

@@ -11,6 +11,8 @@ from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import TrialSpec
 from revertive.experiments.regimes import REGIMES, WRENCH_SOURCES
 from revertive.introspection.frames import FRAMES
+from revertive.introspection.presets import REVERT_WARMUP_FACTOR, revert_warmup_samples
+from revertive.task.executor import ESCALATE_AFTER, STILL_SPEED
 from revertive.task.policies import POLICIES
 
 #: Condition key -> the paper's label.
@@ -47,6 +49,9 @@ PAPER_TRIALS: dict[tuple[str, str, str], int] = {
 #: Position frames of the revert motions' models (`SkillLibrary.skill_frames`): "path", from the
 #: revert's start to its goal, or "goal", as every other skill (docs/introspection.md).
 REVERT_FRAMES = tuple(f for f in FRAMES if f != "world")
+
+#: The simulator's sample rate (`revertive.sim.SimEnv`'s default), at which the campaigns run.
+SIM_RATE_HZ = 200.0
 
 #: Recovery policies a campaign can pair on every disturbed trial.
 POLICY_NAMES = tuple(POLICIES)
@@ -101,19 +106,19 @@ class CampaignPlan:
         "Wrench tare of the revert motions' models, with --monitor-reverts: each revert's "
         "wrench relative to the mean of its first this many samples (0: none).",
         zero_is_none=True, needs_monitor_reverts=True))
-    revert_warmup: int | None = field(default=140, metadata=_opt(
+    revert_warmup: int | None = field(default=revert_warmup_samples(SIM_RATE_HZ), metadata=_opt(
         "Monitor warmup of the revert motions, with --monitor-reverts: no flag in a revert's "
         "first this many samples but a strong one (0: the nodes' warmup).", zero_is_none=True,
         needs_monitor_reverts=True))
-    revert_warmup_factor: float | None = field(default=10.0, metadata=_opt(
+    revert_warmup_factor: float | None = field(default=REVERT_WARMUP_FACTOR, metadata=_opt(
         "With --monitor-reverts and a revert warmup: during a revert's warmup, flag the "
         "crossings of this many times its threshold (0: none).", zero_is_none=True,
         needs_monitor_reverts=True))
-    still_speed: float | None = field(default=0.02, metadata=_opt(
+    still_speed: float | None = field(default=STILL_SPEED, metadata=_opt(
         "With --monitor-reverts: start each revert only once the hand is still, moving slower "
         "than this (m/s) over 0.1 s after the hold (0: when the hold ends).", zero_is_none=True,
         needs_monitor_reverts=True))
-    escalate_after: int | None = field(default=2, metadata=_opt(
+    escalate_after: int | None = field(default=ESCALATE_AFTER, metadata=_opt(
         "Revert one chart step further per anomaly after this many in a row in one node "
         "(0: never, the paper's behaviour).", zero_is_none=True))
     threshold_confidence: float | None = field(default=0.95, metadata=_opt(

@@ -33,6 +33,7 @@ import numpy as np
 
 from revertive._parallel import process_map
 from revertive._persist import atomic_write_json, config_hash
+from revertive.events import REVERT_PREFIX
 from revertive.exceptions import StaleArtefactError, ValidationError
 from revertive.introspection import SkillLibrary, presets
 from revertive.introspection.presets import get_preset
@@ -41,7 +42,6 @@ from revertive.recording import Recording
 from revertive.robot import Observation
 from revertive.skills.library import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
-from revertive.task.recovery import REVERT_PREFIX
 from revertive.verdict import Verdict
 
 #: The campaigns' model, detector and monitor settings: the "campaign" preset

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from revertive.events import Event
+from revertive.events import REVERT_PREFIX, Event
 from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import TrialSpec
 from revertive.experiments.pipeline import (
@@ -52,7 +52,6 @@ from revertive.introspection.metrics import match_trial
 from revertive.skills.library import MotionLibrary
 from revertive.task import Episode, Executor, LearnedRevertPolicy, load_task
 from revertive.task.policies import POLICIES, make_policy
-from revertive.task.recovery import REVERT_PREFIX
 
 __all__ = ["PREPARE_SEED", "cache_dir", "disturbance_schedule", "parse_disturbance",
            "run_trial", "simulate_episode", "simulated_trial", "unjudged_time"]
@@ -373,6 +372,8 @@ def run_trial(
     max_recoveries: int = 20,
     monitor_params: dict | None = None,
     monitor_reverts: bool = True,
+    still_speed: float | None = None,
+    escalate_after: int | None = None,
     wrap_monitor=None,
     cache: str | Path | None = None,
 ) -> Episode:
@@ -395,9 +396,12 @@ def run_trial(
         The scene's wrench source: the wrist F/T site, or the estimate from joint torques.
     model, detector, n_demos : training settings of the cached library (ignored with `library`).
     monitor_params : dict, optional
-        Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts).
-    monitor_reverts : bool
-        Introspect the revert motions too (see `Executor`).
+        Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts, ...; None values
+        are left out), over the library's `monitor_params`, else over the campaigns'
+        (`DEFAULT_MONITOR_PARAMS`: a library trained for `run_trial` or a campaign has none).
+    monitor_reverts, still_speed, escalate_after :
+        The `Executor`'s (introspect the revert motions too; wait for a still hand before
+        each revert; escalate after this many anomalies in a row in one node).
 
     The episode's metadata holds the seed, the artefacts' paths, the disturbances as given, the
     ground truth of those that fired and the physical outcome.
@@ -414,7 +418,10 @@ def run_trial(
     library_path, motions_path = _trial_artefacts(task, base, root, library, model, detector, n_demos,
                                                    wrench)
     graph = base.with_motions(MotionLibrary.load(motions_path))
-    monitor = SkillLibrary.load(library_path).monitor(**(monitor_params or {}))
+    loaded = SkillLibrary.load(library_path)
+    given = {k: v for k, v in (monitor_params or {}).items() if v is not None}
+    monitor = loaded.monitor(**{**({} if loaded.monitor_params else DEFAULT_MONITOR_PARAMS),
+                                **given})
     if wrap_monitor is not None:
         monitor = wrap_monitor(monitor)
     policy_path = root / task / "learned_policy.json"
@@ -423,7 +430,8 @@ def run_trial(
     else:
         chosen = make_policy(policy)
     executor = Executor(max_recoveries_per_node=max_recoveries_per_node, max_recoveries=max_recoveries,
-                        recovery=recovery, monitor_reverts=monitor_reverts)
+                        recovery=recovery, monitor_reverts=monitor_reverts,
+                        still_speed=still_speed, escalate_after=escalate_after)
     episode, env = simulate_episode(graph, task, seed, schedule, monitor, chosen, executor,
                                     np.random.default_rng(seed),
                                     {} if wrench == "ft" else {"wrench_source": wrench})

@@ -70,7 +70,7 @@ from revertive.introspection.detector import DETECTORS, Detector
 from revertive.introspection.envelope import EnvelopeDetector
 from revertive.introspection.frames import FRAMES, frame_needs_goal, to_frame
 from revertive.introspection.thresholds import F1Threshold, F2Threshold, GradientThreshold
-from revertive.recording import Recording
+from revertive.recording import Recording, median_sample_rate
 from revertive.robot import N_CHANNELS
 
 __all__ = ["DETECTORS", "FRAMES", "MIN_EXECUTIONS", "RECOMMENDED_EXECUTIONS", "SkillLibrary",
@@ -185,8 +185,7 @@ def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: s
     recs = list(data)
     if trial_names is not None and len(trial_names) != len(recs):
         raise ValidationError(f"{len(trial_names)} trial names for {len(recs)} recordings")
-    rates = [r for r in (rec.sample_rate() for rec in recs) if r is not None]
-    out["sample_rate_hz"] = float(np.median(rates)) if rates else None
+    out["sample_rate_hz"] = median_sample_rate(recs)
     out["channels"] = list(recs[0].channels)
     units = recs[0].metadata.get("units")
     out["units"] = dict(units) if isinstance(units, Mapping) else None

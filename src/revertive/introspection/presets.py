@@ -13,6 +13,10 @@ docs/presets.md says what each is for, what it was validated on and why each val
   monitoring (`revertive.hygiene`). The command line's default.
 - "paper": the method as the paper states it: sHDP-HMM with its own defaults, F2, leave-one-out,
   no debounce.
+
+The monitoring of revert motions validated in the simulated campaigns (`revert_monitor_params`)
+is not part of a preset: it applies to libraries with models of revert motions, and its warmup is
+a duration, converted to samples at the training recordings' rate.
 """
 
 from __future__ import annotations
@@ -22,14 +26,24 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from revertive._validation import check_scalar
+from revertive.events import REVERT_PREFIX
 from revertive.exceptions import ValidationError
 from revertive.robot import per_channel
 
-__all__ = ["DEFAULT_PRESET", "PRESETS", "Preset", "SENSOR_NOISE_FLOOR", "get_preset"]
+__all__ = ["DEFAULT_PRESET", "PRESETS", "Preset", "REVERT_WARMUP_FACTOR", "REVERT_WARMUP_S",
+           "SENSOR_NOISE_FLOOR", "get_preset", "revert_monitor_params", "revert_warmup_samples"]
 
 #: Noise floor (raw units, `noise_floor` of both models) on the orientation only: 0.005 per
 #: quaternion component. Its measurements are in docs/presets.md.
 SENSOR_NOISE_FLOOR = per_channel(position=0.0, orientation=5e-3, force=0.0, torque=0.0)
+
+#: Monitor warmup (s) of the revert motions validated with monitored reverts in the simulated
+#: campaigns (140 samples at the simulator's 200 Hz; docs/introspection.md, "Revert motions").
+REVERT_WARMUP_S = 0.7
+#: During that warmup, crossings of this many times the threshold still flag (`OnlineMonitor`'s
+#: `warmup_factor`).
+REVERT_WARMUP_FACTOR = 10.0
 
 _CAMPAIGN_MODEL_PARAMS: dict[str, dict] = {
     "hmm": {"n_states": 5, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-2,
@@ -153,3 +167,27 @@ def get_preset(name: str) -> Preset:
     if name not in PRESETS:
         raise ValidationError(f"unknown preset {name!r}; expected one of {sorted(PRESETS)}")
     return PRESETS[name]
+
+
+def revert_warmup_samples(rate_hz: float, seconds: float = REVERT_WARMUP_S) -> int:
+    """A revert warmup of `seconds` in samples at `rate_hz` (at least 1)."""
+    check_scalar(rate_hz, "rate_hz", min_val=0.0, include_min=False)
+    check_scalar(seconds, "seconds", min_val=0.0, include_min=False)
+    return max(1, round(seconds * rate_hz))
+
+
+def revert_monitor_params(warmup: int, factor: float | None = REVERT_WARMUP_FACTOR,
+                          ) -> dict[str, Any]:
+    """`SkillLibrary.monitor_params` entries of a revert warmup of `warmup` samples (0: none,
+    so the revert motions take the nodes' warmup) with crossings of `factor` x the threshold
+    flagging during it (None: none). The factor acts in the nodes' warmups too (`OnlineMonitor`),
+    as it did where it was validated."""
+    check_scalar(warmup, "revert warmup", kind=int, min_val=0)
+    if factor is not None:
+        check_scalar(factor, "revert warmup factor", min_val=1.0, include_min=False)
+    if not warmup:
+        if factor is not None:
+            raise ValidationError("a revert warmup factor needs a revert warmup (> 0 samples)")
+        return {}
+    return {"skill_warmup": {REVERT_PREFIX: warmup},
+            **({"warmup_factor": float(factor)} if factor is not None else {})}

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from revertive._validation import check_scalar
+from revertive.events import REVERT_PREFIX
 from revertive.exceptions import ValidationError
 from revertive.sim._assets import ARM_BODIES
 
@@ -53,8 +54,6 @@ TOOL_PARKED = np.array([0.0, 0.0, -3.0])
 
 #: What a disturbance may hit: an arm body or the scene's object.
 TARGETS = ARM_BODIES + ("object",)
-#: Prefix of the executor's labels of revert motions ("revert:<target>").
-REVERT_PREFIX = "revert:"
 
 
 def _check_link(link: str | None) -> None:

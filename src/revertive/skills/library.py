@@ -13,6 +13,7 @@ import numpy as np
 
 from revertive._persist import atomic_write_json, check_header, header, read_json
 from revertive._validation import check_scalar
+from revertive.events import REVERT_PREFIX
 from revertive.exceptions import ValidationError
 from revertive.recording import Recording
 from revertive.skills.motion import DMPMotion, InterpolatedMotion, motion_from_dict
@@ -98,7 +99,7 @@ class MotionLibrary(Mapping):
                 raise ValidationError(f"recording {i} is a {type(rec).__name__}, not a Recording")
             n_recordings += 1
             for name, a, b in rec.segments():
-                if name.startswith("revert:") or (kinds is not None and name not in kinds):
+                if name.startswith(REVERT_PREFIX) or (kinds is not None and name not in kinds):
                     continue
                 if b - a < 3:
                     raise ValidationError(

@@ -4,7 +4,13 @@ Pictures live in `revertive.task.draw` (`render_ascii`, `to_dot`, `draw`).
 """
 
 from revertive.task.episode import OUTCOMES, Episode
-from revertive.task.executor import REVERT_PREFIX, Executor, revert_skill_name
+from revertive.task.executor import (
+    ESCALATE_AFTER,
+    REVERT_PREFIX,
+    STILL_SPEED,
+    Executor,
+    revert_skill_name,
+)
 from revertive.task.graph import (
     GRIPPER,
     DependencyChart,
@@ -34,9 +40,11 @@ from revertive.task.policies import (
 from revertive.taskspec import GoalSpec, NodeSpec, TaskSpec, load_task_spec, parse_task_spec
 
 __all__ = [
+    "ESCALATE_AFTER",
     "OUTCOMES",
     "POLICIES",
     "REVERT_PREFIX",
+    "STILL_SPEED",
     "DependencyChart",
     "Episode",
     "Executor",

@@ -80,7 +80,14 @@ from revertive.verdict import (
     needs_goal,
 )
 
-__all__ = ["Executor", "Phase", "REVERT_PREFIX", "revert_skill_name"]
+__all__ = ["ESCALATE_AFTER", "Executor", "Phase", "REVERT_PREFIX", "STILL_SPEED", "revert_skill_name"]
+
+#: `Executor.still_speed` (m/s) validated with monitored reverts in the simulated campaigns
+#: (docs/introspection.md, "Revert motions"); the executor's own default is None (the paper's).
+STILL_SPEED = 0.02
+#: `Executor.escalate_after` validated in the simulated campaigns (docs/campaign_config.md);
+#: the executor's own default is None (the paper's).
+ESCALATE_AFTER = 2
 
 #: Seconds over which a fallen object's perceived motion is compared with `settle_speed`.
 _SETTLE_WINDOW = 0.5

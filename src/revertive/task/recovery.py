@@ -16,13 +16,13 @@ from typing import Protocol
 
 import numpy as np
 
+from revertive.events import REVERT_PREFIX
 from revertive.exceptions import ValidationError
 from revertive.task.graph import GRASP_KEYS, TaskGraph, gripper_holds
 
 __all__ = ["History", "Leg", "LegKind", "RetracingRevert", "RevertMotion", "StandUpPlan", "StraightRevert",
            "revert_skill_name"]
 
-REVERT_PREFIX = "revert:"
 #: Label suffix of the legs of a retracing revert before its last one ("revert:pick/retrace").
 RETRACE_SUFFIX = "/retrace"
 #: `Leg.pose_of` of the home pose (a revert to the start node) and of stand-up legs.
