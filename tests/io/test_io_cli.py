@@ -107,7 +107,7 @@ def test_train_records_the_validated_revert_monitoring_when_the_trials_have_reve
     makes use them (a revert's warmup differs from a node's); options override; 0 turns off."""
     res = _train(tmp_path, ("reach", "revert:reach"))
     assert res.exit_code == 0, res.output
-    assert "revert motions: warmup 70 samples, flagging 10 x the threshold in it" in res.output
+    assert "revert motions: warmup 70 samples (0.70 s at 100 Hz), flagging 10 x the threshold in it" in res.output
     lib = SkillLibrary.load(tmp_path / "lib")
     assert lib.monitor_params == {"debounce": 10, "warmup": 5,
                                   "skill_warmup": {"revert:": 70}, "warmup_factor": 10.0}
@@ -130,14 +130,38 @@ def test_train_records_the_validated_revert_monitoring_when_the_trials_have_reve
      "--revert-warmup and --revert-warmup-factor apply to revert motions (skills named "
      "revert:...), and the trials have none; their skills: ['reach', 'grasp']"),
     (("reach", "revert:reach"), ["--revert-warmup", "0", "--revert-warmup-factor", "5"],
-     "a revert warmup factor needs a revert warmup"),
-    (("reach", "revert:reach"), ["--revert-warmup-factor", "1"], "revert warmup factor"),
-    (("reach", "revert:reach"), ["--revert-warmup", "-3"], "revert warmup"),
+     "--revert-warmup-factor needs a revert warmup (--revert-warmup > 0)"),
+    (("reach", "revert:reach"), ["--revert-warmup-factor", "1"],
+     "--revert-warmup-factor must be > 1 (0: none), got 1"),
+    (("reach", "revert:reach"), ["--revert-warmup-factor", "nan"],
+     "--revert-warmup-factor must be > 1 (0: none), got nan"),
+    (("reach", "revert:reach"), ["--revert-warmup", "-3"],
+     "--revert-warmup must be >= 0 (0: the nodes' warmup), got -3"),
 ])
 def test_train_refuses_revert_monitoring_it_cannot_apply(tmp_path, skills, options, message):
     res = _train(tmp_path, skills, *options)
     assert res.exit_code == 1 and message in res.output, res.output
     assert not (tmp_path / "lib").exists()
+
+
+def test_train_names_the_trials_it_skipped_when_revert_options_find_no_revert_motions(tmp_path):
+    """A trial with anomaly labels (a disturbed run, whose reverts follow real collisions) is
+    skipped by --nominal-only, the default, and the error says so; turning the options off (0)
+    is accepted whatever the trials hold."""
+    from revertive.io.dataset import anomaly_event
+
+    ds = Dataset.create(tmp_path / "ds")
+    for seed in range(3):
+        ds.add(smooth_trial(seed), name=f"s{seed}")
+    flagged = smooth_trial(9, skills=("reach", "revert:reach"),
+                           events=[anomaly_event(0.3, 0.4, kind="collision")])
+    ds.add(flagged, name="flagged")
+    assert ds.info("flagged").has_anomalies
+    res = _train(tmp_path, (), "--revert-warmup", "30")
+    assert res.exit_code == 1, res.output
+    assert "1 trials with anomaly labels were skipped (--no-nominal-only keeps them)" in res.output
+    res = _train(tmp_path, (), "--revert-warmup", "0", "--revert-warmup-factor", "0")
+    assert res.exit_code == 0, res.output
 
 
 def test_train_evaluate_and_monitor_through_a_pipe(tmp_path):

@@ -224,3 +224,25 @@ def test_libraries_whose_frames_need_goals_are_refused(params):
 
     with pytest.raises(ValidationError, match="no goal input"):
         MonitorCore(SkillLibrary(**params), mapping=None)
+
+
+def test_the_monitor_node_takes_the_librarys_monitor_settings_unless_told_otherwise():
+    """Options left unset (-1, the defaults) are the library's `monitor_params`; set ones win."""
+    from helpers.recordings import smooth_trial
+    from revertive.introspection import SkillLibrary
+    from revertive.ros.monitor import MonitorCore
+    from revertive.ros.rospy_node import MonitorOptions
+
+    library = SkillLibrary(model="hmm", model_params={"n_states": 2, "n_iter": 5},
+                           monitor_params={"debounce": 7, "warmup": 3}).fit(
+        [smooth_trial(s) for s in range(3)])
+    unset = MonitorOptions.resolve({}, lambda name, default: default)
+    core = MonitorCore(library, _mapping(), **unset.monitor_settings())
+    assert (core.stream.monitor.debounce, core.stream.monitor.warmup) == (7, 3)
+    assert core.stream.monitor.max_dropouts == 5  # not in the library: the monitor's default
+    given = MonitorOptions.resolve({"debounce": 2}, lambda name, default: default)
+    core = MonitorCore(library, _mapping(), **given.monitor_settings())
+    assert (core.stream.monitor.debounce, core.stream.monitor.warmup) == (2, 3)
+    bad = MonitorOptions.resolve({"warmup": -4}, lambda name, default: default)
+    with pytest.raises(ValueError, match=r"warmup \(--warmup or ~warmup\) must be >= 0"):
+        bad.monitor_settings()

@@ -16,7 +16,7 @@ from revertive.cli._options import executor_settings
 from revertive.exceptions import ValidationError
 from revertive.introspection import SkillLibrary
 
-pytestmark = pytest.mark.sim
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 HOLD = 1.0  # Executor.hold_after_anomaly
 SAMPLE = 1.0 / 200.0  # the simulator's sample period
@@ -45,12 +45,15 @@ def _pushed(learned, monkeypatch, *options, library="library", push="pre_place:h
 
 def test_run_monitors_with_the_librarys_settings_else_the_campaigns(learned, monkeypatch):
     campaigns = _pushed(learned, monkeypatch)  # the library has no monitor settings
+    assert campaigns == _pushed(learned, monkeypatch, "--debounce", "10", "--warmup", "5")
     raw = _pushed(learned, monkeypatch, "--debounce", "1", "--warmup", "0")
     assert campaigns[0] - raw[0] >= 9 * SAMPLE - 1e-9  # debounce 10: nine samples later at least
     lib = SkillLibrary.load(learned / "library")
     lib.monitor_params = {"debounce": 1, "warmup": 0}
     lib.save(learned / "library_raw")
     assert _pushed(learned, monkeypatch, library="library_raw")[0] == raw[0]
+    assert _pushed(learned, monkeypatch, "--debounce", "10", "--warmup", "5",
+                   library="library_raw") == campaigns  # the options over the library's
 
 
 def test_run_waits_for_a_still_hand_before_a_monitored_revert(learned, monkeypatch):
@@ -71,7 +74,8 @@ def test_executor_options_zero_is_off_and_negatives_are_refused():
     assert executor_settings(True, 0.0, 0) == {"monitor_reverts": True, "still_speed": None,
                                                "escalate_after": None}
     assert executor_settings(False, 0.02, 2)["still_speed"] is None
-    with pytest.raises(ValidationError, match="--still-speed must be >= 0"):
-        executor_settings(True, -0.1, 2)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValidationError, match="--still-speed must be a finite number >= 0"):
+            executor_settings(True, bad, 2)
     with pytest.raises(ValidationError, match="--escalate-after must be >= 0"):
         executor_settings(True, 0.02, -1)

@@ -52,8 +52,9 @@ EscalateAfter = Annotated[int, typer.Option(
 def executor_settings(monitor_reverts: bool, still_speed: float, escalate_after: int) -> dict:
     """`Executor` keyword arguments of those options: 0 is None (off); the still speed acts
     only with revert monitoring, as in the campaigns that validated it."""
-    if still_speed < 0:
-        raise ValidationError(f"--still-speed must be >= 0 (0: off), got {still_speed:g}")
+    if not still_speed >= 0 or still_speed == float("inf"):  # (NaN too)
+        raise ValidationError(f"--still-speed must be a finite number >= 0 (0: off), got "
+                              f"{still_speed:g}")
     if escalate_after < 0:
         raise ValidationError(f"--escalate-after must be >= 0 (0: never), got {escalate_after}")
     return {"monitor_reverts": monitor_reverts,

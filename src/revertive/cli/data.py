@@ -252,7 +252,8 @@ def train(
             params["skill_tare_samples"] = {REVERT_PREFIX: revert_tare or None}
         recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
         params["monitor_params"] = {**(params["monitor_params"] or {}), **_revert_monitoring(
-            recordings, ds.skills(names), revert_warmup, revert_warmup_factor)} or None
+            recordings, ds.skills(names), revert_warmup, revert_warmup_factor,
+            len(chosen) - len(names))} or None
         library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
         with progress_bar("training", len(ds.skills(names))) as advance:
             library.fit(recordings, trial_names=names, dataset=str(dataset), progress=advance)
@@ -262,8 +263,9 @@ def train(
     typer.echo(f"trained {len(library)} skills on {len(names)} trials (preset {value(preset)}) -> {out}")
     reverts = (library.monitor_params or {}).get("skill_warmup", {}).get(REVERT_PREFIX)
     if reverts:
-        factor = library.monitor_params.get("warmup_factor")
+        factor, rate = library.monitor_params.get("warmup_factor"), library.sample_rate_hz
         typer.echo(f"  revert motions: warmup {reverts} samples"
+                   + (f" ({reverts / rate:.2f} s at {rate:.4g} Hz)" if rate else "")
                    + (f", flagging {factor:g} x the threshold in it" if factor else ""))
     for skill, cal in library.calibration_.items():
         fa = "-" if cal["warnings"] and "by construction" in cal["warnings"][0] else \
@@ -275,9 +277,10 @@ def train(
 
 
 def _revert_monitoring(recordings: list, skills: list[str], warmup: int | None,
-                       factor: float | None) -> dict:
+                       factor: float | None, n_skipped: int) -> dict:
     """The monitor parameters of the revert motions `revertive train` records: the validated
-    ones where not given; none without revert motions in `skills` (giving them is an error)."""
+    ones where not given; none without revert motions in `skills` (asking for some is an error;
+    `n_skipped`: trials left out for their anomaly labels, named in it)."""
     from revertive.events import REVERT_PREFIX
     from revertive.introspection.presets import (
         REVERT_WARMUP_FACTOR,
@@ -286,11 +289,20 @@ def _revert_monitoring(recordings: list, skills: list[str], warmup: int | None,
     )
     from revertive.recording import median_sample_rate
 
+    if warmup is not None and warmup < 0:
+        raise ValidationError(f"--revert-warmup must be >= 0 (0: the nodes' warmup), got {warmup}")
+    if factor is not None and factor != 0 and not factor > 1:  # (NaN too)
+        raise ValidationError(f"--revert-warmup-factor must be > 1 (0: none), got {factor:g}")
+    if not recordings:
+        return {}  # (training says there is nothing to train on)
     if not any(s.startswith(REVERT_PREFIX) for s in skills):
-        if warmup is not None or factor is not None:
+        if warmup or factor:
+            skipped = (f"; {n_skipped} trials with anomaly labels were skipped (--no-nominal-only "
+                       "keeps them)" if n_skipped else "")
             raise ValidationError(
                 f"--revert-warmup and --revert-warmup-factor apply to revert motions (skills "
-                f"named {REVERT_PREFIX}...), and the trials have none; their skills: {skills}")
+                f"named {REVERT_PREFIX}...), and the trials have none; their skills: "
+                f"{skills}{skipped}")
         return {}
     if warmup is None:
         rate = median_sample_rate(recordings)
@@ -298,6 +310,8 @@ def _revert_monitoring(recordings: list, skills: list[str], warmup: int | None,
             raise ValidationError("the trials have no sample rate (fewer than 2 samples each): "
                                   "give --revert-warmup in samples")
         warmup = revert_warmup_samples(rate)
+    if warmup == 0 and factor:
+        raise ValidationError("--revert-warmup-factor needs a revert warmup (--revert-warmup > 0)")
     if factor is None:
         factor = REVERT_WARMUP_FACTOR if warmup else None
     return revert_monitor_params(warmup, factor or None)

@@ -20,6 +20,16 @@ app.add_typer(ros_app, name="ros")
 _ROS_ARGS = {"allow_extra_args": True, "ignore_unknown_options": True}
 
 
+def _ros_remappings(ctx: typer.Context) -> list[str]:
+    """The extra arguments, for rospy; an option typer does not know is an error, not a
+    remapping (it would be dropped silently)."""
+    unknown = [a for a in ctx.args if a.startswith("-") and ":=" not in a]
+    if unknown:
+        raise typer.BadParameter(f"no such option: {' '.join(unknown)} (see --help; ROS "
+                                 "remappings are NAME:=VALUE)")
+    return list(ctx.args)
+
+
 @ros_app.command("monitor", context_settings=_ROS_ARGS)
 def monitor(
     ctx: typer.Context,
@@ -28,9 +38,9 @@ def monitor(
         str | None, typer.Option(help="Mapping TOML or shipped name (or ~mapping).")
     ] = None,
     namespace: Annotated[str | None, typer.Option(help="Output namespace (default /revertive).")] = None,
-    debounce: Annotated[int | None, typer.Option(help="Samples over threshold to flag (default 1).")] = None,
-    warmup: Annotated[int | None, typer.Option(help="Samples after a start never flagged (default 0).")] = None,
-    max_dropouts: Annotated[int | None, typer.Option(help="Missing samples before a dropout (default 5).")] = None,
+    debounce: Annotated[int | None, typer.Option(help="Samples over threshold to flag (default: the library's, else 1).")] = None,
+    warmup: Annotated[int | None, typer.Option(help="Samples after a start never flagged (default: the library's, else 0).")] = None,
+    max_dropouts: Annotated[int | None, typer.Option(help="Missing samples before a dropout (default: the library's, else 5).")] = None,
     expected_hz: Annotated[
         float | None, typer.Option(help="Expected sample rate (default 0: estimated from the stamps).")
     ] = None,
@@ -53,7 +63,7 @@ def monitor(
     from revertive.ros.rospy_node import run_monitor
 
     given = {k: v for k, v in ctx.params.items() if v is not None}
-    ros_args = list(ctx.args)
+    ros_args = _ros_remappings(ctx)
     if library is not None and ":=" in library:  # roslaunch gave no library argument
         ros_args.insert(0, given.pop("library"))
     try:
@@ -96,6 +106,7 @@ def robot(
     from revertive.skills import MotionLibrary
     from revertive.task import Executor, RetryPolicy, RevertPolicy, load_task
 
+    remaps = _ros_remappings(ctx)
     try:
         if policy not in ("revert", "retry"):
             raise typer.BadParameter(f"policy must be revert or retry, got {policy!r}")
@@ -107,7 +118,7 @@ def robot(
         graph = load_task(task).with_motions(MotionLibrary.load(path))
         monitor = SkillLibrary.load(library).monitor()
         rospy = import_rospy()
-        rospy.init_node("revertive_executor", argv=["revertive", *ctx.args],
+        rospy.init_node("revertive_executor", argv=["revertive", *remaps],
                         disable_signals=True)
         ros_robot = RosRobot(timeout=timeout, lockstep=lockstep)
         chosen = RevertPolicy() if policy == "revert" else RetryPolicy()
@@ -156,6 +167,7 @@ def sim_serve(
     from revertive.sim import make
     from revertive.task.graph import load_task
 
+    remaps = _ros_remappings(ctx)
     try:
         nodes = [n.name for n in load_task(task)]
         chosen = [parse_disturbance(d, nodes) for d in disturb or ()]
@@ -163,7 +175,7 @@ def sim_serve(
         env.set_disturbances(chosen)
         first = env.reset(np.random.default_rng(seed))  # as `revertive run` seeds its trial
         rospy = import_rospy()
-        rospy.init_node("revertive_sim", argv=["revertive", *ctx.args])
+        rospy.init_node("revertive_sim", argv=["revertive", *remaps])
         server = RobotServer(env, lockstep=lockstep)
         rospy.loginfo("revertive sim: %s seed %d, disturbances %s", task, seed, chosen)
         server.serve(first, duration)

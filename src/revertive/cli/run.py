@@ -40,8 +40,9 @@ def run(
         help="Consecutive over-threshold samples needed to flag (default: the library's, else "
              f"the campaigns' {_CAMPAIGN_MONITOR['debounce']}).")] = None,
     revert_monitoring: bool = typer.Option(
-        True, help="Introspect revert motions too (with the library's models of them; the "
-                   "cached library has none)."),
+        True, "--monitor-reverts/--no-monitor-reverts", "--revert-monitoring/--no-revert-monitoring",
+        help="Introspect revert motions too (with the library's models of them; the cached "
+             "library has none)."),
     still_speed: StillSpeed = STILL_SPEED,
     escalate_after: EscalateAfter = ESCALATE_AFTER,
     no_recovery: bool = typer.Option(False, "--no-recovery", help="Stop at the first anomaly."),

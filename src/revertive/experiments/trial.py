@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from revertive.events import REVERT_PREFIX, Event
+from revertive.events import Event
 from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import TrialSpec
 from revertive.experiments.pipeline import (
@@ -49,6 +49,7 @@ from revertive.experiments.regimes import WRENCH_SOURCES, hard_schedule, trial_s
 from revertive.experiments.scoring import DEFAULT_TOLERANCE_S
 from revertive.introspection import SkillLibrary
 from revertive.introspection.metrics import match_trial
+from revertive.introspection.presets import revert_monitor_params
 from revertive.skills.library import MotionLibrary
 from revertive.task import Episode, Executor, LearnedRevertPolicy, load_task
 from revertive.task.policies import POLICIES, make_policy
@@ -194,11 +195,11 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
     library = _library(str(prepared["libraries"][spec.model]))
     monitor_params = dict(context.get("monitor_params", DEFAULT_MONITOR_PARAMS))
     revert_warmup = spec.params.get("revert_warmup")
-    if revert_warmup is not None:  # the revert motions' own warmup (--revert-warmup)
+    if revert_warmup is not None:  # (--revert-warmup, --revert-warmup-factor)
+        revert = revert_monitor_params(int(revert_warmup), spec.params.get("revert_warmup_factor"))
         monitor_params["skill_warmup"] = {**monitor_params.get("skill_warmup", {}),
-                                          REVERT_PREFIX: int(revert_warmup)}
-    if spec.params.get("revert_warmup_factor") is not None:  # (--revert-warmup-factor)
-        monitor_params["warmup_factor"] = float(spec.params["revert_warmup_factor"])
+                                          **revert.pop("skill_warmup")}
+        monitor_params.update(revert)
     monitor = library.monitor(**monitor_params, coverage=spec.params.get("coverage"))
     n_per_node = int(spec.params.get("anomalies_per_node", 5))
     executor = Executor(

@@ -139,7 +139,8 @@ class MonitorCore:
     Parameters
     ----------
     library : fitted SkillLibrary
-        Its `monitor(debounce=, warmup=, max_dropouts=)` judges the samples; a library whose
+        Its `monitor(debounce=, warmup=, max_dropouts=)` judges the samples (None: the
+        library's `monitor_params`, else the monitor's defaults); a library whose
         frames need each skill's goal (frame "goal" or "path", or such `skill_frames`) is refused
         (no goal reaches the node).
     mapping : Mapping
@@ -151,7 +152,8 @@ class MonitorCore:
     """
 
     def __init__(self, library: Any, mapping: Mapping, policy: ImportPolicy | None = None, *,
-                 debounce: int = 1, warmup: int = 0, max_dropouts: int = 5,
+                 debounce: int | None = None, warmup: int | None = None,
+                 max_dropouts: int | None = None,
                  health: StreamHealth | None = None) -> None:
         if library.needs_goal:
             raise ValidationError(

@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass, fields
 from typing import Any
 
+from revertive.exceptions import ValidationError
 from revertive.ros.monitor import (
     DiagnosticLevel,
     MonitorCore,
@@ -38,9 +39,9 @@ class MonitorOptions:
     library: str = ""
     mapping: str = ""
     namespace: str = "/revertive"
-    debounce: int = 1
-    warmup: int = 0
-    max_dropouts: int = 5
+    debounce: int = -1  # -1 for the monitor settings: the library's (`SkillLibrary.monitor`)
+    warmup: int = -1
+    max_dropouts: int = -1
     expected_hz: float = 0.0  # 0: estimated from the first stamps
     stall_after: float = 0.0  # 0: five expected sample periods
     error_after: float = 1.0
@@ -62,6 +63,18 @@ class MonitorOptions:
                 f"~{f.name}", default)
             out[f.name] = type(default)(value)
         return cls(**out)
+
+    def monitor_settings(self) -> dict[str, int | None]:
+        """debounce, warmup and max_dropouts for `SkillLibrary.monitor`: None (the library's)
+        where not set (-1)."""
+        out = {}
+        for name in ("debounce", "warmup", "max_dropouts"):
+            v = getattr(self, name)
+            if v < -1:
+                raise ValidationError(f"{name} (--{name.replace('_', '-')} or ~{name}) must be "
+                                      f">= 0 (-1: the library's), got {v}")
+            out[name] = None if v == -1 else v
+        return out
 
     def policy_changes(self) -> dict[str, str]:
         names = ("stale", "nan", "duplicate_stamps", "non_monotonic", "unknown_label")
@@ -198,7 +211,6 @@ def run_monitor(given: dict[str, Any], argv: list[str] | None = None,
                 node_name: str = "revertive_monitor") -> None:
     """`revertive ros monitor`: start the node (options: command line over `~params`), spin."""
     rospy = import_rospy()
-    from revertive.exceptions import ValidationError
     from revertive.introspection import SkillLibrary
     from revertive.io.mapping import load_mapping
     from revertive.io.report import ImportPolicy
@@ -212,8 +224,7 @@ def run_monitor(given: dict[str, Any], argv: list[str] | None = None,
     policy = ImportPolicy.from_dict(mapping.policy, mapping.source).updated(
         **options.policy_changes())
     core = MonitorCore(SkillLibrary.load(options.library), mapping, policy,
-                       debounce=options.debounce, warmup=options.warmup,
-                       max_dropouts=options.max_dropouts, health=health_from(options))
+                       **options.monitor_settings(), health=health_from(options))
     node = RospyMonitorNode(core, options)
     rospy.loginfo("revertive monitor: %s on %s -> %s", options.library, list(core.topics),
                   options.namespace)
