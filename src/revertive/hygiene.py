@@ -13,6 +13,15 @@ sessions (the Baxter recordings: 2-5 N). With `n_samples` given, each execution'
 relative to the mean wrench of its first `n_samples` samples; the mean is causal (sample i uses the
 first min(i + 1, n_samples) samples), so the batch form (training) and the online form (`WrenchTare`,
 the monitor) give the same values sample for sample.
+
+Start-wrench allowance: a motion that starts wherever a collision left the arm (a revert) starts
+with the wrench of whatever the collision left it touching (the hand pressed on the table, the
+carried object resting on it, a finger against the object), which goes as the motion moves away.
+With `n_samples` and a skill's `reference` wrench, each channel's deviation from the reference is
+shrunk towards it by the execution's start deviation (the causal mean over its first `n_samples`
+samples, as the tare): a start offset that persists or fades leaves the reference, a force that
+grows beyond it (a new collision) remains. Unlike a tare, an offset that goes away (lift-off) does
+not turn into a deviation of the opposite sign.
 """
 
 from __future__ import annotations
@@ -27,7 +36,9 @@ __all__ = [
     "FORCE_TORQUE",
     "QUATERNION",
     "QuaternionContinuity",
+    "WrenchAllowance",
     "WrenchTare",
+    "allow_start_wrench",
     "continuous_quaternions",
     "quaternion_columns",
     "tare_wrench",
@@ -148,4 +159,57 @@ class WrenchTare:
             self._count += 1
         out = np.array(x, dtype=float, copy=True)
         out[FORCE_TORQUE] = w - self.offset
+        return out
+
+
+def _check_allowance(n_samples: int, reference: np.ndarray) -> np.ndarray:
+    check_scalar(n_samples, "allowance samples", kind=(int, np.integer), min_val=1)
+    ref = np.asarray(reference, dtype=float)
+    if ref.shape != (6,) or not np.all(np.isfinite(ref)):
+        raise ValidationError(f"the reference wrench must be 6 finite numbers, got {reference!r}")
+    return ref
+
+
+def _shrink(deviation: np.ndarray, allowance: np.ndarray) -> np.ndarray:
+    return np.sign(deviation) * np.maximum(np.abs(deviation) - allowance, 0.0)
+
+
+def allow_start_wrench(X: np.ndarray, n_samples: int, reference: np.ndarray) -> np.ndarray:
+    """A copy of one execution `X` (n, 13) whose wrench deviations from `reference` (6,) are
+    shrunk by its start deviation (see the module docstring)."""
+    ref = _check_allowance(n_samples, reference)
+    out = np.array(X, dtype=float, copy=True)
+    D = out[:, FORCE_TORQUE] - ref
+    n = min(n_samples, D.shape[0])
+    allowance = np.abs(np.cumsum(D[:n], axis=0) / np.arange(1, n + 1)[:, None])
+    if n < D.shape[0]:
+        allowance = np.vstack([allowance, np.repeat(allowance[-1:], D.shape[0] - n, axis=0)])
+    out[:, FORCE_TORQUE] = ref + _shrink(D, allowance)
+    return out
+
+
+class WrenchAllowance:
+    """The online form of `allow_start_wrench`: `reset()` at a skill's start, `update(x)` ->
+    a copy with the allowance applied. Non-finite samples (dropouts) pass unchanged and do not
+    count towards the start deviation."""
+
+    def __init__(self, n_samples: int, reference: np.ndarray) -> None:
+        self.reference = _check_allowance(n_samples, reference)
+        self.n_samples = n_samples
+        self.reset()
+
+    def reset(self) -> None:
+        self._sum = np.zeros(6)
+        self._count = 0
+
+    def update(self, x: np.ndarray) -> np.ndarray:
+        w = x[FORCE_TORQUE]
+        if not np.all(np.isfinite(w)):
+            return x
+        d = w - self.reference
+        if self._count < self.n_samples:
+            self._sum = self._sum + d
+            self._count += 1
+        out = np.array(x, dtype=float, copy=True)
+        out[FORCE_TORQUE] = self.reference + _shrink(d, np.abs(self._sum / self._count))
         return out

@@ -11,7 +11,9 @@ import pytest
 from revertive.exceptions import ParameterError, ValidationError
 from revertive.hygiene import (
     QuaternionContinuity,
+    WrenchAllowance,
     WrenchTare,
+    allow_start_wrench,
     continuous_quaternions,
     tare_wrench,
 )
@@ -196,3 +198,62 @@ def test_wrench_tare_batch_and_online_agree():
     np.testing.assert_array_equal(batch[:, :7], X[:, :7])
     with pytest.raises(ParameterError, match="tare_samples must be >= 1"):
         WrenchTare(0)
+
+
+def test_start_wrench_allowance_batch_and_online_agree_and_keep_only_what_grows():
+    """A start offset that persists or fades is taken back to the reference; a force that grows
+    beyond it remains (less the allowance); dropouts pass and do not count."""
+    ref = np.array([0.0, 0.0, 3.5, 0.0, 0.0, 0.0])
+    X = np.zeros((40, 13))
+    X[:, 7:13] = ref
+    X[:, 9] += np.r_[np.full(10, -3.0), np.linspace(-3.0, 0.0, 10), np.zeros(20)]  # lift-off
+    X[30:, 7] += 5.0  # a push along x after the start
+    X[25, 7:13] = np.nan
+    batch = allow_start_wrench(X, 5, ref)
+    online = WrenchAllowance(5, ref)
+    np.testing.assert_allclose(np.array([online.update(x) for x in X]), batch, rtol=0,
+                               atol=1e-12, equal_nan=True)
+    ok = ~np.isnan(batch[:, 9])
+    np.testing.assert_allclose(batch[ok, 9], 3.5)  # the resting load and its lift-off: gone
+    np.testing.assert_allclose(batch[30:, 7], 5.0)  # the push: all of it (x started at 0)
+    np.testing.assert_array_equal(batch[:, :7], X[:, :7])
+    np.testing.assert_allclose(allow_start_wrench(X[:3], 5, ref)[:, 9], 3.5)  # shorter than n
+    with pytest.raises(ValidationError, match="the reference wrench must be 6 finite numbers"):
+        WrenchAllowance(5, [0.0, 1.0])
+    with pytest.raises(ParameterError, match="allowance samples must be >= 1"):
+        allow_start_wrench(X, 0, ref)
+
+
+def test_a_revert_started_against_a_contact_is_not_flagged_with_the_allowance(train_data,
+                                                                              hmm_params, tmp_path):
+    """Trained with `skill_wrench_allowance`, a skill whose executions start with a 6 N offset
+    that fades is judged like its training executions, a push later in it still flags, and the
+    monitor (online) sees what `prepare` (batch) gives; the reference survives save and load."""
+    data = {"revert:a": train_data["skill_0"]}
+    lib = SkillLibrary(model="hmm", model_params=hmm_params, random_state=0,
+                       skill_wrench_allowance={"revert:": 10}).fit(data)
+    plain = SkillLibrary(model="hmm", model_params=hmm_params, random_state=0).fit(data)
+    X = train_data["skill_0"][1].copy()
+    n = len(X)
+    fade = np.clip(1.0 - np.arange(n) / 20.0, 0.0, None)
+    started = X.copy()
+    started[:, 9] -= 6.0 * fade  # pressed on the table, released over 20 samples
+    assert any(v.anomalous for v in plain.monitor(debounce=3).run("revert:a", started))
+    assert not any(v.anomalous for v in lib.monitor(debounce=3).run("revert:a", started))
+    pushed = started.copy()
+    pushed[n // 2:n // 2 + 15, 7] += 8.0
+    assert any(v.anomalous for v in lib.monitor(debounce=3).run("revert:a", pushed))
+    lib.save(tmp_path / "lib")
+    back = SkillLibrary.load(tmp_path / "lib")
+    np.testing.assert_array_equal(back.wrench_reference("revert:a"), lib.wrench_reference("revert:a"))
+    online = [v.metric for v in back.monitor().run("revert:a", pushed)]
+    bare = SkillLibrary(model="hmm", model_params=hmm_params)
+    bare.skills_, bare.models_ = lib.skills_, lib.models_
+    bare.detectors_, bare.calibration_ = lib.detectors_, lib.calibration_
+    batch = [v.metric for v in bare.monitor().run("revert:a", lib.prepare(pushed, skill="revert:a"))]
+    np.testing.assert_allclose(online, batch, rtol=0, atol=1e-9, equal_nan=True)
+    manifest = json.loads((tmp_path / "lib" / "manifest.json").read_text())
+    assert manifest["params"]["skill_wrench_allowance"] == {"revert:": 10}
+    assert manifest["training"]["skill_wrench_allowance_samples"] == {"revert:": 10}
+    with pytest.raises(ValidationError, match="has no wrench reference"):
+        plain.wrench_reference("revert:a")

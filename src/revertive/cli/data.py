@@ -194,6 +194,13 @@ def train(
         typer.Option(help="Tare the wrench of the revert motions (skills named revert:...) on "
                           "each one's first N samples (default: --tare-samples; 0: no tare)."),
     ] = None,
+    revert_allowance: Annotated[
+        int | None,
+        typer.Option(help="Start-wrench allowance of the revert motions (skills named "
+                          "revert:...): each one's wrench deviation from its skill's median "
+                          "training wrench shrunk by the deviation of its first N samples "
+                          "(default and 0: none)."),
+    ] = None,
     debounce: Annotated[
         int | None, typer.Option(help="Monitors' debounce, recorded in the library (default: the preset's).")
     ] = None,
@@ -250,6 +257,11 @@ def train(
             if revert_tare < 0:
                 raise ValidationError(f"--revert-tare must be >= 0 (0: no tare), got {revert_tare}")
             params["skill_tare_samples"] = {REVERT_PREFIX: revert_tare or None}
+        if revert_allowance is not None:
+            if revert_allowance < 0:
+                raise ValidationError(f"--revert-allowance must be >= 0 (0: none), got "
+                                      f"{revert_allowance}")
+            params["skill_wrench_allowance"] = {REVERT_PREFIX: revert_allowance or None}
         recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
         params["monitor_params"] = {**(params["monitor_params"] or {}), **_revert_monitoring(
             recordings, ds.skills(names), revert_warmup, revert_warmup_factor,

@@ -50,6 +50,9 @@ PAPER_TRIALS: dict[tuple[str, str, str], int] = {
 #: revert's start to its goal, or "goal", as every other skill (docs/introspection.md).
 REVERT_FRAMES = tuple(f for f in FRAMES if f != "world")
 
+#: Revert settings that act in training alone (the libraries), not in the trials' specs.
+_TRAINING_ONLY = ("revert_tare", "revert_allowance")
+
 #: The simulator's sample rate (`revertive.sim.SimEnv`'s default), at which the campaigns run.
 SIM_RATE_HZ = 200.0
 
@@ -106,6 +109,11 @@ class CampaignPlan:
         "Wrench tare of the revert motions' models, with --monitor-reverts: each revert's "
         "wrench relative to the mean of its first this many samples (0: none).",
         zero_is_none=True, needs_monitor_reverts=True))
+    revert_allowance: int | None = field(default=None, metadata=_opt(
+        "Start-wrench allowance of the revert motions' models, with --monitor-reverts: each "
+        "revert's wrench deviation from its skill's median training wrench shrunk by the "
+        "deviation of its first this many samples (0: none).", zero_is_none=True,
+        needs_monitor_reverts=True))
     revert_warmup: int | None = field(default=revert_warmup_samples(SIM_RATE_HZ), metadata=_opt(
         "Monitor warmup of the revert motions, with --monitor-reverts: no flag in a revert's "
         "first this many samples but a strong one (0: the nodes' warmup).", zero_is_none=True,
@@ -177,6 +185,11 @@ class CampaignPlan:
             if not self.monitor_reverts:
                 raise ValidationError("revert_tare applies to the revert motions' models: it "
                                       "needs monitor_reverts (--monitor-reverts)")
+        if self.revert_allowance is not None:
+            check_scalar(self.revert_allowance, "revert_allowance", kind=int, min_val=1)
+            if not self.monitor_reverts:
+                raise ValidationError("revert_allowance applies to the revert motions' models: "
+                                      "it needs monitor_reverts (--monitor-reverts)")
         if self.revert_warmup is not None:
             check_scalar(self.revert_warmup, "revert_warmup", kind=int, min_val=1)
         if self.revert_warmup_factor is not None:
@@ -191,11 +204,13 @@ class CampaignPlan:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
 
     def revert_settings(self) -> dict:
-        """The revert motions' tare, warmup, warmup factor and still speed in effect: each None
+        """The revert motions' tare, allowance, warmup, warmup factor and still speed in effect: each None
         when off, all None without `monitor_reverts`; the factor applies only with a warmup."""
         on = self.monitor_reverts
         warmup = self.revert_warmup if on else None
-        return {"revert_tare": self.revert_tare if on else None, "revert_warmup": warmup,
+        return {"revert_tare": self.revert_tare if on else None,
+                "revert_allowance": self.revert_allowance if on else None,
+                "revert_warmup": warmup,
                 "revert_warmup_factor": self.revert_warmup_factor if warmup else None,
                 "still_speed": self.still_speed if on else None}
 
@@ -247,7 +262,7 @@ class CampaignPlan:
                   "monitor_reverts": self.monitor_reverts, "escalate_after": self.escalate_after,
                   "coverage": self.coverage, "regime": self.regime, "wrench": self.wrench}
         params.update({k: v for k, v in self.revert_settings().items()  # (left out when off:
-                       if v is not None and k != "revert_tare"})  # trial specs stay as they were)
+                       if v is not None and k not in _TRAINING_ONLY})  # specs stay as they were)
         for (task, dist, cond), n in sorted(self.trials.items()):
             if task not in self.tasks:
                 continue

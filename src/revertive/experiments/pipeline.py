@@ -448,7 +448,7 @@ def _library_name(lib: SkillLibrary, training: dict) -> str:
     included, and the training data's settings), so libraries of two configurations never share
     a folder. Worker counts and cache folders change no result and are left out."""
     params = {k: v for k, v in lib.get_params(deep=False).items() if k not in ("n_jobs", "cache_dir")}
-    for key in ("skill_frames", "skill_tare_samples"):
+    for key in ("skill_frames", "skill_tare_samples", "skill_wrench_allowance"):
         if params.get(key) is None:  # added later: unset, libraries keep their folders
             params.pop(key, None)
     return f"{lib.model}-{lib.detector}-{lib.frame}-c{config_hash({'library': params, 'training': training})}"
@@ -471,6 +471,7 @@ def prepare_task(
     frame: str = "goal",
     revert_frame: str | None = None,
     revert_tare: int | None = None,
+    revert_allowance: int | None = None,
     threshold_confidence: float | None = None,
     outlier_ratio: float | None = None,
     cv_folds: int | None = None,
@@ -484,7 +485,9 @@ def prepare_task(
     `revert_models`: also train models of the revert motions (for campaigns that monitor them);
     `revert_frame`: their position frame (`SkillLibrary.skill_frames` for "revert:"; None: `frame`,
     as every other skill), e.g. "path" (docs/introspection.md, "Revert motions"); `revert_tare`:
-    their wrench tare in samples (`SkillLibrary.skill_tare_samples` for "revert:"; None: none).
+    their wrench tare in samples (`SkillLibrary.skill_tare_samples` for "revert:"; None: none);
+    `revert_allowance`: their start-wrench allowance in samples (`SkillLibrary.
+    skill_wrench_allowance` for "revert:"; None: none).
     `progress(stage, done, total)` is called as demonstrations, training runs and libraries are
     made or found. `frame`: the libraries' position frame (`SkillLibrary`); "goal" by default, because a skill
     re-executed after a collision moved its object (or left the drawer half open) heads for a
@@ -519,6 +522,8 @@ def prepare_task(
     skill_frames = ({REVERT_PREFIX: revert_frame}
                     if revert_models and revert_frame not in (None, frame) else None)
     skill_tare = {REVERT_PREFIX: revert_tare} if revert_models and revert_tare else None
+    skill_allowance = ({REVERT_PREFIX: revert_allowance}
+                       if revert_models and revert_allowance else None)
     for i_model, model in enumerate(models):
         progress(f"{task}: libraries", i_model, len(models))
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification
@@ -529,7 +534,8 @@ def prepare_task(
                            n_jobs=n_jobs, cache_dir=root / "loo-cache", frame=frame,
                            threshold_confidence=threshold_confidence,
                            outlier_ratio=outlier_ratio, cv_folds=cv_folds,
-                           skill_frames=skill_frames, skill_tare_samples=skill_tare)
+                           skill_frames=skill_frames, skill_tare_samples=skill_tare,
+                           skill_wrench_allowance=skill_allowance)
         path = root / "libraries" / _library_name(lib, training)
         if not (path / "manifest.json").is_file():
             lib.fit(*training_sequences(runs, max_sequences_per_skill, reverts=revert_models))

@@ -27,7 +27,11 @@ name prefix: `skill_frames={"revert:": "path"}` models every revert motion along
 revert from wherever a collision left the arm looks like the training reverts from elsewhere.
 `skill_tare_samples` does the same for the wrench tare: `{"revert:": 10}` takes every revert's
 wrench relative to its start, so a held object that a collision shifted in the hand (a load no
-training revert carried) does not look like a second collision.
+training revert carried) does not look like a second collision. `skill_wrench_allowance`
+(`{"revert:": 10}`) instead shrinks each revert's wrench deviation from its skill's median
+training wrench by the deviation it started with (`revertive.hygiene`): a contact the collision
+left (the hand pressed on the table) fades without looking like a collision, and neither does its
+release.
 
 Unknown skills: `monitor().start(name)` raises `UnknownSkillError` for a skill the library does not
 know, unless the library was built with `unknown_skill="unmonitored"`: then the monitor runs and
@@ -55,7 +59,13 @@ from revertive._parallel import effective_n_jobs, process_map, single_threaded
 from revertive._persist import atomic_savez, atomic_write_json, check_header, header, read_json
 from revertive._validation import check_is_fitted, check_scalar, check_sequences
 from revertive.exceptions import FileFormatError, ValidationError
-from revertive.hygiene import QUATERNION, continuous_quaternions, tare_wrench
+from revertive.hygiene import (
+    FORCE_TORQUE,
+    QUATERNION,
+    allow_start_wrench,
+    continuous_quaternions,
+    tare_wrench,
+)
 from revertive.introspection._prefix import by_prefix as _by_prefix
 from revertive.introspection._prefix import check_prefix_map as _check_prefix_map
 from revertive.introspection.calibration import (
@@ -180,6 +190,8 @@ def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: s
         out["skill_frames"] = dict(library.skill_frames)
     if library.skill_tare_samples:
         out["skill_wrench_tare_samples"] = dict(library.skill_tare_samples)
+    if library.skill_wrench_allowance:
+        out["skill_wrench_allowance_samples"] = dict(library.skill_wrench_allowance)
     if isinstance(data, Mapping):
         return out
     recs = list(data)
@@ -239,6 +251,12 @@ class SkillLibrary(BaseEstimator):
         {skill name prefix: int or None}: the tare of the skills whose names start with a key
         (the longest matching key wins), e.g. {"revert:": 10}; every other skill uses
         `tare_samples`.
+    skill_wrench_allowance : dict or None, default None
+        {skill name prefix: int or None}: the start-wrench allowance (samples) of the skills whose
+        names start with a key (the longest matching key wins), e.g. {"revert:": 10}: each
+        execution's wrench deviation from the skill's median training wrench
+        (`calibration_[skill]["wrench_reference"]`) shrunk by its start deviation, in training
+        and in the monitors (`revertive.hygiene.allow_start_wrench`); other skills: none.
     sign_continuity : bool, default False
         Choose each execution's quaternion signs for continuity (`revertive.hygiene`), in
         training and in the monitors.
@@ -285,6 +303,7 @@ class SkillLibrary(BaseEstimator):
         min_executions: int = MIN_EXECUTIONS,
         tare_samples: int | None = None,
         skill_tare_samples: dict[str, int | None] | None = None,
+        skill_wrench_allowance: dict[str, int | None] | None = None,
         sign_continuity: bool = False,
         monitor_params: dict[str, Any] | None = None,
         preset: str | None = None,
@@ -306,6 +325,7 @@ class SkillLibrary(BaseEstimator):
         self.min_executions = min_executions
         self.tare_samples = tare_samples
         self.skill_tare_samples = skill_tare_samples
+        self.skill_wrench_allowance = skill_wrench_allowance
         self.sign_continuity = sign_continuity
         self.monitor_params = monitor_params
         self.preset = preset
@@ -353,6 +373,11 @@ class SkillLibrary(BaseEstimator):
             if n is not None:
                 check_scalar(n, f"skill_tare_samples[{prefix!r}]", kind=(int, np.integer),
                              min_val=1)
+        for prefix, n in _check_prefix_map(self.skill_wrench_allowance, "skill_wrench_allowance",
+                                           "allowance samples").items():
+            if n is not None:
+                check_scalar(n, f"skill_wrench_allowance[{prefix!r}]", kind=(int, np.integer),
+                             min_val=1)
         unknown = set(self.monitor_params or {}) - set(_MONITOR_KEYS)
         if unknown:
             raise ValidationError(f"unknown monitor parameters {sorted(unknown)}; expected some "
@@ -368,6 +393,20 @@ class SkillLibrary(BaseEstimator):
         `tare_samples` (also for `skill=None`)."""
         return _by_prefix(self.skill_tare_samples, skill, self.tare_samples)
 
+    def allowance_of(self, skill: str | None) -> int | None:
+        """The start-wrench allowance (samples) of `skill`: its longest `skill_wrench_allowance`
+        prefix, else None."""
+        return _by_prefix(self.skill_wrench_allowance, skill, None)
+
+    def wrench_reference(self, skill: str) -> np.ndarray:
+        """The median training wrench (6,) of a skill with a start-wrench allowance."""
+        check_is_fitted(self, "skills_")
+        ref = self.calibration_.get(skill, {}).get("wrench_reference")
+        if ref is None:
+            raise ValidationError(f"skill {skill!r} has no wrench reference: it was fitted "
+                                  "without a start-wrench allowance")
+        return np.asarray(ref, dtype=float)
+
     @property
     def needs_goal(self) -> bool:
         """Whether some skill's frame is computed from its goal (monitors need `start(goal=)`)."""
@@ -377,7 +416,16 @@ class SkillLibrary(BaseEstimator):
     def prepare(self, X: np.ndarray, goal: Any = None, where: str = "X",
                 skill: str | None = None) -> np.ndarray:
         """One whole execution of `skill` as its model sees it: its frame, quaternion signs,
-        wrench tare."""
+        wrench tare and start-wrench allowance."""
+        X = self._prepare_hygiene(X, goal, where, skill)
+        allowance = self.allowance_of(skill)
+        if allowance is not None:
+            X = allow_start_wrench(X, allowance, self.wrench_reference(skill))
+        return X
+
+    def _prepare_hygiene(self, X: np.ndarray, goal: Any, where: str, skill: str | None
+                         ) -> np.ndarray:
+        """`prepare` without the start-wrench allowance (which needs the fitted reference)."""
         X = self.to_model_frame(X, goal, where, skill)
         if self.sign_continuity:
             X = X.copy()
@@ -468,8 +516,13 @@ class SkillLibrary(BaseEstimator):
                                    name=f"skill {name!r}")
         except ValidationError as exc:
             raise ValidationError(f"skill {name!r}: {exc}") from None
-        seqs = [self.prepare(X, g, f"skill {name!r}, execution {i}", name)
+        seqs = [self._prepare_hygiene(X, g, f"skill {name!r}, execution {i}", name)
                 for i, (X, g) in enumerate(zip(seqs, goals, strict=True))]
+        allowance = self.allowance_of(name)
+        reference = None
+        if allowance is not None:
+            reference = np.median(np.concatenate([X[:, FORCE_TORQUE] for X in seqs]), axis=0)
+            seqs = [allow_start_wrench(X, allowance, reference) for X in seqs]
         seed = _skill_seed(base_seed, name)
         est, det = self._fit_skill(name, seqs, seed, model_params)
         excluded: list[int] = []
@@ -494,6 +547,8 @@ class SkillLibrary(BaseEstimator):
             # where its executions started (see `revertive.introspection.coverage`)
             "starts": distinct_starts([X for i, X in enumerate(seqs) if i not in excluded]).tolist(),
         }
+        if reference is not None:
+            calibration["wrench_reference"] = reference.tolist()
         if frame_needs_goal(self.frame_of(name)):  # where the arm worked (starts are relative)
             calibration["goals"] = distinct_positions(
                 [g for i, g in enumerate(goals) if i not in excluded]).tolist()
@@ -605,7 +660,8 @@ class SkillLibrary(BaseEstimator):
         check_is_fitted(self, "skills_")
         models = {name: self.models_[name] for name in self.skills_}
         if not self.sign_continuity and all(
-                self.frame_of(name) == "world" and self.tare_of(name) is None for name in models):
+                self.frame_of(name) == "world" and self.tare_of(name) is None
+                and self.allowance_of(name) is None for name in models):
             return SkillIdentifier(models)
         return SkillIdentifier(models, prepare={
             name: functools.partial(self.prepare, where="X", skill=name) for name in models})
@@ -614,14 +670,14 @@ class SkillLibrary(BaseEstimator):
     def _file_params(self) -> dict[str, Any]:
         """The hyperparameters as JSON (a path as text)."""
         params = self.get_params(deep=False)
-        for key in ("skill_frames", "skill_tare_samples"):
+        for key in ("skill_frames", "skill_tare_samples", "skill_wrench_allowance"):
             if params[key] is None:  # left out: libraries without them load in older versions
                 del params[key]
         if params.get("tare_samples") is not None:  # numpy integers are not JSON
             params["tare_samples"] = int(params["tare_samples"])
-        if params.get("skill_tare_samples"):
-            params["skill_tare_samples"] = {p: None if n is None else int(n)
-                                            for p, n in params["skill_tare_samples"].items()}
+        for key in ("skill_tare_samples", "skill_wrench_allowance"):
+            if params.get(key):
+                params[key] = {p: None if n is None else int(n) for p, n in params[key].items()}
         if params["cache_dir"] is not None:
             params["cache_dir"] = os.fspath(params["cache_dir"])
         return params

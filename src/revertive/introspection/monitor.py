@@ -45,7 +45,7 @@ import numpy as np
 
 from revertive._validation import check_scalar
 from revertive.exceptions import ValidationError
-from revertive.hygiene import QuaternionContinuity, WrenchTare
+from revertive.hygiene import QuaternionContinuity, WrenchAllowance, WrenchTare
 from revertive.introspection._prefix import by_prefix, check_prefix_map
 from revertive.introspection.coverage import coverage_radius, start_distance
 from revertive.introspection.frames import PathFrame, frame_needs_goal
@@ -165,12 +165,15 @@ class OnlineMonitor:
                 self._check_goal_coverage(goal_xyz)
         if skill not in self._filters:
             self._filters[skill] = lib.models_[skill].filter()
-        self._hygiene = []  # the library's sign continuity and wrench tare, reset per execution
+        self._hygiene = []  # the library's sign continuity, tare and allowance, per execution
         if lib.sign_continuity:
             self._hygiene.append(QuaternionContinuity())
         tare = lib.tare_of(skill)
         if tare is not None:
             self._hygiene.append(WrenchTare(tare))
+        allowance = lib.allowance_of(skill)
+        if allowance is not None:
+            self._hygiene.append(WrenchAllowance(allowance, lib.wrench_reference(skill)))
         self._filter = self._filters[skill]
         self._filter.reset()
         self._detector = lib.detectors_[skill]
