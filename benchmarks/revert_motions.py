@@ -31,13 +31,13 @@ from pathlib import Path
 
 import numpy as np
 
+from revertive.events import REVERT_PREFIX
 from revertive.exceptions import ValidationError
 from revertive.experiments.conditions import CampaignPlan
 from revertive.experiments.pipeline import DEFAULT_MONITOR_PARAMS
 from revertive.experiments.scoring import wilson_interval
 from revertive.introspection import SkillLibrary
 from revertive.io import Dataset
-from revertive.task.recovery import REVERT_PREFIX
 
 #: Relative difference between an execution's rate and its library's training rate tolerated.
 RATE_TOLERANCE = 0.01

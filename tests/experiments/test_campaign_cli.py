@@ -44,6 +44,9 @@ def test_every_plan_field_but_the_trial_counts_is_an_option():
      "revert_frame: 'tool' is not allowed; allowed values: goal, path"),
     (["--monitor-reverts", "--revert-tare", "-2"], "revert_tare"),
     (["--monitor-reverts", "--revert-warmup", "-3"], "revert_warmup"),
+    (["--monitor-reverts", "--revert-allowance", "-1"], "revert_allowance"),
+    (["--revert-allowance", "10"],
+     "--revert-allowance applies to the revert motions' monitors: it needs --monitor-reverts"),
     (["--monitor-reverts", "--still-speed", "-0.1"], "still_speed"),
     (["--revert-warmup", "60"],
      "--revert-warmup applies to the revert motions' monitors: it needs --monitor-reverts"),
@@ -99,6 +102,14 @@ def test_the_revert_frame_is_part_of_the_configuration_only_when_reverts_are_mon
     assert "revert_tare" not in path.to_dict()
     tared = quick_plan(seed=0, monitor_reverts=True, revert_tare=10)
     assert tared.to_dict()["revert_tare"] == 10 and tared.config_hash() != path.config_hash()
+    # the start-wrench allowance likewise; it acts in training alone, so no trial spec has it
+    with pytest.raises(ValidationError, match="revert_allowance .* needs monitor_reverts"):
+        quick_plan(seed=0, revert_allowance=10)
+    assert "revert_allowance" not in path.to_dict()
+    allowed = quick_plan(seed=0, monitor_reverts=True, revert_allowance=10)
+    assert allowed.to_dict()["revert_allowance"] == 10
+    assert allowed.config_hash() != path.config_hash()
+    assert [s.params for s in allowed.specs()] == [s.params for s in path.specs()]
 
 
 def test_the_command_line_monitors_reverts_with_the_validated_settings_and_zero_switches_each_off(
@@ -124,7 +135,8 @@ def test_the_command_line_monitors_reverts_with_the_validated_settings_and_zero_
 
 def test_monitored_reverts_take_the_validated_warmup_factor_and_still_speed_unless_switched_off():
     validated = quick_plan(seed=0, monitor_reverts=True)
-    assert validated.revert_settings() == {"revert_tare": None, "revert_warmup": 140,
+    assert validated.revert_settings() == {"revert_tare": None, "revert_allowance": None,
+                                           "revert_warmup": 140,
                                            "revert_warmup_factor": 10.0, "still_speed": 0.02}
     assert all(s.params["revert_warmup"] == 140 and s.params["revert_warmup_factor"] == 10.0
                and s.params["still_speed"] == 0.02 for s in validated.specs())

@@ -125,6 +125,16 @@ def test_train_records_the_validated_revert_monitoring_when_the_trials_have_reve
     assert "revert motions" not in res.output
 
 
+def test_train_records_a_start_wrench_allowance_for_the_revert_motions(tmp_path):
+    res = _train(tmp_path, ("reach", "revert:reach"), "--revert-allowance", "5")
+    assert res.exit_code == 0, res.output
+    lib = SkillLibrary.load(tmp_path / "lib")
+    assert lib.allowance_of("revert:reach") == 5 and lib.allowance_of("reach") is None
+    assert lib.wrench_reference("revert:reach").shape == (6,)
+    res = _train(tmp_path, ("reach", "revert:reach"), "--revert-allowance", "-1")
+    assert res.exit_code == 1 and "--revert-allowance must be >= 0 (0: none), got -1" in res.output
+
+
 @pytest.mark.parametrize("skills, options, message", [
     (("reach", "grasp"), ["--revert-warmup", "30"],
      "--revert-warmup and --revert-warmup-factor apply to revert motions (skills named "
