@@ -11,8 +11,9 @@ one sample at a time.
 Force-torque tare: an unzeroed wrist sensor carries a bias of a few newtons that drifts between
 sessions (the Baxter recordings: 2-5 N). With `n_samples` given, each execution's wrench is taken
 relative to the mean wrench of its first `n_samples` samples; the mean is causal (sample i uses the
-first min(i + 1, n_samples) samples), so the batch form (training) and the online form (`WrenchTare`,
-the monitor) give the same values sample for sample.
+first min(i + 1, n_samples) samples; a dropout passes unchanged and does not count), so the batch
+form (training) and the online form (`WrenchTare`, the monitor) give the same values sample for
+sample.
 
 Start-wrench allowance: a motion that starts wherever a collision left the arm (a revert) starts
 with the wrench of whatever the collision left it touching (the hand pressed on the table, the
@@ -118,15 +119,23 @@ def _check_tare(n_samples: int) -> None:
     check_scalar(n_samples, "tare_samples", kind=(int, np.integer), min_val=1)
 
 
+def _causal_start_means(W: np.ndarray, n_samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, means): the rows of `W` (n, 6) with every value finite, and for each the mean of
+    the first min(k, n_samples) such rows, k counting it (what the online forms keep: a dropout
+    passes unchanged and does not count)."""
+    rows = np.flatnonzero(np.all(np.isfinite(W), axis=1))
+    first = W[rows[:n_samples]]
+    means = np.cumsum(first, axis=0) / np.arange(1, len(first) + 1)[:, None]
+    return rows, means[np.minimum(np.arange(len(rows)), len(first) - 1)]
+
+
 def tare_wrench(X: np.ndarray, n_samples: int) -> np.ndarray:
     """A copy of one execution `X` (n, 13) with its wrench taken relative to its start (causal
     mean of the first `n_samples` samples, see the module docstring)."""
     _check_tare(n_samples)
     out = np.array(X, dtype=float, copy=True)
-    W = out[:n_samples, FORCE_TORQUE]
-    offsets = np.cumsum(W, axis=0) / np.arange(1, W.shape[0] + 1)[:, None]
-    out[: W.shape[0], FORCE_TORQUE] -= offsets
-    out[W.shape[0]:, FORCE_TORQUE] -= offsets[-1] if W.shape[0] else 0.0
+    rows, offsets = _causal_start_means(out[:, FORCE_TORQUE], n_samples)
+    out[rows, FORCE_TORQUE] -= offsets
     return out
 
 
@@ -180,11 +189,8 @@ def allow_start_wrench(X: np.ndarray, n_samples: int, reference: np.ndarray) -> 
     ref = _check_allowance(n_samples, reference)
     out = np.array(X, dtype=float, copy=True)
     D = out[:, FORCE_TORQUE] - ref
-    n = min(n_samples, D.shape[0])
-    allowance = np.abs(np.cumsum(D[:n], axis=0) / np.arange(1, n + 1)[:, None])
-    if n < D.shape[0]:
-        allowance = np.vstack([allowance, np.repeat(allowance[-1:], D.shape[0] - n, axis=0)])
-    out[:, FORCE_TORQUE] = ref + _shrink(D, allowance)
+    rows, start = _causal_start_means(D, n_samples)
+    out[rows, FORCE_TORQUE] = ref + _shrink(D[rows], np.abs(start))
     return out
 
 

@@ -195,6 +195,13 @@ def test_wrench_tare_batch_and_online_agree():
     online = np.array([tare.update(x) for x in X])
     np.testing.assert_allclose(online, batch, rtol=0, atol=1e-12)
     np.testing.assert_allclose(batch[5:, 7:], X[5:, 7:] - X[:5, 7:].mean(axis=0))
+    dropped = X.copy()
+    dropped[1, 7:] = np.nan  # a dropout among the start samples passes and does not count
+    tare.reset()
+    np.testing.assert_allclose(np.array([tare.update(x) for x in dropped]), tare_wrench(dropped, 5),
+                               rtol=0, atol=1e-12, equal_nan=True)
+    np.testing.assert_allclose(tare_wrench(dropped, 5)[6:, 7:],
+                               X[6:, 7:] - X[[0, 2, 3, 4, 5], 7:].mean(axis=0))
     np.testing.assert_array_equal(batch[:, :7], X[:, :7])
     with pytest.raises(ParameterError, match="tare_samples must be >= 1"):
         WrenchTare(0)
@@ -209,6 +216,7 @@ def test_start_wrench_allowance_batch_and_online_agree_and_keep_only_what_grows(
     X[:, 9] += np.r_[np.full(10, -3.0), np.linspace(-3.0, 0.0, 10), np.zeros(20)]  # lift-off
     X[30:, 7] += 5.0  # a push along x after the start
     X[25, 7:13] = np.nan
+    X[2, 7:13] = np.nan  # a dropout among the start samples: skipped, as online
     batch = allow_start_wrench(X, 5, ref)
     online = WrenchAllowance(5, ref)
     np.testing.assert_allclose(np.array([online.update(x) for x in X]), batch, rtol=0,
@@ -217,7 +225,7 @@ def test_start_wrench_allowance_batch_and_online_agree_and_keep_only_what_grows(
     np.testing.assert_allclose(batch[ok, 9], 3.5)  # the resting load and its lift-off: gone
     np.testing.assert_allclose(batch[30:, 7], 5.0)  # the push: all of it (x started at 0)
     np.testing.assert_array_equal(batch[:, :7], X[:, :7])
-    np.testing.assert_allclose(allow_start_wrench(X[:3], 5, ref)[:, 9], 3.5)  # shorter than n
+    np.testing.assert_allclose(allow_start_wrench(X[:2], 5, ref)[:, 9], 3.5)  # shorter than n
     with pytest.raises(ValidationError, match="the reference wrench must be 6 finite numbers"):
         WrenchAllowance(5, [0.0, 1.0])
     with pytest.raises(ParameterError, match="allowance samples must be >= 1"):
