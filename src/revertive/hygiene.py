@@ -172,7 +172,7 @@ class WrenchTare:
 
 
 def _check_allowance(n_samples: int, reference: np.ndarray) -> np.ndarray:
-    check_scalar(n_samples, "allowance samples", kind=(int, np.integer), min_val=1)
+    check_scalar(n_samples, "n_samples", kind=(int, np.integer), min_val=1)
     ref = np.asarray(reference, dtype=float)
     if ref.shape != (6,) or not np.all(np.isfinite(ref)):
         raise ValidationError(f"the reference wrench must be 6 finite numbers, got {reference!r}")

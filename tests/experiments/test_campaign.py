@@ -203,6 +203,10 @@ def test_a_revert_frame_names_its_own_library_folder_and_none_keeps_the_old_name
                          skill_tare_samples={"revert:": 10})
     assert _library_name(tared, training) not in (_library_name(path, training),
                                                    _library_name(plain, training))
+    allowed = SkillLibrary(model="shdp", frame="goal", skill_frames={"revert:": "path"},
+                           skill_wrench_allowance={"revert:": 10})
+    assert _library_name(allowed, training) not in (_library_name(path, training),
+                                                     _library_name(tared, training))
 
 
 _KILLABLE = """

@@ -215,6 +215,7 @@ def test_start_wrench_allowance_batch_and_online_agree_and_keep_only_what_grows(
     X[:, 7:13] = ref
     X[:, 9] += np.r_[np.full(10, -3.0), np.linspace(-3.0, 0.0, 10), np.zeros(20)]  # lift-off
     X[30:, 7] += 5.0  # a push along x after the start
+    X[:35, 11], X[35:, 11] = -3.0, 5.0  # ty starts at -3 and is later pushed to +5
     X[25, 7:13] = np.nan
     X[2, 7:13] = np.nan  # a dropout among the start samples: skipped, as online
     batch = allow_start_wrench(X, 5, ref)
@@ -224,11 +225,13 @@ def test_start_wrench_allowance_batch_and_online_agree_and_keep_only_what_grows(
     ok = ~np.isnan(batch[:, 9])
     np.testing.assert_allclose(batch[ok, 9], 3.5)  # the resting load and its lift-off: gone
     np.testing.assert_allclose(batch[30:, 7], 5.0)  # the push: all of it (x started at 0)
+    np.testing.assert_allclose(batch[:35][ok[:35], 11], 0.0)
+    np.testing.assert_allclose(batch[35:, 11], 2.0)  # the push less the 3 it started with
     np.testing.assert_array_equal(batch[:, :7], X[:, :7])
     np.testing.assert_allclose(allow_start_wrench(X[:2], 5, ref)[:, 9], 3.5)  # shorter than n
     with pytest.raises(ValidationError, match="the reference wrench must be 6 finite numbers"):
         WrenchAllowance(5, [0.0, 1.0])
-    with pytest.raises(ParameterError, match="allowance samples must be >= 1"):
+    with pytest.raises(ParameterError, match="n_samples must be >= 1"):
         allow_start_wrench(X, 0, ref)
 
 
@@ -263,5 +266,5 @@ def test_a_revert_started_against_a_contact_is_not_flagged_with_the_allowance(tr
     manifest = json.loads((tmp_path / "lib" / "manifest.json").read_text())
     assert manifest["params"]["skill_wrench_allowance"] == {"revert:": 10}
     assert manifest["training"]["skill_wrench_allowance_samples"] == {"revert:": 10}
-    with pytest.raises(ValidationError, match="has no wrench reference"):
+    with pytest.raises(ValidationError, match=r"has no calibration_\['revert:a'\]\['wrench_reference'\]"):
         plain.wrench_reference("revert:a")

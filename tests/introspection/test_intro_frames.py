@@ -215,6 +215,13 @@ def test_skill_tare_samples_pick_the_longest_prefix_round_trip_and_are_checked(
         with pytest.raises(ValidationError, match=match):
             SkillLibrary(model="hmm", model_params=_PARAMS, skill_tare_samples=bad).fit(
                 {"revert:place": [np.zeros((10, 13))] * 3})
+        with pytest.raises(ValidationError, match=match.replace("tare_samples",
+                                                                 "wrench_allowance")):
+            SkillLibrary(model="hmm", model_params=_PARAMS, skill_wrench_allowance=bad).fit(
+                {"revert:place": [np.zeros((10, 13))] * 3})
+    longest = SkillLibrary(skill_wrench_allowance={"revert:": 10, "revert:place": None})
+    assert (longest.allowance_of("revert:place"), longest.allowance_of("revert:pick"),
+            longest.allowance_of("place")) == (None, 10, None)
 
 
 @pytest.fixture(scope="module")

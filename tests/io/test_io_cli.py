@@ -137,8 +137,10 @@ def test_train_records_a_start_wrench_allowance_for_the_revert_motions(tmp_path)
 
 @pytest.mark.parametrize("skills, options, message", [
     (("reach", "grasp"), ["--revert-warmup", "30"],
-     "--revert-warmup and --revert-warmup-factor apply to revert motions (skills named "
+     "--revert-warmup applies to revert motions (skills named "
      "revert:...), and the trials have none; their skills: ['reach', 'grasp']"),
+    (("reach", "grasp"), ["--revert-allowance", "10", "--revert-tare", "5"],
+     "--revert-tare, --revert-allowance apply to revert motions"),
     (("reach", "revert:reach"), ["--revert-warmup", "0", "--revert-warmup-factor", "5"],
      "--revert-warmup-factor needs a revert warmup (--revert-warmup > 0)"),
     (("reach", "revert:reach"), ["--revert-warmup-factor", "1"],

@@ -263,9 +263,13 @@ def train(
                                       f"{revert_allowance}")
             params["skill_wrench_allowance"] = {REVERT_PREFIX: revert_allowance or None}
         recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
+        skills = ds.skills(names)
+        _check_revert_options(skills, len(chosen) - len(names), revert_frame=revert_frame,
+                              revert_tare=revert_tare, revert_allowance=revert_allowance,
+                              revert_warmup=revert_warmup,
+                              revert_warmup_factor=revert_warmup_factor)
         params["monitor_params"] = {**(params["monitor_params"] or {}), **_revert_monitoring(
-            recordings, ds.skills(names), revert_warmup, revert_warmup_factor,
-            len(chosen) - len(names))} or None
+            recordings, skills, revert_warmup, revert_warmup_factor)} or None
         library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
         with progress_bar("training", len(ds.skills(names))) as advance:
             library.fit(recordings, trial_names=names, dataset=str(dataset), progress=advance)
@@ -288,11 +292,26 @@ def train(
         )
 
 
+def _check_revert_options(skills: list[str], n_skipped: int, **given) -> None:
+    """`revertive train`'s revert options set (not None, not 0) for trials without revert
+    motions are an error naming them (`n_skipped`: trials left out for their anomaly labels)."""
+    from revertive.events import REVERT_PREFIX
+
+    on = [f"--{k.replace('_', '-')}" for k, v in given.items() if v]
+    if not skills or not on or any(s.startswith(REVERT_PREFIX) for s in skills):
+        return
+    skipped = (f"; {n_skipped} trials with anomaly labels were skipped (--no-nominal-only "
+               "keeps them)" if n_skipped else "")
+    raise ValidationError(f"{', '.join(on)} appl{'ies' if len(on) == 1 else 'y'} to revert "
+                          f"motions (skills named "
+                          f"{REVERT_PREFIX}...), and the trials have none; their skills: "
+                          f"{skills}{skipped}")
+
+
 def _revert_monitoring(recordings: list, skills: list[str], warmup: int | None,
-                       factor: float | None, n_skipped: int) -> dict:
+                       factor: float | None) -> dict:
     """The monitor parameters of the revert motions `revertive train` records: the validated
-    ones where not given; none without revert motions in `skills` (asking for some is an error;
-    `n_skipped`: trials left out for their anomaly labels, named in it)."""
+    ones where not given; none without revert motions in `skills`."""
     from revertive.events import REVERT_PREFIX
     from revertive.introspection.presets import (
         REVERT_WARMUP_FACTOR,
@@ -305,17 +324,8 @@ def _revert_monitoring(recordings: list, skills: list[str], warmup: int | None,
         raise ValidationError(f"--revert-warmup must be >= 0 (0: the nodes' warmup), got {warmup}")
     if factor is not None and factor != 0 and not factor > 1:  # (NaN too)
         raise ValidationError(f"--revert-warmup-factor must be > 1 (0: none), got {factor:g}")
-    if not recordings:
-        return {}  # (training says there is nothing to train on)
-    if not any(s.startswith(REVERT_PREFIX) for s in skills):
-        if warmup or factor:
-            skipped = (f"; {n_skipped} trials with anomaly labels were skipped (--no-nominal-only "
-                       "keeps them)" if n_skipped else "")
-            raise ValidationError(
-                f"--revert-warmup and --revert-warmup-factor apply to revert motions (skills "
-                f"named {REVERT_PREFIX}...), and the trials have none; their skills: "
-                f"{skills}{skipped}")
-        return {}
+    if not recordings or not any(s.startswith(REVERT_PREFIX) for s in skills):
+        return {}  # (no trials: training says so; no reverts: `_check_revert_options` did)
     if warmup is None:
         rate = median_sample_rate(recordings)
         if rate is None:

@@ -255,8 +255,9 @@ class SkillLibrary(BaseEstimator):
         {skill name prefix: int or None}: the start-wrench allowance (samples) of the skills whose
         names start with a key (the longest matching key wins), e.g. {"revert:": 10}: each
         execution's wrench deviation from the skill's median training wrench
-        (`calibration_[skill]["wrench_reference"]`) shrunk by its start deviation, in training
-        and in the monitors (`revertive.hygiene.allow_start_wrench`); other skills: none.
+        (`calibration_[skill]["wrench_reference"]`, over all its executions, those the outlier
+        screening leaves out included) shrunk by its start deviation, in training and in the
+        monitors (`revertive.hygiene.allow_start_wrench`); other skills: none.
     sign_continuity : bool, default False
         Choose each execution's quaternion signs for continuity (`revertive.hygiene`), in
         training and in the monitors.
@@ -368,16 +369,11 @@ class SkillLibrary(BaseEstimator):
         check_scalar(self.min_executions, "min_executions", kind=(int, np.integer), min_val=2)
         if self.tare_samples is not None:
             check_scalar(self.tare_samples, "tare_samples", kind=(int, np.integer), min_val=1)
-        for prefix, n in _check_prefix_map(self.skill_tare_samples, "skill_tare_samples",
-                                           "tare samples").items():
-            if n is not None:
-                check_scalar(n, f"skill_tare_samples[{prefix!r}]", kind=(int, np.integer),
-                             min_val=1)
-        for prefix, n in _check_prefix_map(self.skill_wrench_allowance, "skill_wrench_allowance",
-                                           "allowance samples").items():
-            if n is not None:
-                check_scalar(n, f"skill_wrench_allowance[{prefix!r}]", kind=(int, np.integer),
-                             min_val=1)
+        for name, what in (("skill_tare_samples", "tare samples"),
+                           ("skill_wrench_allowance", "allowance samples")):
+            for prefix, n in _check_prefix_map(getattr(self, name), name, what).items():
+                if n is not None:
+                    check_scalar(n, f"{name}[{prefix!r}]", kind=(int, np.integer), min_val=1)
         unknown = set(self.monitor_params or {}) - set(_MONITOR_KEYS)
         if unknown:
             raise ValidationError(f"unknown monitor parameters {sorted(unknown)}; expected some "
@@ -403,8 +399,9 @@ class SkillLibrary(BaseEstimator):
         check_is_fitted(self, "skills_")
         ref = self.calibration_.get(skill, {}).get("wrench_reference")
         if ref is None:
-            raise ValidationError(f"skill {skill!r} has no wrench reference: it was fitted "
-                                  "without a start-wrench allowance")
+            raise ValidationError(f"skill {skill!r} has no calibration_[{skill!r}]"
+                                  "['wrench_reference']: refit the library with a "
+                                  "skill_wrench_allowance that covers it")
         return np.asarray(ref, dtype=float)
 
     @property
