@@ -102,14 +102,14 @@ def test_the_revert_frame_is_part_of_the_configuration_only_when_reverts_are_mon
     assert "revert_tare" not in path.to_dict()
     tared = quick_plan(seed=0, monitor_reverts=True, revert_tare=10)
     assert tared.to_dict()["revert_tare"] == 10 and tared.config_hash() != path.config_hash()
-    # the start-wrench allowance likewise; it acts in training alone, so no trial spec has it
-    with pytest.raises(ValidationError, match="revert_allowance .* needs monitor_reverts"):
-        quick_plan(seed=0, revert_allowance=10)
-    assert "revert_allowance" not in path.to_dict()
-    allowed = quick_plan(seed=0, monitor_reverts=True, revert_allowance=10)
-    assert allowed.to_dict()["revert_allowance"] == 10
-    assert allowed.config_hash() != path.config_hash()
-    assert [s.params for s in allowed.specs()] == [s.params for s in path.specs()]
+    # the start-wrench allowance (validated default 10) is in the configuration only with
+    # monitored reverts; it acts in training alone, so no trial spec has it
+    assert quick_plan(seed=0, revert_allowance=5).config_hash() == plain.config_hash()
+    assert path.to_dict()["revert_allowance"] == 10
+    without = quick_plan(seed=0, monitor_reverts=True, revert_allowance=None)
+    assert "revert_allowance" not in without.to_dict()
+    assert without.config_hash() != path.config_hash()
+    assert [s.params for s in without.specs()] == [s.params for s in path.specs()]
 
 
 def test_the_command_line_monitors_reverts_with_the_validated_settings_and_zero_switches_each_off(
@@ -117,33 +117,36 @@ def test_the_command_line_monitors_reverts_with_the_validated_settings_and_zero_
     out = tmp_path / "r"
     out.mkdir()
     claim_results_dir(out, quick_plan(seed=0, monitor_reverts=True, revert_warmup=None,
-                                      revert_warmup_factor=None, still_speed=None))
+                                      revert_warmup_factor=None, still_speed=None,
+                                      revert_allowance=None))
     result = CliRunner().invoke(app, ["reproduce", "--quick", "--out", str(out),
                                       "--monitor-reverts", "--still-speed", "0"])
     assert result.exit_code == 2, result.output
+    assert "revert_allowance: None -> 10" in result.output
     assert "revert_warmup: None -> 140" in result.output
     assert "revert_warmup_factor: None -> 10.0" in result.output
     assert "still_speed" not in result.output  # 0 switched it off, as the claimed configuration
-    # all three switched off: the claimed configuration but for the seed (given so that the
+    # all four switched off: the claimed configuration but for the seed (given so that the
     # command stops at the check instead of running the campaign)
     result = CliRunner().invoke(app, ["reproduce", "--quick", "--out", str(out), "--monitor-reverts",
                                       "--revert-warmup", "0", "--revert-warmup-factor", "0",
-                                      "--still-speed", "0", "--seed", "7"])
+                                      "--still-speed", "0", "--revert-allowance", "0", "--seed", "7"])
     assert result.exit_code == 2 and "seed: 0 -> 7" in result.output, result.output
     assert "revert_warmup" not in result.output and "still_speed" not in result.output
+    assert "revert_allowance" not in result.output
 
 
 def test_monitored_reverts_take_the_validated_warmup_factor_and_still_speed_unless_switched_off():
     validated = quick_plan(seed=0, monitor_reverts=True)
-    assert validated.revert_settings() == {"revert_tare": None, "revert_allowance": None,
+    assert validated.revert_settings() == {"revert_tare": None, "revert_allowance": 10,
                                            "revert_warmup": 140,
                                            "revert_warmup_factor": 10.0, "still_speed": 0.02}
     assert all(s.params["revert_warmup"] == 140 and s.params["revert_warmup_factor"] == 10.0
                and s.params["still_speed"] == 0.02 for s in validated.specs())
-    # switched off, each leaves the configuration and the trial specs: with all three off it is
+    # switched off, each leaves the configuration and the trial specs: with all four off it is
     # the monitored configuration of before they existed (its hash then: d92d5eda539c)
     raw = quick_plan(seed=0, monitor_reverts=True, revert_warmup=None, revert_warmup_factor=None,
-                     still_speed=None)
+                     still_speed=None, revert_allowance=None)
     assert raw.config_hash() == "d92d5eda539c"
     assert all(k not in raw.to_dict() and k not in s.params for s in raw.specs()
                for k in ("revert_warmup", "revert_warmup_factor", "still_speed"))
@@ -155,7 +158,8 @@ def test_monitored_reverts_take_the_validated_warmup_factor_and_still_speed_unle
     # unmonitored, none of them changes a configuration or a trial (Table I's hashes stay)
     plain = quick_plan(seed=0)
     assert plain.config_hash() == quick_plan(seed=0, still_speed=0.5, revert_warmup=60,
-                                             revert_warmup_factor=3.0).config_hash()
+                                             revert_warmup_factor=3.0,
+                                             revert_allowance=3).config_hash()
     assert all(k not in s.params for s in plain.specs()
                for k in ("revert_warmup", "revert_warmup_factor", "still_speed"))
     for name, bad in (("still_speed", 0.0), ("still_speed", -0.1), ("revert_warmup", 0),

@@ -11,7 +11,11 @@ from revertive.exceptions import ValidationError
 from revertive.experiments.campaign import TrialSpec
 from revertive.experiments.regimes import REGIMES, WRENCH_SOURCES
 from revertive.introspection.frames import FRAMES
-from revertive.introspection.presets import REVERT_WARMUP_FACTOR, revert_warmup_samples
+from revertive.introspection.presets import (
+    REVERT_ALLOWANCE,
+    REVERT_WARMUP_FACTOR,
+    revert_warmup_samples,
+)
 from revertive.task.executor import ESCALATE_AFTER, STILL_SPEED
 from revertive.task.policies import POLICIES
 
@@ -109,7 +113,7 @@ class CampaignPlan:
         "Wrench tare of the revert motions' models, with --monitor-reverts: each revert's "
         "wrench relative to the mean of its first this many samples (0: none).",
         zero_is_none=True, needs_monitor_reverts=True))
-    revert_allowance: int | None = field(default=None, metadata=_opt(
+    revert_allowance: int | None = field(default=REVERT_ALLOWANCE, metadata=_opt(
         "Start-wrench allowance of the revert motions' models, with --monitor-reverts: each "
         "revert's wrench deviation from its skill's median training wrench shrunk by the "
         "deviation of its first this many samples (0: none).", zero_is_none=True,
@@ -187,9 +191,6 @@ class CampaignPlan:
                                       "needs monitor_reverts (--monitor-reverts)")
         if self.revert_allowance is not None:
             check_scalar(self.revert_allowance, "revert_allowance", kind=int, min_val=1)
-            if not self.monitor_reverts:
-                raise ValidationError("revert_allowance applies to the revert motions' models: "
-                                      "it needs monitor_reverts (--monitor-reverts)")
         if self.revert_warmup is not None:
             check_scalar(self.revert_warmup, "revert_warmup", kind=int, min_val=1)
         if self.revert_warmup_factor is not None:
