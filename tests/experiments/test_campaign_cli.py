@@ -103,7 +103,7 @@ def test_the_revert_frame_is_part_of_the_configuration_only_when_reverts_are_mon
     tared = quick_plan(seed=0, monitor_reverts=True, revert_tare=10)
     assert tared.to_dict()["revert_tare"] == 10 and tared.config_hash() != path.config_hash()
     # the start-wrench allowance (validated default 10) is in the configuration only with
-    # monitored reverts; it acts in training alone, so no trial spec has it
+    # monitored reverts; the libraries carry it, so no trial spec has it
     assert quick_plan(seed=0, revert_allowance=5).config_hash() == plain.config_hash()
     assert path.to_dict()["revert_allowance"] == 10
     without = quick_plan(seed=0, monitor_reverts=True, revert_allowance=None)

@@ -331,16 +331,29 @@ def test_train_in_the_goal_frame_reads_goals_from_the_trials(tmp_path):
     res = runner.invoke(app, ["evaluate", str(tmp_path / "lib"), str(tmp_path / "ds"), "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["overall"]["n_nominal_executions"] == 6
+    # the revert options need revert motions in the trials (here there are none)
     res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib2"), *args,
                               "--revert-frame", "path"])
+    assert res.exit_code == 1 and "--revert-frame applies to revert motions" in res.output
+    reverts = Dataset.create(tmp_path / "reverts")
+    for seed in range(3):
+        rec = smooth_trial(seed, skills=("reach", "revert:reach"))
+        goals = [{"t": float(rec.t[a]), "type": "node_start", "node": "reach",
+                  "goal": [0.1 * seed, 0, 0, 0, 0, 0, 1]} if s == "reach" else
+                 {"t": float(rec.t[a]), "type": "revert_start", "node": "reach", "skill": s,
+                  "revert_pose": [0.1 * seed, 0, 0, 0, 0, 0, 1]} for s, a, _ in rec.segments()]
+        reverts.add(smooth_trial(seed, skills=("reach", "revert:reach"), events=goals),
+                    name=f"s{seed}")
+    res = runner.invoke(app, ["train", str(tmp_path / "reverts"), "--out", str(tmp_path / "lib2"),
+                              *args, "--revert-frame", "path"])
     assert res.exit_code == 0, res.output
     assert SkillLibrary.load(tmp_path / "lib2").skill_frames == {"revert:": "path"}
-    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib3"), *args,
-                              "--revert-frame", "path", "--revert-tare", "10"])
+    res = runner.invoke(app, ["train", str(tmp_path / "reverts"), "--out", str(tmp_path / "lib3"),
+                              *args, "--revert-frame", "path", "--revert-tare", "10"])
     assert res.exit_code == 0, res.output
     assert SkillLibrary.load(tmp_path / "lib3").skill_tare_samples == {"revert:": 10}
-    res = runner.invoke(app, ["train", str(tmp_path / "ds"), "--out", str(tmp_path / "lib4"), *args,
-                              "--revert-tare", "-1"])
+    res = runner.invoke(app, ["train", str(tmp_path / "reverts"), "--out", str(tmp_path / "lib4"),
+                              *args, "--revert-tare", "-1"])
     assert res.exit_code == 1 and "--revert-tare must be >= 0" in res.output
 
 

@@ -54,7 +54,7 @@ PAPER_TRIALS: dict[tuple[str, str, str], int] = {
 #: revert's start to its goal, or "goal", as every other skill (docs/introspection.md).
 REVERT_FRAMES = tuple(f for f in FRAMES if f != "world")
 
-#: Revert settings that act in training alone (the libraries), not in the trials' specs.
+#: Revert settings set in the libraries (their monitors apply them), not in the trials' specs.
 _TRAINING_ONLY = ("revert_tare", "revert_allowance")
 
 #: The simulator's sample rate (`revertive.sim.SimEnv`'s default), at which the campaigns run.
@@ -83,8 +83,8 @@ class CampaignPlan:
     Every field but `trials` is also an option of `revertive reproduce` (built from the fields'
     metadata); why each default is what it is: docs/campaign_config.md. `config_hash()` names the
     configuration; a results directory keeps it and refuses to resume under another. The revert
-    motions' frame, warmup, warmup factor and still speed act only with `monitor_reverts`
-    (`revert_settings()`; the command line refuses them without it).
+    motions' frame, tare, allowance, warmup, warmup factor and still speed act only with
+    `monitor_reverts` (`revert_settings()`; the command line refuses them without it).
     """
 
     seed: int = field(default=0, metadata=_opt("Campaign seed."))
