@@ -139,6 +139,27 @@ def tare_wrench(X: np.ndarray, n_samples: int) -> np.ndarray:
     return out
 
 
+class _StartMean:
+    """The online causal mean of a motion's first `n_samples` (6,) vectors (the batch form is
+    `_causal_start_means`): `add(v)` counts `v` while fewer than `n_samples` are in."""
+
+    def __init__(self, n_samples: int) -> None:
+        self.n_samples = n_samples
+        self.reset()
+
+    def reset(self) -> None:
+        self._sum = np.zeros(6)
+        self._count = 0
+        self.mean = np.zeros(6)  # zeros before any sample
+
+    def add(self, v: np.ndarray) -> np.ndarray:
+        if self._count < self.n_samples:  # once full, the mean stays as it is
+            self._sum = self._sum + v
+            self._count += 1
+            self.mean = self._sum / self._count
+        return self.mean
+
+
 class WrenchTare:
     """The online form of `tare_wrench`: `reset()` at a skill's start, `update(x)` -> tared copy.
 
@@ -148,26 +169,22 @@ class WrenchTare:
     def __init__(self, n_samples: int) -> None:
         _check_tare(n_samples)
         self.n_samples = n_samples
-        self.reset()
+        self._start = _StartMean(n_samples)
 
     def reset(self) -> None:
-        self._sum = np.zeros(6)
-        self._count = 0
+        self._start.reset()
 
     @property
     def offset(self) -> np.ndarray:
         """The wrench subtracted from the latest sample (zeros before any)."""
-        return self._sum / max(self._count, 1)
+        return self._start.mean
 
     def update(self, x: np.ndarray) -> np.ndarray:
         w = x[FORCE_TORQUE]
         if not np.all(np.isfinite(w)):
             return x
-        if self._count < self.n_samples:
-            self._sum = self._sum + w
-            self._count += 1
         out = np.array(x, dtype=float, copy=True)
-        out[FORCE_TORQUE] = w - self.offset
+        out[FORCE_TORQUE] = w - self._start.add(w)
         return out
 
 
@@ -202,20 +219,16 @@ class WrenchAllowance:
     def __init__(self, n_samples: int, reference: np.ndarray) -> None:
         self.reference = _check_allowance(n_samples, reference)
         self.n_samples = n_samples
-        self.reset()
+        self._start = _StartMean(n_samples)
 
     def reset(self) -> None:
-        self._sum = np.zeros(6)
-        self._count = 0
+        self._start.reset()
 
     def update(self, x: np.ndarray) -> np.ndarray:
         w = x[FORCE_TORQUE]
         if not np.all(np.isfinite(w)):
             return x
         d = w - self.reference
-        if self._count < self.n_samples:
-            self._sum = self._sum + d
-            self._count += 1
         out = np.array(x, dtype=float, copy=True)
-        out[FORCE_TORQUE] = self.reference + _shrink(d, np.abs(self._sum / self._count))
+        out[FORCE_TORQUE] = self.reference + _shrink(d, np.abs(self._start.add(d)))
         return out

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 from collections.abc import Iterator
 from enum import Enum
 from typing import Annotated
@@ -52,7 +53,7 @@ EscalateAfter = Annotated[int, typer.Option(
 def executor_settings(monitor_reverts: bool, still_speed: float, escalate_after: int) -> dict:
     """`Executor` keyword arguments of those options: 0 is None (off); the still speed acts
     only with revert monitoring, as in the campaigns that validated it."""
-    if not still_speed >= 0 or still_speed == float("inf"):  # (NaN too)
+    if not math.isfinite(still_speed) or still_speed < 0:
         raise ValidationError(f"--still-speed must be a finite number >= 0 (0: off), got "
                               f"{still_speed:g}")
     if escalate_after < 0:

@@ -264,14 +264,16 @@ def train(
             params["skill_wrench_allowance"] = {REVERT_PREFIX: revert_allowance or None}
         recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
         skills = ds.skills(names)
-        _check_revert_options(skills, len(chosen) - len(names), revert_frame=revert_frame,
-                              revert_tare=revert_tare, revert_allowance=revert_allowance,
-                              revert_warmup=revert_warmup,
-                              revert_warmup_factor=revert_warmup_factor)
-        params["monitor_params"] = {**(params["monitor_params"] or {}), **_revert_monitoring(
-            recordings, skills, revert_warmup, revert_warmup_factor)} or None
+        if not any(s.startswith(REVERT_PREFIX) for s in skills):
+            _no_revert_motions(skills, len(chosen) - len(names), revert_frame=revert_frame,
+                               revert_tare=revert_tare, revert_allowance=revert_allowance,
+                               revert_warmup=revert_warmup,
+                               revert_warmup_factor=revert_warmup_factor)
+        elif recordings:
+            params["monitor_params"] = {**(params["monitor_params"] or {}), **_revert_monitoring(
+                recordings, revert_warmup, revert_warmup_factor)} or None
         library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
-        with progress_bar("training", len(ds.skills(names))) as advance:
+        with progress_bar("training", len(skills)) as advance:
             library.fit(recordings, trial_names=names, dataset=str(dataset), progress=advance)
         library.save(out)
     except (RevertiveError, OSError) as exc:
@@ -292,13 +294,13 @@ def train(
         )
 
 
-def _check_revert_options(skills: list[str], n_skipped: int, **given) -> None:
-    """`revertive train`'s revert options set (not None, not 0) for trials without revert
-    motions are an error naming them (`n_skipped`: trials left out for their anomaly labels)."""
+def _no_revert_motions(skills: list[str], n_skipped: int, **given) -> None:
+    """For trials without revert motions, `revertive train`'s revert options set (not None, not
+    0) are an error naming them (`n_skipped`: trials left out for their anomaly labels)."""
     from revertive.events import REVERT_PREFIX
 
     on = [f"--{k.replace('_', '-')}" for k, v in given.items() if v]
-    if not skills or not on or any(s.startswith(REVERT_PREFIX) for s in skills):
+    if not skills or not on:
         return
     skipped = (f"; {n_skipped} trials with anomaly labels were skipped (--no-nominal-only "
                "keeps them)" if n_skipped else "")
@@ -308,11 +310,9 @@ def _check_revert_options(skills: list[str], n_skipped: int, **given) -> None:
                           f"{skills}{skipped}")
 
 
-def _revert_monitoring(recordings: list, skills: list[str], warmup: int | None,
-                       factor: float | None) -> dict:
-    """The monitor parameters of the revert motions `revertive train` records: the validated
-    ones where not given; none without revert motions in `skills`."""
-    from revertive.events import REVERT_PREFIX
+def _revert_monitoring(recordings: list, warmup: int | None, factor: float | None) -> dict:
+    """The monitor parameters `revertive train` records for the revert motions of
+    `recordings`: the validated ones where not given."""
     from revertive.introspection.presets import (
         REVERT_WARMUP_FACTOR,
         revert_monitor_params,
@@ -324,8 +324,6 @@ def _revert_monitoring(recordings: list, skills: list[str], warmup: int | None,
         raise ValidationError(f"--revert-warmup must be >= 0 (0: the nodes' warmup), got {warmup}")
     if factor is not None and factor != 0 and not factor > 1:  # (NaN too)
         raise ValidationError(f"--revert-warmup-factor must be > 1 (0: none), got {factor:g}")
-    if not recordings or not any(s.startswith(REVERT_PREFIX) for s in skills):
-        return {}  # (no trials: training says so; no reverts: `_check_revert_options` did)
     if warmup is None:
         rate = median_sample_rate(recordings)
         if rate is None:

@@ -55,7 +55,7 @@ PAPER_TRIALS: dict[tuple[str, str, str], int] = {
 REVERT_FRAMES = tuple(f for f in FRAMES if f != "world")
 
 #: Revert settings set in the libraries (their monitors apply them), not in the trials' specs.
-_TRAINING_ONLY = ("revert_tare", "revert_allowance")
+_LIBRARY_SETTINGS = ("revert_tare", "revert_allowance")
 
 #: The simulator's sample rate (`revertive.sim.SimEnv`'s default), at which the campaigns run.
 SIM_RATE_HZ = 200.0
@@ -263,7 +263,7 @@ class CampaignPlan:
                   "monitor_reverts": self.monitor_reverts, "escalate_after": self.escalate_after,
                   "coverage": self.coverage, "regime": self.regime, "wrench": self.wrench}
         params.update({k: v for k, v in self.revert_settings().items()  # (left out when off:
-                       if v is not None and k not in _TRAINING_ONLY})  # specs stay as they were)
+                       if v is not None and k not in _LIBRARY_SETTINGS})  # specs stay as they were)
         for (task, dist, cond), n in sorted(self.trials.items()):
             if task not in self.tasks:
                 continue
