@@ -16,7 +16,7 @@ from revertive.introspection.presets import (
     REVERT_WARMUP_FACTOR,
     revert_warmup_samples,
 )
-from revertive.task.executor import ESCALATE_AFTER, STILL_SPEED
+from revertive.task.executor import ESCALATE_AFTER, STILL_FOR, STILL_SPEED
 from revertive.task.policies import POLICIES
 
 #: Condition key -> the paper's label.
@@ -83,7 +83,7 @@ class CampaignPlan:
     Every field but `trials` is also an option of `revertive reproduce` (built from the fields'
     metadata); why each default is what it is: docs/campaign_config.md. `config_hash()` names the
     configuration; a results directory keeps it and refuses to resume under another. The revert
-    motions' frame, tare, allowance, warmup, warmup factor and still speed act only with
+    motions' frame, tare, allowance, warmup, warmup factor, still speed and still time act only with
     `monitor_reverts` (`revert_settings()`; the command line refuses them without it).
     """
 
@@ -129,6 +129,10 @@ class CampaignPlan:
     still_speed: float | None = field(default=STILL_SPEED, metadata=_opt(
         "With --monitor-reverts: start each revert only once the hand is still, moving slower "
         "than this (m/s) over 0.1 s after the hold (0: when the hold ends).", zero_is_none=True,
+        needs_monitor_reverts=True))
+    still_for: float | None = field(default=STILL_FOR, metadata=_opt(
+        "With --monitor-reverts and a still speed: the hand must stay still this many seconds "
+        "before a revert starts (0: at the first still 0.1 s).", zero_is_none=True,
         needs_monitor_reverts=True))
     escalate_after: int | None = field(default=ESCALATE_AFTER, metadata=_opt(
         "Revert one chart step further per anomaly after this many in a row in one node "
@@ -200,20 +204,25 @@ class CampaignPlan:
             check_scalar(self.coverage, "coverage", min_val=0.0, include_min=False)
         if self.still_speed is not None:
             check_scalar(self.still_speed, "still_speed", min_val=0.0, include_min=False)
+        if self.still_for is not None:
+            check_scalar(self.still_for, "still_for", min_val=0.0, include_min=False)
         check_scalar(self.n_demos, "n_demos", kind=int, min_val=3)
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
 
     def revert_settings(self) -> dict:
-        """The revert motions' tare, allowance, warmup, warmup factor and still speed in effect: each None
-        when off, all None without `monitor_reverts`; the factor applies only with a warmup."""
+        """The revert motions' tare, allowance, warmup, warmup factor, still speed and still time in
+        effect: each None when off, all None without `monitor_reverts`; the factor applies only
+        with a warmup, the still time only with a still speed."""
         on = self.monitor_reverts
         warmup = self.revert_warmup if on else None
+        still = self.still_speed if on else None
         return {"revert_tare": self.revert_tare if on else None,
                 "revert_allowance": self.revert_allowance if on else None,
                 "revert_warmup": warmup,
                 "revert_warmup_factor": self.revert_warmup_factor if warmup else None,
-                "still_speed": self.still_speed if on else None}
+                "still_speed": still,
+                "still_for": self.still_for if still else None}
 
     def to_dict(self) -> dict:
         """Plain JSON values: tuples as lists, `trials` as sorted [task, disturbance, condition, n]."""

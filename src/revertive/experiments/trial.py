@@ -210,6 +210,7 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         monitor_reverts=bool(spec.params.get("monitor_reverts", False)),
         escalate_after=spec.params.get("escalate_after"),
         still_speed=spec.params.get("still_speed"),
+        still_for=spec.params.get("still_for") or 0.0,
     )
     episode, env = simulate_episode(graph, spec.task, spec.seed(), schedule, monitor,
                                     make_policy(spec.policy), executor, rng, env_options)

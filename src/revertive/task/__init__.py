@@ -7,6 +7,7 @@ from revertive.task.episode import OUTCOMES, Episode
 from revertive.task.executor import (
     ESCALATE_AFTER,
     REVERT_PREFIX,
+    STILL_FOR,
     STILL_SPEED,
     Executor,
     revert_skill_name,
@@ -44,6 +45,7 @@ __all__ = [
     "OUTCOMES",
     "POLICIES",
     "REVERT_PREFIX",
+    "STILL_FOR",
     "STILL_SPEED",
     "DependencyChart",
     "Episode",

@@ -80,11 +80,15 @@ from revertive.verdict import (
     needs_goal,
 )
 
-__all__ = ["ESCALATE_AFTER", "Executor", "Phase", "REVERT_PREFIX", "STILL_SPEED", "revert_skill_name"]
+__all__ = ["ESCALATE_AFTER", "Executor", "Phase", "REVERT_PREFIX", "STILL_FOR", "STILL_SPEED",
+           "revert_skill_name"]
 
 #: `Executor.still_speed` (m/s) validated with monitored reverts in the simulated campaigns
 #: (docs/introspection.md, "Revert motions"); the executor's own default is None (the paper's).
 STILL_SPEED = 0.02
+#: `Executor.still_for` (s) validated with monitored reverts in the simulated campaigns
+#: (docs/introspection.md); the executor's own default is 0 (the first still window).
+STILL_FOR = 0.2
 #: `Executor.escalate_after` validated in the simulated campaigns (docs/campaign_config.md);
 #: the executor's own default is None (the paper's).
 ESCALATE_AFTER = 2
@@ -120,14 +124,16 @@ class Executor:
         than one sample, or the arm still swinging after it, would otherwise flag the revert
         motion at once (seen in the simulator with 0.3 s; 1 s lets a human collision end).
         The world is perceived at the end of the hold.
-    still_speed, still_turn_rate, still_timeout : float or None, float, float
+    still_speed, still_turn_rate, still_timeout, still_for : float or None, float, float, float
         With `still_speed` (m/s), the hold after an anomaly also lasts until the hand is still:
-        over the latest 0.1 s it moved less than `still_speed` and turned less than
-        `still_turn_rate` (rad/s). After a strike the stopped arm springs back to where it
-        stopped; a revert started during that starts moving, from a pose and with a wrench no
-        revert of the training runs had (docs/introspection.md, "Revert motions"). After
-        `still_timeout` s beyond the hold the revert starts anyway ("still_timeout" event).
-        None (default): the revert starts when the hold ends.
+        over every 0.1 s of the latest `still_for` s (at least one 0.1 s) it moved less than
+        `still_speed` and turned less than `still_turn_rate` (rad/s). After a strike the stopped
+        arm springs back to where it stopped; a revert started during that starts moving, from a
+        pose and with a wrench no revert of the training runs had (docs/introspection.md,
+        "Revert motions"). An arm swinging about its hold pose is slow for a moment at each turn:
+        `still_for` > 0 waits past those. After `still_timeout` s beyond the hold the revert
+        starts anyway ("still_timeout" event). None (default): the revert starts when the hold
+        ends.
     monitor_reverts : bool
         Introspect revert motions (default; under the name "revert:<target>"). False runs them
         unmonitored, as the paper did (an "introspection_unavailable" event is logged).
@@ -205,6 +211,7 @@ class Executor:
         still_speed: float | None = None,
         still_turn_rate: float = 0.2,
         still_timeout: float = 3.0,
+        still_for: float = 0.0,
         final_settle: float = 0.5,
         monitor_reverts: bool = True,
         escalate_after: int | None = None,
@@ -227,6 +234,7 @@ class Executor:
         self.still_speed = still_speed
         self.still_turn_rate = still_turn_rate
         self.still_timeout = still_timeout
+        self.still_for = still_for
         self.final_settle = final_settle
         self.monitor_reverts = monitor_reverts
         self.escalate_after = escalate_after
@@ -251,6 +259,7 @@ class Executor:
             check_scalar(self.still_speed, "still_speed", min_val=0.0, include_min=False)
         check_scalar(self.still_turn_rate, "still_turn_rate", min_val=0.0, include_min=False)
         check_scalar(self.still_timeout, "still_timeout", min_val=0.0)
+        check_scalar(self.still_for, "still_for", min_val=0.0)
         check_scalar(self.final_settle, "final_settle", min_val=0.0)
         check_scalar(self.revert_speed, "revert_speed", min_val=0.0, include_min=False)
         check_scalar(self.min_revert_duration, "min_revert_duration", min_val=0.0, include_min=False)
@@ -318,13 +327,14 @@ class Phase(Enum):
 class _Hold:
     """Between an anomaly at `t` in `node` (while `skill` ran) and the start of its recovery;
     with `Executor.still_speed`, the hand's latest (time, pose) samples, back to the newest one
-    at least a `_STILL_WINDOW` old."""
+    at least a `_STILL_WINDOW` old, and since when every window has been still (None: not now)."""
 
     until: float
     node: str
     skill: str
     t: float
     poses: deque = field(default_factory=deque)
+    still_since: float | None = None
 
 
 @dataclass
@@ -478,23 +488,31 @@ class _Run:
 
     def _hand_still(self, hold: _Hold, obs: Observation) -> bool:
         """Whether the hand moved and turned less than allowed between the newest pose in
-        `hold.poses` at least a `_STILL_WINDOW` old and this one. A pose that is not finite or
-        has no orientation (a dropout) starts the window again."""
+        `hold.poses` at least a `_STILL_WINDOW` old and this one, at every sample of the latest
+        `still_for` s. A pose that is not finite or has no orientation (a dropout) starts the
+        window again."""
         poses = hold.poses
         if not np.all(np.isfinite(obs.pose)) or not np.linalg.norm(obs.pose[3:7]) > 0:
             poses.clear()
+            hold.still_since = None
             return False
         poses.append((obs.t, obs.pose.copy()))
         while len(poses) > 1 and obs.t - poses[1][0] >= _STILL_WINDOW - 1e-9:
             poses.popleft()
         t_ref, ref = poses[0]
         dt = obs.t - t_ref
-        if dt < _STILL_WINDOW - 1e-9:
+        still = dt >= _STILL_WINDOW - 1e-9
+        if still:
+            moved = float(np.linalg.norm(obs.pose[:3] - ref[:3]))
+            turned = float((Rotation.from_quat(ref[3:7]).inv()
+                            * Rotation.from_quat(obs.pose[3:7])).magnitude())
+            still = moved < self.ex.still_speed * dt and turned < self.ex.still_turn_rate * dt
+        if not still:
+            hold.still_since = None
             return False
-        moved = float(np.linalg.norm(obs.pose[:3] - ref[:3]))
-        turned = float((Rotation.from_quat(ref[3:7]).inv()
-                        * Rotation.from_quat(obs.pose[3:7])).magnitude())
-        return moved < self.ex.still_speed * dt and turned < self.ex.still_turn_rate * dt
+        if hold.still_since is None:
+            hold.still_since = obs.t
+        return obs.t - hold.still_since >= self.ex.still_for - 1e-9
 
     def _step_rest(self, obs: Observation) -> Episode | None:
         return self._end_recovery(obs.t) if obs.t >= self.rest_until else None
