@@ -722,3 +722,38 @@ def test_the_still_check_judges_the_latest_tenth_of_a_second_and_waits_through_p
     # no pose from 50 ms before the hold's end for 0.25 s: no crash, and the wait restarts
     _, wait = revert_wait(lambda t: None if until - 0.05 <= t < until + 0.2 else np.zeros(3))
     assert 0.45 + 0.2 + 0.05 < wait < 0.45 + 0.2 + 0.15
+
+
+def test_with_still_for_a_revert_waits_past_the_turns_of_a_swinging_hand():
+    # Seen swinging about its hold pose after the flag (a strike's spring-back: 3 cm, 1.3 s
+    # period, decaying in 0.6 s). At each turn the hand is slow for a moment though far from
+    # the hold pose: the first-still-window rule starts the revert there, still_for waits.
+    def revert_start(still_for):
+        flag = []
+
+        def swing(t):
+            if not flag:
+                return np.zeros(3)
+            s = max(t - flag[0], 0.0)
+            return np.array([0.03 * np.exp(-s / 0.6) * np.sin(4.8 * s), 0.0, 0.0])
+
+        class Flagged(_SeenPose):
+            def stop(self):
+                if not flag:
+                    flag.append(self._t)
+                super().stop()
+
+        r = Flagged(swing, bursts=[WrenchBurst(node="pick", after=0.3, duration=0.3)])
+        ep = Executor(hold_after_anomaly=0.3, still_speed=0.02, still_for=still_for).run(
+            fast_pick_and_place(), r, WrenchMonitor(), None, np.random.default_rng(0))
+        assert ep.success
+        start = next(e["t"] for e in ep.events if e["type"] == "revert_start")
+        return start - flag[0], abs(swing(start)[0])
+
+    wait0, off0 = revert_start(0.0)
+    wait, off = revert_start(0.2)
+    assert off0 > 0.015  # at the first turn, 1.8 cm from the hold pose
+    assert off < off0 / 3 and wait > wait0 + 0.5  # two turns later, the swing died down
+    with pytest.raises(ValidationError, match="still_for"):
+        Executor(still_speed=0.02, still_for=-0.1).run(fast_pick_and_place(), robot(()), None, None,
+                                                      np.random.default_rng(0))

@@ -45,21 +45,28 @@ StillSpeed = Annotated[float, typer.Option(
     help="With revert monitoring, start each revert only once the hand is still: moving slower "
          "than this (m/s) over 0.1 s, after the hold (validated in the simulated campaigns; 0: "
          "when the hold ends).")]
+StillFor = Annotated[float, typer.Option(
+    help="With revert monitoring and a still speed: the hand must stay still this many seconds "
+         "before a revert starts (validated in the simulated campaigns; 0: at the first still "
+         "0.1 s).")]
 EscalateAfter = Annotated[int, typer.Option(
     help="Revert one chart step further per anomaly after this many in a row in one node "
          "(validated in the simulated campaigns; 0: never, the paper's behaviour).")]
 
 
-def executor_settings(monitor_reverts: bool, still_speed: float, escalate_after: int) -> dict:
-    """`Executor` keyword arguments of those options: 0 is None (off); the still speed acts
-    only with revert monitoring, as in the campaigns that validated it."""
-    if not math.isfinite(still_speed) or still_speed < 0:
-        raise ValidationError(f"--still-speed must be a finite number >= 0 (0: off), got "
-                              f"{still_speed:g}")
+def executor_settings(monitor_reverts: bool, still_speed: float, escalate_after: int,
+                      still_for: float) -> dict:
+    """`Executor` keyword arguments of those options: 0 is None (off); the still speed and time
+    act only with revert monitoring, as in the campaigns that validated them."""
+    for option, number in (("--still-speed", still_speed), ("--still-for", still_for)):
+        if not math.isfinite(number) or number < 0:
+            raise ValidationError(f"{option} must be a finite number >= 0 (0: off), got "
+                                  f"{number:g}")
     if escalate_after < 0:
         raise ValidationError(f"--escalate-after must be >= 0 (0: never), got {escalate_after}")
     return {"monitor_reverts": monitor_reverts,
             "still_speed": (still_speed or None) if monitor_reverts else None,
+            "still_for": still_for if monitor_reverts and still_speed else 0.0,
             "escalate_after": escalate_after or None}
 
 

@@ -9,9 +9,15 @@ from typing import Annotated
 import typer
 
 from revertive.cli import app
-from revertive.cli._options import EscalateAfter, MonitorReverts, StillSpeed, executor_settings
+from revertive.cli._options import (
+    EscalateAfter,
+    MonitorReverts,
+    StillFor,
+    StillSpeed,
+    executor_settings,
+)
 from revertive.exceptions import RevertiveError
-from revertive.task.executor import ESCALATE_AFTER, STILL_SPEED
+from revertive.task.executor import ESCALATE_AFTER, STILL_FOR, STILL_SPEED
 
 ros_app = typer.Typer(no_args_is_help=True, help="Run revertive on a ROS 1 graph (needs rospy).")
 app.add_typer(ros_app, name="ros")
@@ -91,6 +97,7 @@ def robot(
     ] = False,
     monitor_reverts: MonitorReverts = True,
     still_speed: StillSpeed = STILL_SPEED,
+    still_for: StillFor = STILL_FOR,
     escalate_after: EscalateAfter = ESCALATE_AFTER,
     as_json: Annotated[bool, typer.Option("--json", help="Print the episode as JSON.")] = False,
 ) -> None:
@@ -110,7 +117,7 @@ def robot(
     try:
         if policy not in ("revert", "retry"):
             raise typer.BadParameter(f"policy must be revert or retry, got {policy!r}")
-        executor = Executor(**executor_settings(monitor_reverts, still_speed, escalate_after))
+        executor = Executor(**executor_settings(monitor_reverts, still_speed, escalate_after, still_for))
         path = motions if motions is not None else cache_dir() / task / "motions.json"
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no learned motions (give --motions, or run "

@@ -9,10 +9,10 @@ from typing import Annotated
 import typer
 
 from revertive.cli import app
-from revertive.cli._options import EscalateAfter, StillSpeed, executor_settings
+from revertive.cli._options import EscalateAfter, StillFor, StillSpeed, executor_settings
 from revertive.cli.data import LIVE_VIEW_HELP, live_view
 from revertive.introspection.presets import get_preset
-from revertive.task.executor import ESCALATE_AFTER, STILL_SPEED
+from revertive.task.executor import ESCALATE_AFTER, STILL_FOR, STILL_SPEED
 
 #: The monitor settings of the campaigns (`revertive.experiments.pipeline.DEFAULT_MONITOR_PARAMS`).
 _CAMPAIGN_MONITOR = get_preset("campaign").monitor_params
@@ -44,6 +44,7 @@ def run(
         help="Introspect revert motions too (with the library's models of them; the cached "
              "library has none)."),
     still_speed: StillSpeed = STILL_SPEED,
+    still_for: StillFor = STILL_FOR,
     escalate_after: EscalateAfter = ESCALATE_AFTER,
     no_recovery: bool = typer.Option(False, "--no-recovery", help="Stop at the first anomaly."),
     as_json: bool = typer.Option(False, "--json", help="Print success, policy, the disturbance "
@@ -75,7 +76,7 @@ def run(
         episode = run_trial(task, library=library, seed=seed, disturb=disturb or (), policy=policy,
                             wrench=wrench, model=model, recovery=not no_recovery,
                             monitor_params={"warmup": warmup, "debounce": debounce},
-                            **executor_settings(revert_monitoring, still_speed, escalate_after),
+                            **executor_settings(revert_monitoring, still_speed, escalate_after, still_for),
                             wrap_monitor=wrap if mcap or view else None)
         if mcap is not None:
             _episode_log(mcap, episode, observed[0].verdicts)

@@ -375,6 +375,7 @@ def run_trial(
     monitor_params: dict | None = None,
     monitor_reverts: bool = True,
     still_speed: float | None = None,
+    still_for: float = 0.0,
     escalate_after: int | None = None,
     wrap_monitor=None,
     cache: str | Path | None = None,
@@ -401,9 +402,10 @@ def run_trial(
         Passed to `SkillLibrary.monitor()` (debounce, warmup, max_dropouts, ...; None values
         are left out), over the library's `monitor_params`, else over the campaigns'
         (`DEFAULT_MONITOR_PARAMS`: a library trained for `run_trial` or a campaign has none).
-    monitor_reverts, still_speed, escalate_after :
-        The `Executor`'s (introspect the revert motions too; wait for a still hand before
-        each revert; escalate after this many anomalies in a row in one node).
+    monitor_reverts, still_speed, still_for, escalate_after :
+        The `Executor`'s (introspect the revert motions too; wait for a hand still for
+        `still_for` s before each revert; escalate after this many anomalies in a row in one
+        node).
 
     The episode's metadata holds the seed, the artefacts' paths, the disturbances as given, the
     ground truth of those that fired and the physical outcome.
@@ -433,7 +435,8 @@ def run_trial(
         chosen = make_policy(policy)
     executor = Executor(max_recoveries_per_node=max_recoveries_per_node, max_recoveries=max_recoveries,
                         recovery=recovery, monitor_reverts=monitor_reverts,
-                        still_speed=still_speed, escalate_after=escalate_after)
+                        still_speed=still_speed, still_for=still_for,
+                        escalate_after=escalate_after)
     episode, env = simulate_episode(graph, task, seed, schedule, monitor, chosen, executor,
                                     np.random.default_rng(seed),
                                     {} if wrench == "ft" else {"wrench_source": wrench})
