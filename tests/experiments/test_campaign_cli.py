@@ -139,7 +139,7 @@ def test_the_command_line_monitors_reverts_with_the_validated_settings_and_zero_
 def test_monitored_reverts_take_the_validated_warmup_factor_and_still_speed_unless_switched_off():
     validated = quick_plan(seed=0, monitor_reverts=True)
     assert validated.revert_settings() == {"revert_tare": None, "revert_allowance": 10,
-                                           "revert_warmup": 140,
+                                           "revert_position_floor": 0.002, "revert_warmup": 140,
                                            "revert_warmup_factor": 10.0, "still_speed": 0.02,
                                            "still_for": 0.2}
     assert all(s.params["revert_warmup"] == 140 and s.params["revert_warmup_factor"] == 10.0
@@ -148,16 +148,19 @@ def test_monitored_reverts_take_the_validated_warmup_factor_and_still_speed_unle
     # switched off, each leaves the configuration and the trial specs: with all of them off it
     # is the monitored configuration of before they existed (its hash then: d92d5eda539c)
     raw = quick_plan(seed=0, monitor_reverts=True, revert_warmup=None, revert_warmup_factor=None,
-                     still_speed=None, revert_allowance=None)
+                     still_speed=None, revert_allowance=None, revert_position_floor=None)
     assert raw.config_hash() == "d92d5eda539c"
     assert all(k not in raw.to_dict() and k not in s.params for s in raw.specs()
                for k in ("revert_warmup", "revert_warmup_factor", "still_speed", "still_for"))
-    # the still time applies with a still speed only; switched off it is the configuration of
-    # session 16's fresh sets (seed 9384's hash then: 9b24b5cd6475)
+    # the still time applies with a still speed only; with it and the position floor off it is
+    # the configuration of session 16's fresh sets (seed 9384's hash then: 9b24b5cd6475)
     assert quick_plan(seed=0, monitor_reverts=True, still_speed=None).revert_settings()[
         "still_for"] is None
     assert (quick_plan(seed=9384, tasks=("pick_and_place",), models=("shdp",), policies=("revert",),
-                       monitor_reverts=True, still_for=None).config_hash() == "9b24b5cd6475")
+                       monitor_reverts=True, still_for=None, revert_position_floor=None)
+            .config_hash() == "9b24b5cd6475")
+    # the floor is the libraries': it changes the configuration, not the trial specs
+    assert all("revert_position_floor" not in s.params for s in validated.specs())
     assert "revert_warmup: 140 -> None" in raw.differences(validated.to_dict())
     # the factor applies during a warmup only: without one it changes nothing
     no_warmup = quick_plan(seed=0, monitor_reverts=True, revert_warmup=None)
@@ -167,10 +170,12 @@ def test_monitored_reverts_take_the_validated_warmup_factor_and_still_speed_unle
     plain = quick_plan(seed=0)
     assert plain.config_hash() == quick_plan(seed=0, still_speed=0.5, revert_warmup=60,
                                              revert_warmup_factor=3.0,
-                                             revert_allowance=3).config_hash()
+                                             revert_allowance=3, still_for=0.5,
+                                             revert_position_floor=0.01).config_hash()
     assert all(k not in s.params for s in plain.specs()
                for k in ("revert_warmup", "revert_warmup_factor", "still_speed"))
     for name, bad in (("still_speed", 0.0), ("still_speed", -0.1), ("still_for", -0.1),
+                      ("revert_position_floor", -0.001),
                       ("revert_warmup", 0),
                       ("revert_warmup_factor", 0.5), ("revert_warmup_factor", 1.0)):
         with pytest.raises(ValidationError, match=name):

@@ -13,6 +13,7 @@ from revertive.experiments.regimes import REGIMES, WRENCH_SOURCES
 from revertive.introspection.frames import FRAMES
 from revertive.introspection.presets import (
     REVERT_ALLOWANCE,
+    REVERT_POSITION_FLOOR,
     REVERT_WARMUP_FACTOR,
     revert_warmup_samples,
 )
@@ -55,7 +56,7 @@ PAPER_TRIALS: dict[tuple[str, str, str], int] = {
 REVERT_FRAMES = tuple(f for f in FRAMES if f != "world")
 
 #: Revert settings set in the libraries (their monitors apply them), not in the trials' specs.
-_LIBRARY_SETTINGS = ("revert_tare", "revert_allowance")
+_LIBRARY_SETTINGS = ("revert_tare", "revert_allowance", "revert_position_floor")
 
 #: The simulator's sample rate (`revertive.sim.SimEnv`'s default), at which the campaigns run.
 SIM_RATE_HZ = 200.0
@@ -83,8 +84,9 @@ class CampaignPlan:
     Every field but `trials` is also an option of `revertive reproduce` (built from the fields'
     metadata); why each default is what it is: docs/campaign_config.md. `config_hash()` names the
     configuration; a results directory keeps it and refuses to resume under another. The revert
-    motions' frame, tare, allowance, warmup, warmup factor, still speed and still time act only with
-    `monitor_reverts` (`revert_settings()`; the command line refuses them without it).
+    motions' frame, tare, allowance, position floor, warmup, warmup factor, still speed and still
+    time act only with `monitor_reverts` (`revert_settings()`; the command line refuses them
+    without it).
     """
 
     seed: int = field(default=0, metadata=_opt("Campaign seed."))
@@ -118,6 +120,10 @@ class CampaignPlan:
         "revert's wrench deviation from its skill's median training wrench shrunk by the "
         "deviation of its first this many samples (0: none).", zero_is_none=True,
         needs_monitor_reverts=True))
+    revert_position_floor: float | None = field(default=REVERT_POSITION_FLOOR, metadata=_opt(
+        "Noise floor (m, a standard deviation) of the revert motions' position channels, with "
+        "--monitor-reverts: their models never believe a path tighter than this (0: none).",
+        zero_is_none=True, needs_monitor_reverts=True))
     revert_warmup: int | None = field(default=revert_warmup_samples(SIM_RATE_HZ), metadata=_opt(
         "Monitor warmup of the revert motions, with --monitor-reverts: no flag in a revert's "
         "first this many samples but a strong one (0: the nodes' warmup).", zero_is_none=True,
@@ -195,6 +201,9 @@ class CampaignPlan:
                                       "needs monitor_reverts (--monitor-reverts)")
         if self.revert_allowance is not None:
             check_scalar(self.revert_allowance, "revert_allowance", kind=int, min_val=1)
+        if self.revert_position_floor is not None:
+            check_scalar(self.revert_position_floor, "revert_position_floor", min_val=0.0,
+                         include_min=False)
         if self.revert_warmup is not None:
             check_scalar(self.revert_warmup, "revert_warmup", kind=int, min_val=1)
         if self.revert_warmup_factor is not None:
@@ -211,14 +220,15 @@ class CampaignPlan:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")
 
     def revert_settings(self) -> dict:
-        """The revert motions' tare, allowance, warmup, warmup factor, still speed and still time in
-        effect: each None when off, all None without `monitor_reverts`; the factor applies only
+        """The revert motions' tare, allowance, position floor, warmup, warmup factor, still speed
+        and still time in effect: each None when off, all None without `monitor_reverts`; the factor applies only
         with a warmup, the still time only with a still speed."""
         on = self.monitor_reverts
         warmup = self.revert_warmup if on else None
         still = self.still_speed if on else None
         return {"revert_tare": self.revert_tare if on else None,
                 "revert_allowance": self.revert_allowance if on else None,
+                "revert_position_floor": self.revert_position_floor if on else None,
                 "revert_warmup": warmup,
                 "revert_warmup_factor": self.revert_warmup_factor if warmup else None,
                 "still_speed": still,

@@ -39,7 +39,7 @@ from revertive.introspection import SkillLibrary, presets
 from revertive.introspection.presets import get_preset
 from revertive.io import Dataset
 from revertive.recording import Recording
-from revertive.robot import Observation
+from revertive.robot import Observation, per_channel
 from revertive.skills.library import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
 from revertive.verdict import Verdict
@@ -448,7 +448,7 @@ def _library_name(lib: SkillLibrary, training: dict) -> str:
     included, and the training data's settings), so libraries of two configurations never share
     a folder. Worker counts and cache folders change no result and are left out."""
     params = {k: v for k, v in lib.get_params(deep=False).items() if k not in ("n_jobs", "cache_dir")}
-    for key in ("skill_frames", "skill_tare_samples", "skill_wrench_allowance"):
+    for key in ("skill_frames", "skill_tare_samples", "skill_wrench_allowance", "skill_noise_floor"):
         if params.get(key) is None:  # added later: unset, libraries keep their folders
             params.pop(key, None)
     return f"{lib.model}-{lib.detector}-{lib.frame}-c{config_hash({'library': params, 'training': training})}"
@@ -472,6 +472,7 @@ def prepare_task(
     revert_frame: str | None = None,
     revert_tare: int | None = None,
     revert_allowance: int | None = None,
+    revert_position_floor: float | None = None,
     threshold_confidence: float | None = None,
     outlier_ratio: float | None = None,
     cv_folds: int | None = None,
@@ -487,7 +488,8 @@ def prepare_task(
     as every other skill), e.g. "path" (docs/introspection.md, "Revert motions"); `revert_tare`:
     their wrench tare in samples (`SkillLibrary.skill_tare_samples` for "revert:"; None: none);
     `revert_allowance`: their start-wrench allowance in samples (`SkillLibrary.
-    skill_wrench_allowance` for "revert:"; None: none).
+    skill_wrench_allowance` for "revert:"; None: none); `revert_position_floor`: a noise floor
+    (m) of their position channels (`SkillLibrary.skill_noise_floor` for "revert:"; None: none).
     `progress(stage, done, total)` is called as demonstrations, training runs and libraries are
     made or found. `frame`: the libraries' position frame (`SkillLibrary`); "goal" by default, because a skill
     re-executed after a collision moved its object (or left the drawer half open) heads for a
@@ -524,6 +526,9 @@ def prepare_task(
     skill_tare = {REVERT_PREFIX: revert_tare} if revert_models and revert_tare else None
     skill_allowance = ({REVERT_PREFIX: revert_allowance}
                        if revert_models and revert_allowance else None)
+    skill_floor = ({REVERT_PREFIX: per_channel(position=revert_position_floor, orientation=0.0,
+                                               force=0.0, torque=0.0)}
+                   if revert_models and revert_position_floor else None)
     for i_model, model in enumerate(models):
         progress(f"{task}: libraries", i_model, len(models))
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification
@@ -535,7 +540,7 @@ def prepare_task(
                            threshold_confidence=threshold_confidence,
                            outlier_ratio=outlier_ratio, cv_folds=cv_folds,
                            skill_frames=skill_frames, skill_tare_samples=skill_tare,
-                           skill_wrench_allowance=skill_allowance)
+                           skill_wrench_allowance=skill_allowance, skill_noise_floor=skill_floor)
         path = root / "libraries" / _library_name(lib, training)
         if not (path / "manifest.json").is_file():
             lib.fit(*training_sequences(runs, max_sequences_per_skill, reverts=revert_models))

@@ -170,6 +170,7 @@ def _prepare(task: str, out: Path, plan: CampaignPlan, n_demos: int, n_workers: 
                         n_struck_runs=n_demos if plan.strike_training_runs and plan.strikes(task) else 0,
                         revert_models=plan.monitor_reverts, revert_frame=plan.revert_frame,
                         revert_tare=plan.revert_tare, revert_allowance=plan.revert_allowance,
+                        revert_position_floor=plan.revert_position_floor,
                         threshold_confidence=plan.threshold_confidence,
                         outlier_ratio=plan.outlier_ratio, regime=plan.regime, wrench=plan.wrench,
                         progress=progress)

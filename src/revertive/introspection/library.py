@@ -177,6 +177,13 @@ def _jsonable_params(model: Any) -> dict[str, Any] | None:
                                  else str(v)))
 
 
+def _noise_floor(floor: Any, n_features: int) -> np.ndarray:
+    """`revertive.models.check_noise_floor`, imported when used (the models import hmmlearn)."""
+    from revertive.models import check_noise_floor
+
+    return check_noise_floor(floor, n_features)
+
+
 def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: str | None,
                         library: Any) -> dict[str, Any]:
     """What a library was trained on, for its manifest: sample rate, channels and units, position
@@ -192,6 +199,9 @@ def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: s
         out["skill_wrench_tare_samples"] = dict(library.skill_tare_samples)
     if library.skill_wrench_allowance:
         out["skill_wrench_allowance_samples"] = dict(library.skill_wrench_allowance)
+    if library.skill_noise_floor:
+        out["skill_noise_floor"] = {p: _noise_floor(f, N_CHANNELS).tolist()
+                                    for p, f in library.skill_noise_floor.items()}
     if isinstance(data, Mapping):
         return out
     recs = list(data)
@@ -258,6 +268,13 @@ class SkillLibrary(BaseEstimator):
         (`calibration_[skill]["wrench_reference"]`, over all its executions, those the outlier
         screening leaves out included) shrunk by its start deviation, in training and in the
         monitors (`revertive.hygiene.allow_start_wrench`); other skills: none.
+    skill_noise_floor : dict or None, default None
+        {skill name prefix: float or 13 floats}: a noise floor (raw-unit standard deviations,
+        as the models' `noise_floor`) of the skills whose names start with a key (the longest
+        matching key wins), raised channel by channel over `model_params`' `noise_floor` for
+        those skills, e.g. {"revert:": per_channel(position=0.002, ...)}: revert motions modelled
+        along their path deviate from it by a fraction of a millimetre in training, less than
+        an arm tracks a path under load (docs/introspection.md); other skills: none.
     sign_continuity : bool, default False
         Choose each execution's quaternion signs for continuity (`revertive.hygiene`), in
         training and in the monitors.
@@ -305,6 +322,7 @@ class SkillLibrary(BaseEstimator):
         tare_samples: int | None = None,
         skill_tare_samples: dict[str, int | None] | None = None,
         skill_wrench_allowance: dict[str, int | None] | None = None,
+        skill_noise_floor: dict[str, Any] | None = None,
         sign_continuity: bool = False,
         monitor_params: dict[str, Any] | None = None,
         preset: str | None = None,
@@ -327,6 +345,7 @@ class SkillLibrary(BaseEstimator):
         self.tare_samples = tare_samples
         self.skill_tare_samples = skill_tare_samples
         self.skill_wrench_allowance = skill_wrench_allowance
+        self.skill_noise_floor = skill_noise_floor
         self.sign_continuity = sign_continuity
         self.monitor_params = monitor_params
         self.preset = preset
@@ -374,6 +393,12 @@ class SkillLibrary(BaseEstimator):
             for prefix, n in _check_prefix_map(getattr(self, name), name, what).items():
                 if n is not None:
                     check_scalar(n, f"{name}[{prefix!r}]", kind=(int, np.integer), min_val=1)
+        for prefix, floor in _check_prefix_map(self.skill_noise_floor, "skill_noise_floor",
+                                               "noise floor").items():
+            try:
+                _noise_floor(floor, N_CHANNELS)
+            except ValidationError as exc:
+                raise ValidationError(f"skill_noise_floor[{prefix!r}]: {exc}") from None
         unknown = set(self.monitor_params or {}) - set(_MONITOR_KEYS)
         if unknown:
             raise ValidationError(f"unknown monitor parameters {sorted(unknown)}; expected some "
@@ -393,6 +418,17 @@ class SkillLibrary(BaseEstimator):
         """The start-wrench allowance (samples) of `skill`: its longest `skill_wrench_allowance`
         prefix, else None."""
         return _by_prefix(self.skill_wrench_allowance, skill, None)
+
+    def model_params_of(self, skill: str, model_params: dict | None = None) -> dict:
+        """The model parameters `skill` is fitted with: `model_params` (default the library's)
+        with its longest `skill_noise_floor` prefix's floor raised over their `noise_floor`."""
+        params = dict(self.model_params or {} if model_params is None else model_params)
+        floor = _by_prefix(self.skill_noise_floor, skill, None)
+        if floor is not None:
+            raised = np.maximum(_noise_floor(params.get("noise_floor"), N_CHANNELS),
+                                _noise_floor(floor, N_CHANNELS))
+            params["noise_floor"] = tuple(float(v) for v in raised)
+        return params
 
     def wrench_reference(self, skill: str) -> np.ndarray:
         """The median training wrench (6,) of a skill with a start-wrench allowance."""
@@ -521,6 +557,7 @@ class SkillLibrary(BaseEstimator):
             reference = np.median(np.concatenate([X[:, FORCE_TORQUE] for X in seqs]), axis=0)
             seqs = [allow_start_wrench(X, allowance, reference) for X in seqs]
         seed = _skill_seed(base_seed, name)
+        model_params = self.model_params_of(name, model_params)
         est, det = self._fit_skill(name, seqs, seed, model_params)
         excluded: list[int] = []
         outliers = ""
@@ -667,9 +704,13 @@ class SkillLibrary(BaseEstimator):
     def _file_params(self) -> dict[str, Any]:
         """The hyperparameters as JSON (a path as text)."""
         params = self.get_params(deep=False)
-        for key in ("skill_frames", "skill_tare_samples", "skill_wrench_allowance"):
+        for key in ("skill_frames", "skill_tare_samples", "skill_wrench_allowance",
+                    "skill_noise_floor"):
             if params[key] is None:  # left out: libraries without them load in older versions
                 del params[key]
+        if params.get("skill_noise_floor"):
+            params["skill_noise_floor"] = {
+                p: _noise_floor(f, N_CHANNELS).tolist() for p, f in params["skill_noise_floor"].items()}
         if params.get("tare_samples") is not None:  # numpy integers are not JSON
             params["tare_samples"] = int(params["tare_samples"])
         for key in ("skill_tare_samples", "skill_wrench_allowance"):

@@ -31,8 +31,8 @@ from revertive.events import REVERT_PREFIX
 from revertive.exceptions import ValidationError
 from revertive.robot import per_channel
 
-__all__ = ["DEFAULT_PRESET", "PRESETS", "Preset", "REVERT_ALLOWANCE", "REVERT_WARMUP_FACTOR",
-           "REVERT_WARMUP_S",
+__all__ = ["DEFAULT_PRESET", "PRESETS", "Preset", "REVERT_ALLOWANCE", "REVERT_POSITION_FLOOR",
+           "REVERT_WARMUP_FACTOR", "REVERT_WARMUP_S",
            "SENSOR_NOISE_FLOOR", "get_preset", "revert_monitor_params", "revert_warmup_samples"]
 
 #: Noise floor (raw units, `noise_floor` of both models) on the orientation only: 0.005 per
@@ -48,6 +48,10 @@ REVERT_WARMUP_FACTOR = 10.0
 #: Start-wrench allowance (samples; 50 ms at 200 Hz) of the revert motions' models validated with
 #: the two above (`SkillLibrary.skill_wrench_allowance`, `revertive.hygiene`).
 REVERT_ALLOWANCE = 10
+
+#: Noise floor (m) of the revert motions' position channels (`SkillLibrary.skill_noise_floor`):
+#: along their path, training reverts stray from it by a fraction of a millimetre.
+REVERT_POSITION_FLOOR = 0.002
 
 _CAMPAIGN_MODEL_PARAMS: dict[str, dict] = {
     "hmm": {"n_states": 5, "covariance_type": "diag", "n_iter": 20, "min_covar": 1e-2,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from revertive.models._scaling import check_noise_floor
 from revertive.models.base import (
     MODELS,
     BaseHMM,
@@ -33,6 +34,7 @@ __all__ = [
     "OnlineFilter",
     "StickyHDPHMM",
     "SyntheticData",
+    "check_noise_floor",
     "load_model",
     "make_model",
     "make_synthetic",
