@@ -314,3 +314,49 @@ def test_a_skill_warmup_round_trips_with_the_monitor_params_and_is_checked(
                        (5, "skill_warmup must be a mapping")):
         with pytest.raises(ValidationError, match=match):
             lib.monitor(skill_warmup=bad)
+
+
+def _strayed(seed: int, offset: float) -> np.ndarray:
+    """A nominal revert from an unseen start that strays `offset` (m) sideways mid-way."""
+    rng = np.random.default_rng(seed)
+    X = _reach(_start(rng, np.array([0.1, 1.0, 0.0]), 0.2), rng)
+    X[30:60, 0] += offset
+    return X
+
+
+def test_a_position_floor_lets_a_revert_stray_millimetres_but_not_collide(reverts, tmp_path):
+    # the training reverts stray 0.5 mm from their path: a model that believes it flags a
+    # revert 5 mm off (2.1 x its threshold); with a 2 mm floor it does not, and a push is still
+    # caught
+    data, goals = {"revert:place": reverts}, {"revert:place": [GOAL] * len(reverts)}
+    common = {"model": "hmm", "detector": "f2", "model_params": {**_PARAMS, "noise_floor": 0.0},
+              "random_state": 0, "frame": "goal", "skill_frames": {"revert:": "path"}}
+    floor = (0.002,) * 3 + (0.0,) * 10
+    tight = SkillLibrary(**common).fit(data, goals)
+    floored = SkillLibrary(skill_noise_floor={"revert:": floor}, **common).fit(data, goals)
+    assert floored.models_["revert:place"].noise_floor == floor
+    assert floored.model_params_of("place") == common["model_params"]
+    X = _strayed(21, 0.005)
+    assert any(v.anomalous for v in tight.monitor().run("revert:place", X, goal=GOAL))
+    assert not any(v.anomalous for v in floored.monitor().run("revert:place", X, goal=GOAL))
+    X[40:60, 7] += 25.0
+    flagged = [i for i, v in enumerate(floored.monitor().run("revert:place", X, goal=GOAL))
+               if v.anomalous]
+    assert flagged and 40 <= flagged[0] < 60
+    again = SkillLibrary.load(floored.save(tmp_path / "floored"))
+    assert again.skill_noise_floor == {"revert:": list(floor)}
+    assert again.training_["skill_noise_floor"] == {"revert:": list(floor)}
+    assert again.models_["revert:place"].noise_floor == pytest.approx(floor)
+    manifest = json.loads((tight.save(tmp_path / "tight") / "manifest.json").read_text())
+    assert "skill_noise_floor" not in manifest["params"]  # unset: left out, as skill_frames
+    # the longest prefix wins, and the floor is raised over the models', never lowered
+    lib = SkillLibrary(model_params={"noise_floor": 0.01},
+                       skill_noise_floor={"revert:": 0.002, "revert:pick": 0.05})
+    assert lib.model_params_of("revert:place")["noise_floor"] == (0.01,) * 13
+    assert lib.model_params_of("revert:pick/retrace")["noise_floor"] == (0.05,) * 13
+    for bad, match in (({"revert:": [0.1, 0.2]}, r"skill_noise_floor\['revert:'\].*shape"),
+                       ({"revert:": -1.0}, r"skill_noise_floor\['revert:'\].*>= 0"),
+                       ({"": 0.1}, "non-empty skill name prefixes")):
+        with pytest.raises(ValidationError, match=match):
+            SkillLibrary(model="hmm", model_params=_PARAMS, skill_noise_floor=bad).fit(
+                {"revert:place": [np.zeros((10, 13))] * 3})
