@@ -107,8 +107,11 @@ def test_train_records_the_validated_revert_monitoring_when_the_trials_have_reve
     makes use them (a revert's warmup differs from a node's); options override; 0 turns off."""
     res = _train(tmp_path, ("reach", "revert:reach"))
     assert res.exit_code == 0, res.output
-    assert "revert motions: warmup 70 samples (0.70 s at 100 Hz), flagging 10 x the threshold in it" in res.output
+    assert ("revert motions: warmup 70 samples (0.70 s at 100 Hz), flagging 10 x the threshold "
+            "in it; position noise floor 2 mm") in res.output
     lib = SkillLibrary.load(tmp_path / "lib")
+    assert lib.models_["revert:reach"].noise_floor[:3] == pytest.approx([0.002] * 3)
+    assert lib.models_["reach"].noise_floor[:3] == pytest.approx([0.0] * 3)  # the preset's
     assert lib.monitor_params == {"debounce": 10, "warmup": 5,
                                   "skill_warmup": {"revert:": 70}, "warmup_factor": 10.0}
     monitor = lib.monitor()
@@ -122,6 +125,16 @@ def test_train_records_the_validated_revert_monitoring_when_the_trials_have_reve
     res = _train(tmp_path, ("reach", "revert:reach"), "--revert-warmup", "0")
     assert res.exit_code == 0, res.output
     assert SkillLibrary.load(tmp_path / "lib").monitor_params == {"debounce": 10, "warmup": 5}
+    assert "revert motions: position noise floor 2 mm" in res.output
+    res = _train(tmp_path, ("reach", "revert:reach"), "--revert-warmup", "0",
+                 "--revert-position-floor", "0.005")
+    assert "revert motions: position noise floor 5 mm" in res.output
+    assert SkillLibrary.load(tmp_path / "lib").skill_noise_floor["revert:"][:4] == pytest.approx(
+        [0.005] * 3 + [0.0])
+    res = _train(tmp_path, ("reach", "revert:reach"), "--revert-warmup", "0",
+                 "--revert-position-floor", "0")
+    assert res.exit_code == 0, res.output
+    assert SkillLibrary.load(tmp_path / "lib").skill_noise_floor is None
     assert "revert motions" not in res.output
 
 
@@ -141,6 +154,12 @@ def test_train_records_a_start_wrench_allowance_for_the_revert_motions(tmp_path)
      "revert:...), and the trials have none; their skills: ['reach', 'grasp']"),
     (("reach", "grasp"), ["--revert-allowance", "10", "--revert-tare", "5"],
      "--revert-tare, --revert-allowance apply to revert motions"),
+    (("reach", "grasp"), ["--revert-position-floor", "0.002"],
+     "--revert-position-floor applies to revert motions"),
+    (("reach", "revert:reach"), ["--revert-position-floor", "-0.001"],
+     "--revert-position-floor must be a finite number >= 0 (0: none), got -0.001"),
+    (("reach", "revert:reach"), ["--revert-position-floor", "inf"],
+     "--revert-position-floor must be a finite number >= 0 (0: none), got inf"),
     (("reach", "revert:reach"), ["--revert-warmup", "0", "--revert-warmup-factor", "5"],
      "--revert-warmup-factor needs a revert warmup (--revert-warmup > 0)"),
     (("reach", "revert:reach"), ["--revert-warmup-factor", "1"],

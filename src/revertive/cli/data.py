@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -201,6 +202,13 @@ def train(
                           "training wrench shrunk by the deviation of its first N samples "
                           "(default and 0: none)."),
     ] = None,
+    revert_position_floor: Annotated[
+        float | None,
+        typer.Option(help="Noise floor (m, a standard deviation) of the revert motions' position "
+                          "channels (skills named revert:...): their models never believe a path "
+                          "tighter than this (default, with revert motions in the trials: 0.002, "
+                          "as validated in the simulated campaigns; 0: none)."),
+    ] = None,
     debounce: Annotated[
         int | None, typer.Option(help="Monitors' debounce, recorded in the library (default: the preset's).")
     ] = None,
@@ -224,11 +232,12 @@ def train(
 ) -> None:
     """Train per-skill models with cross-validated thresholds; save the library.
 
-    With revert motions in the trials, the library's monitors take the revert warmup and factor
-    validated in the simulated campaigns (docs/introspection.md, "Revert motions") unless told
-    otherwise."""
+    With revert motions in the trials, the library takes the revert position floor, and its
+    monitors the revert warmup and factor, validated in the simulated campaigns
+    (docs/introspection.md, "Revert motions") unless told otherwise."""
     from revertive.events import REVERT_PREFIX
     from revertive.introspection import SkillLibrary
+    from revertive.introspection.presets import REVERT_POSITION_FLOOR, revert_noise_floor
     from revertive.io import Dataset
 
     try:
@@ -262,16 +271,23 @@ def train(
                 raise ValidationError(f"--revert-allowance must be >= 0 (0: none), got "
                                       f"{revert_allowance}")
             params["skill_wrench_allowance"] = {REVERT_PREFIX: revert_allowance or None}
+        if revert_position_floor is not None and not (math.isfinite(revert_position_floor)
+                                                      and revert_position_floor >= 0):
+            raise ValidationError(f"--revert-position-floor must be a finite number >= 0 (0: "
+                                  f"none), got {revert_position_floor:g}")
         recordings = [ds.load(n) for n in names]  # Recordings carry the goals frame="goal" needs
         skills = ds.skills(names)
         if not any(s.startswith(REVERT_PREFIX) for s in skills):
             _no_revert_motions(skills, len(chosen) - len(names), revert_frame=revert_frame,
                                revert_tare=revert_tare, revert_allowance=revert_allowance,
+                               revert_position_floor=revert_position_floor,
                                revert_warmup=revert_warmup,
                                revert_warmup_factor=revert_warmup_factor)
         elif recordings:
             params["monitor_params"] = {**(params["monitor_params"] or {}), **_revert_monitoring(
                 recordings, revert_warmup, revert_warmup_factor)} or None
+            params["skill_noise_floor"] = revert_noise_floor(
+                REVERT_POSITION_FLOOR if revert_position_floor is None else revert_position_floor)
         library = SkillLibrary(**params, random_state=seed, n_jobs=n_jobs)
         with progress_bar("training", len(skills)) as advance:
             library.fit(recordings, trial_names=names, dataset=str(dataset), progress=advance)
@@ -280,11 +296,15 @@ def train(
         raise _fail(exc) from None
     typer.echo(f"trained {len(library)} skills on {len(names)} trials (preset {value(preset)}) -> {out}")
     reverts = (library.monitor_params or {}).get("skill_warmup", {}).get(REVERT_PREFIX)
-    if reverts:
-        factor, rate = library.monitor_params.get("warmup_factor"), library.sample_rate_hz
-        typer.echo(f"  revert motions: warmup {reverts} samples"
-                   + (f" ({reverts / rate:.2f} s at {rate:.4g} Hz)" if rate else "")
-                   + (f", flagging {factor:g} x the threshold in it" if factor else ""))
+    floor = (library.skill_noise_floor or {}).get(REVERT_PREFIX)
+    if reverts or floor:
+        factor, rate = (library.monitor_params or {}).get("warmup_factor"), library.sample_rate_hz
+        said = ([f"warmup {reverts} samples"
+                 + (f" ({reverts / rate:.2f} s at {rate:.4g} Hz)" if rate else "")
+                 + (f", flagging {factor:g} x the threshold in it" if factor else "")]
+                if reverts else [])
+        said += [f"position noise floor {floor[0] * 1000:g} mm"] if floor else []
+        typer.echo(f"  revert motions: {'; '.join(said)}")
     for skill, cal in library.calibration_.items():
         fa = "-" if cal["warnings"] and "by construction" in cal["warnings"][0] else \
             f"{cal['loo_false_alarm_rate']:.3f}"

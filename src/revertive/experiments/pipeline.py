@@ -36,10 +36,10 @@ from revertive._persist import atomic_write_json, config_hash
 from revertive.events import REVERT_PREFIX
 from revertive.exceptions import StaleArtefactError, ValidationError
 from revertive.introspection import SkillLibrary, presets
-from revertive.introspection.presets import get_preset
+from revertive.introspection.presets import get_preset, revert_noise_floor
 from revertive.io import Dataset
 from revertive.recording import Recording
-from revertive.robot import Observation, per_channel
+from revertive.robot import Observation
 from revertive.skills.library import MotionLibrary
 from revertive.task import Executor, TaskGraph, load_task
 from revertive.verdict import Verdict
@@ -526,9 +526,7 @@ def prepare_task(
     skill_tare = {REVERT_PREFIX: revert_tare} if revert_models and revert_tare else None
     skill_allowance = ({REVERT_PREFIX: revert_allowance}
                        if revert_models and revert_allowance else None)
-    skill_floor = ({REVERT_PREFIX: per_channel(position=revert_position_floor, orientation=0.0,
-                                               force=0.0, torque=0.0)}
-                   if revert_models and revert_position_floor else None)
+    skill_floor = revert_noise_floor(revert_position_floor) if revert_models else None
     for i_model, model in enumerate(models):
         progress(f"{task}: libraries", i_model, len(models))
         # "envelope": the model-free yardstick; its library keeps an HMM only for identification

@@ -33,7 +33,8 @@ from revertive.robot import per_channel
 
 __all__ = ["DEFAULT_PRESET", "PRESETS", "Preset", "REVERT_ALLOWANCE", "REVERT_POSITION_FLOOR",
            "REVERT_WARMUP_FACTOR", "REVERT_WARMUP_S",
-           "SENSOR_NOISE_FLOOR", "get_preset", "revert_monitor_params", "revert_warmup_samples"]
+           "SENSOR_NOISE_FLOOR", "get_preset", "revert_monitor_params", "revert_noise_floor",
+           "revert_warmup_samples"]
 
 #: Noise floor (raw units, `noise_floor` of both models) on the orientation only: 0.005 per
 #: quaternion component. Its measurements are in docs/presets.md.
@@ -199,3 +200,12 @@ def revert_monitor_params(warmup: int, factor: float | None = REVERT_WARMUP_FACT
         return {}
     return {"skill_warmup": {REVERT_PREFIX: warmup},
             **({"warmup_factor": float(factor)} if factor is not None else {})}
+
+
+def revert_noise_floor(position: float | None = REVERT_POSITION_FLOOR) -> dict[str, Any] | None:
+    """`SkillLibrary.skill_noise_floor` of a noise floor of `position` metres on the revert
+    motions' position channels (None or 0: none)."""
+    if not position:
+        return None
+    check_scalar(position, "revert position floor", min_val=0.0, include_min=False)
+    return {REVERT_PREFIX: per_channel(position=position, orientation=0.0, force=0.0, torque=0.0)}
