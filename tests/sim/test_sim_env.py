@@ -148,3 +148,24 @@ def test_other_rates_and_timesteps():
     assert env.observe().t == pytest.approx(0.01)
     rec = env.demonstrate(until="pre_grip")
     assert np.allclose(np.diff(rec.t), 0.01)
+
+
+def test_contacts_name_the_touching_bodies_with_their_force():
+    env = make("pick_and_place", seed=0)
+    env.reset(np.random.default_rng(0))
+    for _ in range(40):
+        env.observe()
+    resting = env.contacts()
+    assert [c.bodies for c in resting] == [("object", "world")] and not resting[0].robot
+    mass = env.model.body("object").mass[0]
+    assert resting[0].force == pytest.approx(mass * 9.81, rel=0.02)  # it carries its weight
+    assert env.contacts(min_force=100.0) == []
+    seen = []
+    env.add_sample_callback(lambda obs: seen.append(env.contacts()))
+    env.demonstrate()
+    both = [s for s in seen if {("object", "panda0_leftfinger"), ("object", "panda0_rightfinger")}
+            <= {c.bodies for c in s}]
+    assert both and all(c.robot for s in both for c in s if "panda0_leftfinger" in c.bodies)
+    # carried: the held object touches nothing but the fingers for part of the way
+    assert any(("object", "world") not in {c.bodies for c in s} for s in both)
+    assert ("object", "world") in {c.bodies for c in seen[-1]}  # put down at the end

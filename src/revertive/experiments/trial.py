@@ -174,19 +174,24 @@ def _unjudged_reason(t: float, spans: list[dict], timeline: list[dict]) -> str |
 
 def simulate_episode(graph, task: str, seed: int, disturbances: list, monitor, policy,
                      executor: Executor, rng: np.random.Generator,
-                     env_options: dict | None = None) -> tuple[Episode, object]:
+                     env_options: dict | None = None, on_scene=None) -> tuple[Episode, object]:
     """The one trial builder: a fresh simulated `task` scene of `seed` (`env_options` go to
     `revertive.sim.make`) with `disturbances` scheduled, run through `executor` along `graph`;
-    returns the episode and the scene (for its ground truth and physical outcome)."""
+    returns the episode and the scene (for its ground truth and physical outcome).
+    `on_scene(env)` is called before the run (to watch it, e.g. `env.add_sample_callback`)."""
     from revertive.sim import make
 
     env = make(task, seed=seed, **(env_options or {}))
     env.set_disturbances(disturbances)
+    if on_scene is not None:
+        on_scene(env)
     return executor.run(graph, env, monitor, policy, rng), env
 
 
 def simulated_trial(spec: TrialSpec, context: dict) -> dict:
-    """Run one campaign trial in the simulator; `context["prepared"][task]` from `prepare_task`."""
+    """Run one campaign trial in the simulator; `context["prepared"][task]` from `prepare_task`;
+    `context["on_scene"]`, if given, is called with the scene before the run (in-process
+    diagnosis, e.g. `benchmarks/false_alarm_contacts.py`)."""
     regime, env_options = trial_settings(spec.params)
     prepared = context["prepared"][spec.task]
     graph = regime.adapt_task(_graph(spec.task, str(prepared["motions"])))
@@ -213,7 +218,8 @@ def simulated_trial(spec: TrialSpec, context: dict) -> dict:
         still_for=spec.params.get("still_for") or 0.0,
     )
     episode, env = simulate_episode(graph, spec.task, spec.seed(), schedule, monitor,
-                                    make_policy(spec.policy), executor, rng, env_options)
+                                    make_policy(spec.policy), executor, rng, env_options,
+                                    on_scene=context.get("on_scene"))
     record = trial_result(episode, env, int(monitor_params.get("warmup", 0)),
                           float(context.get("tolerance", DEFAULT_TOLERANCE_S)),
                           revert_warmup=revert_warmup)

@@ -26,6 +26,7 @@ __all__ = [
     "GroupScores",
     "TrialMatch",
     "auroc",
+    "false_alarm_mask",
     "false_alarms_per_minute",
     "flag_times",
     "match_trial",
@@ -84,12 +85,22 @@ def match_trial(onsets: Sequence[float], flags: Sequence[float], tolerance: floa
             delays.append(float(flags_a[candidates[0]] - o))
         else:
             n_fn += 1
-    in_window = np.zeros(flags_a.size, dtype=bool)
-    for o in onsets_a:
-        in_window |= (flags_a >= o) & (flags_a <= o + tolerance)
+    in_window = ~false_alarm_mask(onsets_a, flags_a, tolerance)
     n_dup = int(np.sum(in_window & ~used))
     n_fp = int(np.sum(~in_window))
     return TrialMatch(len(delays), n_fp, n_fn, n_dup, tuple(delays))
+
+
+def false_alarm_mask(onsets: Sequence[float], flags: Sequence[float], tolerance: float
+                     ) -> np.ndarray:
+    """Which `flags` (in their order) are false alarms: outside [onset, onset + tolerance] of
+    every onset."""
+    onsets_a = np.asarray(onsets, dtype=float).reshape(-1)
+    flags_a = np.asarray(flags, dtype=float).reshape(-1)
+    in_window = np.zeros(flags_a.size, dtype=bool)
+    for o in onsets_a:
+        in_window |= (flags_a >= o) & (flags_a <= o + tolerance)
+    return ~in_window
 
 
 def prf(n_tp: int, n_fp: int, n_fn: int) -> tuple[float, float, float]:

@@ -36,6 +36,7 @@ from revertive.recording import Recording
 from revertive.robot import Command, Observation, wxyz_to_xyzw, xyzw_to_wxyz
 from revertive.sim import disturbances as dist
 from revertive.sim._assets import (
+    ARM_BODIES,
     ARM_JOINTS,
     FINGER_JOINTS,
     TCP_OFFSET,
@@ -45,7 +46,7 @@ from revertive.sim._assets import (
 )
 from revertive.sim.control import CartesianImpedance, quat_error
 from revertive.sim.realism import CollisionReflex, PhysicsRanges, SensorDrift
-from revertive.sim.scenes import SCENES
+from revertive.sim.scenes import SCENES, contact_forces
 from revertive.taskspec import TaskSpec, load_task_spec
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
@@ -56,6 +57,23 @@ WRENCH_SOURCES = ("ft", "joint_torque")
 #: Damping (m^2) of the pseudo-inverse that maps joint torques to a wrench; small against the
 #: Panda's J J^T (0.01-1 m^2 in the task postures), it only matters near singularities.
 JACOBIAN_DAMPING = 1e-4
+
+
+#: The robot's bodies: arm links, hand and fingers.
+ROBOT_BODIES = (*ARM_BODIES, "panda0_leftfinger", "panda0_rightfinger")
+#: Normal force (N) above which two bodies touch (`SimEnv.contacts`): the fingers' 1 mm contact
+#: margin makes contacts that carry no force.
+TOUCH_FORCE = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class Contact:
+    """Two bodies touching now: their names (sorted), the normal force (N) between them summed
+    over their contact points, and whether one of them is the robot's (arm, hand, fingers)."""
+
+    bodies: tuple[str, str]
+    force: float
+    robot: bool
 
 
 class SimEnv:
@@ -255,6 +273,7 @@ class SimEnv:
         self._tool_geom = m.geom("tool").id
         self._body_ids = {m.body(i).name: i for i in range(m.nbody)}
         finger_bodies = {m.body(n).id for n in ("panda0_leftfinger", "panda0_rightfinger")}
+        self._robot_bodies = set(ROBOT_BODIES)
         self.finger_geoms = {g for g in range(m.ngeom)
                              if m.geom_bodyid[g] in finger_bodies and m.geom_contype[g]}
         adr = m.sensor("wrist_force").adr[0], m.sensor("wrist_torque").adr[0]
@@ -578,6 +597,19 @@ class SimEnv:
     #: (the Panda's 0.855 m reach plus the hand) and no lower than the table top.
     reach = 0.95
     min_height = -0.01
+
+    def contacts(self, min_force: float = TOUCH_FORCE) -> list[Contact]:
+        """The pairs of bodies touching now with a normal force above `min_force` N (MuJoCo's
+        contacts, by body; "world" is the table and the floor), sorted by name. What the ground
+        truth (`disturbance_log`) does not hold: the hand meeting an object a push left in its
+        way, a held object pressed onto the table."""
+        m = self.model
+        forces: dict[tuple[str, str], float] = {}
+        for g1, g2, force in contact_forces(m, self.data):
+            pair = tuple(sorted((m.body(m.geom_bodyid[g1]).name, m.body(m.geom_bodyid[g2]).name)))
+            forces[pair] = forces.get(pair, 0.0) + force
+        return [Contact(pair, force, bool(set(pair) & self._robot_bodies))
+                for pair, force in sorted(forces.items()) if force > min_force]
 
     def reachable(self, pose: np.ndarray) -> bool:
         """Whether a goal pose lies in the arm's workspace (an object knocked off the table does not)."""

@@ -265,6 +265,14 @@ class DrawerScene:
         }
 
 
+def contact_forces(model: mujoco.MjModel, data: mujoco.MjData):
+    """(geom1, geom2, normal force N) of each of MuJoCo's current contacts."""
+    force = np.empty(6)
+    for i in range(data.ncon):
+        mujoco.mj_contactForce(model, data, i, force)
+        yield int(data.contact.geom1[i]), int(data.contact.geom2[i]), float(force[0])
+
+
 def _touching(model: mujoco.MjModel, data: mujoco.MjData, geom: int, others: set,
               min_force: float = 0.1) -> bool:
     """Whether `geom` presses on any geom of `others` (normal force above `min_force` N).
@@ -272,14 +280,8 @@ def _touching(model: mujoco.MjModel, data: mujoco.MjData, geom: int, others: set
     A force threshold, not mere presence of a contact: the fingers have a 1 mm contact margin, so
     an open finger resting next to the object produces a contact that carries no force.
     """
-    force = np.empty(6)
-    for i in range(data.ncon):
-        g1, g2 = int(data.contact.geom1[i]), int(data.contact.geom2[i])
-        if (g1 == geom and g2 in others) or (g2 == geom and g1 in others):
-            mujoco.mj_contactForce(model, data, i, force)
-            if force[0] > min_force:
-                return True
-    return False
+    return any(((g1 == geom and g2 in others) or (g2 == geom and g1 in others)) and f > min_force
+               for g1, g2, f in contact_forces(model, data))
 
 
 SCENES = {"pick_and_place": PickAndPlaceScene, "drawer": DrawerScene}
