@@ -127,7 +127,8 @@ def main() -> None:
     contact = [t for t, kinds in trials.items()
                if all(w not in ("no contact", "object held, nothing else") for _, w in kinds)]
     print(f"\n{len(trials)} disturbed trials with a false alarm; in {len(contact)} every false alarm "
-          "followed a contact of the robot or of the held object with something else")
+          "followed a contact of the robot or of a held object with something other than the "
+          "grip (the first four classes; planned or not, this does not say)")
 
 
 if __name__ == "__main__":
