@@ -7,11 +7,13 @@ results directories (`RESULTS`, from `revertive reproduce`) that has a false ala
 simulator's contacts read at each sample (`SimEnv.contacts`: pairs of bodies pressing with more
 than 0.1 N), and sorts each false alarm by what touched in the `--window` seconds before it:
 
+- "tool": the simulator's tool on the robot (a strike);
 - "robot on the table": an arm link, the hand or a finger on the world (table, floor);
-- "held object on the table": both fingers on the object while it touches the world;
+- "held object on the table": an object both fingers hold (at some sample of the window) touching
+  the world;
 - "robot on a free object": the robot touching a task object it does not hold in both fingers;
 - "object held, nothing else": both fingers on the object, which touches nothing else;
-- "no contact": the robot touches nothing (a tool strike in the window is named "tool").
+- "no contact": the robot touches nothing.
 
 The first that applies wins, in that order. A re-run must reproduce the recorded flags (the
 campaigns are deterministic); a trial whose flags differ is reported and left out.
@@ -32,11 +34,11 @@ from revertive.experiments.campaign import TrialSpec, load_records
 from revertive.experiments.scoring import DEFAULT_TOLERANCE_S, spec_policy
 from revertive.experiments.trial import simulated_trial
 from revertive.introspection.metrics import false_alarm_mask
+from revertive.sim._assets import FINGER_BODIES
 from revertive.sim.env import ROBOT_BODIES
 
 CLASSES = ("tool", "robot on the table", "held object on the table", "robot on a free object",
            "object held, nothing else", "no contact")
-_FINGERS = ROBOT_BODIES[-2:]
 
 
 def false_alarms(result: dict, tolerance: float = DEFAULT_TOLERANCE_S) -> list[dict]:
@@ -48,23 +50,30 @@ def false_alarms(result: dict, tolerance: float = DEFAULT_TOLERANCE_S) -> list[d
 
 
 def classify(samples: list[tuple[float, list]]) -> str:
-    """The class (`CLASSES`) of the contacts of `samples` [(t, contacts)], see the module doc."""
-    found = set()
+    """The class (`CLASSES`) of the contacts of `samples` [(t, contacts)], see the module doc.
+    An object both fingers touched at some sample of the window counts as held in all of it (a
+    grip whose force dips below the threshold for a sample is still a grip)."""
+    found: set[str] = set()
+    held: set[str] = set()
+    touched: set[str] = set()
     for _, contacts in samples:
         pairs = {c.bodies for c in contacts}
         robot = [c for c in contacts if c.robot]
         objects = {b for c in robot for b in c.bodies if b not in (*ROBOT_BODIES, "world", "tool")}
-        held = {o for o in objects if all(tuple(sorted((o, f))) in pairs for f in _FINGERS)}
+        touched |= objects
+        held |= {o for o in objects if all(tuple(sorted((o, f))) in pairs for f in FINGER_BODIES)}
         if any("tool" in c.bodies for c in robot):
             found.add("tool")
         if any("world" in c.bodies for c in robot):
             found.add("robot on the table")
-        if any(tuple(sorted((o, "world"))) in pairs for o in held):
-            found.add("held object on the table")
-        if objects - held:
-            found.add("robot on a free object")
-        if held:
-            found.add("object held, nothing else")
+    on_table = {o for _, contacts in samples for c in contacts for o in c.bodies
+                if "world" in c.bodies}
+    if held & on_table:
+        found.add("held object on the table")
+    if touched - held:
+        found.add("robot on a free object")
+    if held:
+        found.add("object held, nothing else")
     return next((c for c in CLASSES if c in found), "no contact")
 
 

@@ -207,6 +207,10 @@ def test_a_revert_frame_names_its_own_library_folder_and_none_keeps_the_old_name
                            skill_wrench_allowance={"revert:": 10})
     assert _library_name(allowed, training) not in (_library_name(path, training),
                                                      _library_name(tared, training))
+    floored = SkillLibrary(model="shdp", frame="goal", skill_frames={"revert:": "path"},
+                           skill_wrench_allowance={"revert:": 10},
+                           skill_noise_floor={"revert:": 0.002})
+    assert _library_name(floored, training) != _library_name(allowed, training)
 
 
 _KILLABLE = """

@@ -54,6 +54,10 @@ def test_every_plan_field_but_the_trial_counts_is_an_option():
      "--revert-frame, --still-speed apply to the revert motions' monitors: they need"),
     (["--monitor-reverts", "--revert-warmup", "0", "--revert-warmup-factor", "5"],
      "--revert-warmup-factor applies during the reverts' warmup: it needs a --revert-warmup"),
+    (["--monitor-reverts", "--still-speed", "0", "--still-for", "0.5"],
+     "--still-for prolongs the still check: it needs a --still-speed above 0"),
+    (["--still-for", "0.5"], "--still-for applies to the revert motions' monitors"),
+    (["--monitor-reverts", "--revert-position-floor", "-0.001"], "revert_position_floor"),
 ])
 def test_bad_options_name_the_field_and_the_allowed_values(tmp_path, args, message):
     result = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "r"), *args])
@@ -175,6 +179,7 @@ def test_monitored_reverts_take_the_validated_warmup_factor_and_still_speed_unle
     assert all(k not in s.params for s in plain.specs()
                for k in ("revert_warmup", "revert_warmup_factor", "still_speed"))
     for name, bad in (("still_speed", 0.0), ("still_speed", -0.1), ("still_for", -0.1),
+                      ("still_for", 2.9),
                       ("revert_position_floor", -0.001),
                       ("revert_warmup", 0),
                       ("revert_warmup_factor", 0.5), ("revert_warmup_factor", 1.0)):

@@ -45,7 +45,9 @@ def test_contacts_are_sorted_into_the_first_class_that_applies(bench):
     assert bench.classify([(0.0, held)]) == "object held, nothing else"
     assert bench.classify([(0.0, held + [on_table])]) == "held object on the table"
     assert bench.classify([(0.0, [_touch(*LEFT), on_table])]) == "robot on a free object"
-    assert bench.classify([(0.0, held), (0.1, [_touch("hand", "object")])]) == \
+    # a grip whose force dips for a sample is still a grip: held in all of the window
+    assert bench.classify([(0.0, held), (0.1, [_touch(*LEFT)])]) == "object held, nothing else"
+    assert bench.classify([(0.0, [_touch(*LEFT)]), (0.1, [_touch("hand", "object")])]) == \
         "robot on a free object"
     assert bench.classify([(0.0, held + [_touch("panda0_link5", "world")])]) == \
         "robot on the table"

@@ -158,3 +158,33 @@ def test_paired_policies_see_the_same_trial_until_the_first_flag(prepared):
                           for d in log if d["onset"] <= first]
     assert before(blind_env.disturbance_log()) == before(revert_env.disturbance_log())
     assert blind.reverts == [] and revert.reverts
+
+
+def test_a_monitored_trial_hands_its_still_settings_to_the_executor_and_its_scene_out(
+        prepared, monkeypatch):
+    from revertive.experiments import trial as trial_module
+
+    given = {}
+
+    class Recorded(trial_module.Executor):
+        def __init__(self, *args, **kwargs):
+            given.update(kwargs)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(trial_module, "Executor", Recorded)
+    plan = CampaignPlan(tasks=("pick_and_place",), models=("hmm",), seed=11, policies=("revert",),
+                        monitor_reverts=True,
+                        trials={("pick_and_place", "human", "one_per_node"): 1})
+    scenes, touched = [], []
+
+    def on_scene(env):
+        scenes.append(env)
+        env.add_sample_callback(lambda obs: touched.append(env.contacts()))
+
+    result = simulated_trial(plan.specs()[0], {"prepared": {"pick_and_place": prepared.to_dict()},
+                                               "on_scene": on_scene})
+    assert given["still_speed"] == 0.02 and given["still_for"] == 0.2
+    assert len(scenes) == 1 and len(touched) > 100
+    # the scene watched is the trial's: its last contacts are those of the outcome
+    fingers = {("object", "panda0_leftfinger"), ("object", "panda0_rightfinger")}
+    assert bool(fingers & {c.bodies for c in touched[-1]}) == (not result["physical"]["released"])

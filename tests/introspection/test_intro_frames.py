@@ -351,9 +351,11 @@ def test_a_position_floor_lets_a_revert_stray_millimetres_but_not_collide(revert
     assert "skill_noise_floor" not in manifest["params"]  # unset: left out, as skill_frames
     # the longest prefix wins, and the floor is raised over the models', never lowered
     lib = SkillLibrary(model_params={"noise_floor": 0.01},
-                       skill_noise_floor={"revert:": 0.002, "revert:pick": 0.05})
+                       skill_noise_floor={"revert:": 0.002, "revert:pick": 0.05, "revert:up": None})
     assert lib.model_params_of("revert:place")["noise_floor"] == (0.01,) * 13
     assert lib.model_params_of("revert:pick/retrace")["noise_floor"] == (0.05,) * 13
+    assert lib.model_params_of("revert:up") == {"noise_floor": 0.01}  # None: no floor of its own
+    assert lib._file_params()["skill_noise_floor"]["revert:up"] is None  # saved as given
     for bad, match in (({"revert:": [0.1, 0.2]}, r"skill_noise_floor\['revert:'\].*shape"),
                        ({"revert:": -1.0}, r"skill_noise_floor\['revert:'\].*>= 0"),
                        ({"": 0.1}, "non-empty skill name prefixes")):

@@ -69,12 +69,16 @@ def test_run_waits_for_a_still_hand_before_a_monitored_revert(learned, monkeypat
 
 
 def test_executor_options_zero_is_off_and_negatives_are_refused():
-    assert executor_settings(True, 0.02, 2, 0.2) == {"monitor_reverts": True, "still_speed": 0.02,
-                                                     "still_for": 0.2, "escalate_after": 2}
-    assert executor_settings(True, 0.0, 0, 0.2) == {"monitor_reverts": True, "still_speed": None,
-                                                    "still_for": 0.0, "escalate_after": None}
+    assert executor_settings(True, 0.02, 2) == {"monitor_reverts": True, "still_speed": 0.02,
+                                                "still_for": 0.2, "escalate_after": 2}
+    assert executor_settings(True, 0.02, 2, 0.5)["still_for"] == 0.5
+    assert executor_settings(True, 0.0, 0) == {"monitor_reverts": True, "still_speed": None,
+                                               "still_for": 0.0, "escalate_after": None}
     assert executor_settings(False, 0.02, 2, 0.2)["still_speed"] is None
     assert executor_settings(False, 0.02, 2, 0.2)["still_for"] == 0.0
+    with pytest.raises(ValidationError, match="--still-for prolongs the still check: it needs a "
+                                              "--still-speed above 0"):
+        executor_settings(True, 0.0, 2, 0.2)
     for bad in (-0.1, float("nan"), float("inf")):
         with pytest.raises(ValidationError, match="--still-speed must be a finite number >= 0"):
             executor_settings(True, bad, 2, 0.2)

@@ -166,6 +166,9 @@ def test_contacts_name_the_touching_bodies_with_their_force():
     both = [s for s in seen if {("object", "panda0_leftfinger"), ("object", "panda0_rightfinger")}
             <= {c.bodies for c in s}]
     assert both and all(c.robot for s in both for c in s if "panda0_leftfinger" in c.bodies)
-    # carried: the held object touches nothing but the fingers for part of the way
-    assert any(("object", "world") not in {c.bodies for c in s} for s in both)
+    # carried: the held object touches nothing but the fingers for part of the way, each finger
+    # squeezing it harder than it weighs (the grip holds it by friction)
+    carried = [s for s in both if ("object", "world") not in {c.bodies for c in s}]
+    assert carried
+    assert min(c.force for s in carried for c in s if c.robot) > mass * 9.81
     assert ("object", "world") in {c.bodies for c in seen[-1]}  # put down at the end

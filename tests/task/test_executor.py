@@ -754,6 +754,29 @@ def test_with_still_for_a_revert_waits_past_the_turns_of_a_swinging_hand():
     wait, off = revert_start(0.2)
     assert off0 > 0.015  # at the first turn, 1.8 cm from the hold pose
     assert off < off0 / 3 and wait > wait0 + 0.5  # two turns later, the swing died down
-    with pytest.raises(ValidationError, match="still_for"):
-        Executor(still_speed=0.02, still_for=-0.1).run(fast_pick_and_place(), robot(()), None, None,
-                                                      np.random.default_rng(0))
+    for bad, match in (({"still_speed": 0.02, "still_for": -0.1}, "still_for"),
+                       ({"still_for": 0.2}, "still_for=0.2 needs a still_speed"),
+                       ({"still_speed": 0.02, "still_for": 3.0},
+                        "must be shorter than still_timeout=3 s")):
+        with pytest.raises(ValidationError, match=match):
+            Executor(**bad).run(fast_pick_and_place(), robot(()), None, None,
+                                np.random.default_rng(0))
+
+
+def test_the_still_time_counts_windows_ending_in_it_and_restarts_after_a_dropout():
+    # A hand that never moves: the revert starts still_for after the first still window
+    # (0.1 s after the flag), or when the hold ends if that is later (0.3 s here).
+    def revert_wait(still_for, offset=lambda t: np.zeros(3)):
+        r = _SeenPose(offset, bursts=[WrenchBurst(node="pick", after=0.3, duration=0.3)])
+        ep = Executor(hold_after_anomaly=0.3, still_speed=0.02, still_for=still_for).run(
+            fast_pick_and_place(), r, WrenchMonitor(), None, np.random.default_rng(0))
+        assert ep.success
+        flag = ep.anomalies[0]["t"]
+        return flag, next(e["t"] for e in ep.events if e["type"] == "revert_start") - flag
+
+    flag, wait = revert_wait(0.05)
+    assert wait == pytest.approx(0.3, abs=0.011)  # the hold is the longer wait
+    assert revert_wait(0.5)[1] == pytest.approx(0.1 + 0.5, abs=0.011)
+    # a dropout 0.4 s after the flag, in the still time: the windows start again after it
+    _, wait = revert_wait(0.5, lambda t: None if abs(t - (flag + 0.4)) < 0.004 else np.zeros(3))
+    assert wait == pytest.approx(0.4 + 0.1 + 0.5, abs=0.011)

@@ -14,6 +14,7 @@ import typer
 
 from revertive.exceptions import ValidationError
 from revertive.introspection.presets import PRESETS
+from revertive.task.executor import STILL_FOR
 
 
 def _choices(name: str, values: tuple[str, ...] | list[str]) -> type[Enum]:
@@ -45,23 +46,29 @@ StillSpeed = Annotated[float, typer.Option(
     help="With revert monitoring, start each revert only once the hand is still: moving slower "
          "than this (m/s) over 0.1 s, after the hold (validated in the simulated campaigns; 0: "
          "when the hold ends).")]
-StillFor = Annotated[float, typer.Option(
-    help="With revert monitoring and a still speed: the hand must stay still this many seconds "
-         "before a revert starts (validated in the simulated campaigns; 0: at the first still "
-         "0.1 s).")]
+StillFor = Annotated[float | None, typer.Option(
+    help="With revert monitoring and a still speed: every 0.1 s window ending in the latest "
+         "this many seconds must be still before a revert starts (default 0.2, validated in the "
+         "simulated campaigns; 0: the first still window).", show_default=False)]
 EscalateAfter = Annotated[int, typer.Option(
     help="Revert one chart step further per anomaly after this many in a row in one node "
          "(validated in the simulated campaigns; 0: never, the paper's behaviour).")]
 
 
 def executor_settings(monitor_reverts: bool, still_speed: float, escalate_after: int,
-                      still_for: float) -> dict:
+                      still_for: float | None = None) -> dict:
     """`Executor` keyword arguments of those options: 0 is None (off); the still speed and time
-    act only with revert monitoring, as in the campaigns that validated them."""
+    act only with revert monitoring, as in the campaigns that validated them; the still time
+    (None: `STILL_FOR`) only with a still speed."""
     for option, number in (("--still-speed", still_speed), ("--still-for", still_for)):
-        if not math.isfinite(number) or number < 0:
+        if number is not None and (not math.isfinite(number) or number < 0):
             raise ValidationError(f"{option} must be a finite number >= 0 (0: off), got "
                                   f"{number:g}")
+    if still_for and not still_speed:
+        raise ValidationError("--still-for prolongs the still check: it needs a --still-speed "
+                              "above 0")
+    if still_for is None:
+        still_for = STILL_FOR
     if escalate_after < 0:
         raise ValidationError(f"--escalate-after must be >= 0 (0: never), got {escalate_after}")
     return {"monitor_reverts": monitor_reverts,

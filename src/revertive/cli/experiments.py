@@ -116,6 +116,11 @@ def _check_needs_monitor_reverts(plan_fields: list[dataclasses.Field], config: d
             typer.echo("error: --revert-warmup-factor applies during the reverts' warmup: it "
                        "needs a --revert-warmup above 0", err=True)
             raise typer.Exit(code=2)
+        if ("still_for" in given and config.get("still_for") is not None
+                and config.get("still_speed") is None):
+            typer.echo("error: --still-for prolongs the still check: it needs a --still-speed "
+                       "above 0", err=True)
+            raise typer.Exit(code=2)
         return
     idle = [_flag(f) for f in plan_fields
             if f.name in given and f.metadata.get("needs_monitor_reverts")]

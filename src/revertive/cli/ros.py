@@ -17,7 +17,7 @@ from revertive.cli._options import (
     executor_settings,
 )
 from revertive.exceptions import RevertiveError
-from revertive.task.executor import ESCALATE_AFTER, STILL_FOR, STILL_SPEED
+from revertive.task.executor import ESCALATE_AFTER, STILL_SPEED
 
 ros_app = typer.Typer(no_args_is_help=True, help="Run revertive on a ROS 1 graph (needs rospy).")
 app.add_typer(ros_app, name="ros")
@@ -97,7 +97,7 @@ def robot(
     ] = False,
     monitor_reverts: MonitorReverts = True,
     still_speed: StillSpeed = STILL_SPEED,
-    still_for: StillFor = STILL_FOR,
+    still_for: StillFor = None,
     escalate_after: EscalateAfter = ESCALATE_AFTER,
     as_json: Annotated[bool, typer.Option("--json", help="Print the episode as JSON.")] = False,
 ) -> None:

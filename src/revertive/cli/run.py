@@ -12,7 +12,7 @@ from revertive.cli import app
 from revertive.cli._options import EscalateAfter, StillFor, StillSpeed, executor_settings
 from revertive.cli.data import LIVE_VIEW_HELP, live_view
 from revertive.introspection.presets import get_preset
-from revertive.task.executor import ESCALATE_AFTER, STILL_FOR, STILL_SPEED
+from revertive.task.executor import ESCALATE_AFTER, STILL_SPEED
 
 #: The monitor settings of the campaigns (`revertive.experiments.pipeline.DEFAULT_MONITOR_PARAMS`).
 _CAMPAIGN_MONITOR = get_preset("campaign").monitor_params
@@ -44,7 +44,7 @@ def run(
         help="Introspect revert motions too (with the library's models of them; the cached "
              "library has none)."),
     still_speed: StillSpeed = STILL_SPEED,
-    still_for: StillFor = STILL_FOR,
+    still_for: StillFor = None,
     escalate_after: EscalateAfter = ESCALATE_AFTER,
     no_recovery: bool = typer.Option(False, "--no-recovery", help="Stop at the first anomaly."),
     as_json: bool = typer.Option(False, "--json", help="Print success, policy, the disturbance "

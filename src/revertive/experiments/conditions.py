@@ -17,7 +17,13 @@ from revertive.introspection.presets import (
     REVERT_WARMUP_FACTOR,
     revert_warmup_samples,
 )
-from revertive.task.executor import ESCALATE_AFTER, STILL_FOR, STILL_SPEED
+from revertive.task.executor import (
+    ESCALATE_AFTER,
+    STILL_FOR,
+    STILL_SPEED,
+    STILL_TIMEOUT,
+    STILL_WINDOW,
+)
 from revertive.task.policies import POLICIES
 
 #: Condition key -> the paper's label.
@@ -137,8 +143,9 @@ class CampaignPlan:
         "than this (m/s) over 0.1 s after the hold (0: when the hold ends).", zero_is_none=True,
         needs_monitor_reverts=True))
     still_for: float | None = field(default=STILL_FOR, metadata=_opt(
-        "With --monitor-reverts and a still speed: the hand must stay still this many seconds "
-        "before a revert starts (0: at the first still 0.1 s).", zero_is_none=True,
+        "With --monitor-reverts and a still speed: every 0.1 s window ending in the latest this "
+        "many seconds must be still before a revert starts (0: the first still window).",
+        zero_is_none=True,
         needs_monitor_reverts=True))
     escalate_after: int | None = field(default=ESCALATE_AFTER, metadata=_opt(
         "Revert one chart step further per anomaly after this many in a row in one node "
@@ -213,8 +220,9 @@ class CampaignPlan:
             check_scalar(self.coverage, "coverage", min_val=0.0, include_min=False)
         if self.still_speed is not None:
             check_scalar(self.still_speed, "still_speed", min_val=0.0, include_min=False)
-        if self.still_for is not None:
-            check_scalar(self.still_for, "still_for", min_val=0.0, include_min=False)
+        if self.still_for is not None:  # (the executor's still_timeout is its default)
+            check_scalar(self.still_for, "still_for", min_val=0.0, include_min=False,
+                         max_val=STILL_TIMEOUT - STILL_WINDOW, include_max=False)
         check_scalar(self.n_demos, "n_demos", kind=int, min_val=3)
         if self.anomalies_per_node < 1:
             raise ValidationError(f"anomalies_per_node must be >= 1, got {self.anomalies_per_node}")

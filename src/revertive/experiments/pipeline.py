@@ -489,7 +489,8 @@ def prepare_task(
     their wrench tare in samples (`SkillLibrary.skill_tare_samples` for "revert:"; None: none);
     `revert_allowance`: their start-wrench allowance in samples (`SkillLibrary.
     skill_wrench_allowance` for "revert:"; None: none); `revert_position_floor`: a noise floor
-    (m) of their position channels (`SkillLibrary.skill_noise_floor` for "revert:"; None: none).
+    (m) of their position channels (`SkillLibrary.skill_noise_floor` for "revert:"; None: none;
+    not for the envelope, whose HMM only identifies skills).
     `progress(stage, done, total)` is called as demonstrations, training runs and libraries are
     made or found. `frame`: the libraries' position frame (`SkillLibrary`); "goal" by default, because a skill
     re-executed after a collision moved its object (or left the drawer half open) heads for a
@@ -538,7 +539,8 @@ def prepare_task(
                            threshold_confidence=threshold_confidence,
                            outlier_ratio=outlier_ratio, cv_folds=cv_folds,
                            skill_frames=skill_frames, skill_tare_samples=skill_tare,
-                           skill_wrench_allowance=skill_allowance, skill_noise_floor=skill_floor)
+                           skill_wrench_allowance=skill_allowance,
+                           skill_noise_floor=None if model == "envelope" else skill_floor)
         path = root / "libraries" / _library_name(lib, training)
         if not (path / "manifest.json").is_file():
             lib.fit(*training_sequences(runs, max_sequences_per_skill, reverts=revert_models))

@@ -184,6 +184,12 @@ def _noise_floor(floor: Any, n_features: int) -> np.ndarray:
     return check_noise_floor(floor, n_features)
 
 
+def _jsonable_floors(floors: Mapping[str, Any]) -> dict[str, list[float] | None]:
+    """{prefix: noise floor} as JSON: 13 floats each, None kept (that prefix has none)."""
+    return {p: None if f is None else _noise_floor(f, N_CHANNELS).tolist()
+            for p, f in floors.items()}
+
+
 def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: str | None,
                         library: Any) -> dict[str, Any]:
     """What a library was trained on, for its manifest: sample rate, channels and units, position
@@ -200,8 +206,7 @@ def training_provenance(data: Any, trial_names: Sequence[str] | None, dataset: s
     if library.skill_wrench_allowance:
         out["skill_wrench_allowance_samples"] = dict(library.skill_wrench_allowance)
     if library.skill_noise_floor:
-        out["skill_noise_floor"] = {p: _noise_floor(f, N_CHANNELS).tolist()
-                                    for p, f in library.skill_noise_floor.items()}
+        out["skill_noise_floor"] = _jsonable_floors(library.skill_noise_floor)
     if isinstance(data, Mapping):
         return out
     recs = list(data)
@@ -709,8 +714,7 @@ class SkillLibrary(BaseEstimator):
             if params[key] is None:  # left out: libraries without them load in older versions
                 del params[key]
         if params.get("skill_noise_floor"):
-            params["skill_noise_floor"] = {
-                p: _noise_floor(f, N_CHANNELS).tolist() for p, f in params["skill_noise_floor"].items()}
+            params["skill_noise_floor"] = _jsonable_floors(params["skill_noise_floor"])
         if params.get("tare_samples") is not None:  # numpy integers are not JSON
             params["tare_samples"] = int(params["tare_samples"])
         for key in ("skill_tare_samples", "skill_wrench_allowance"):

@@ -35,6 +35,7 @@ FINGER_JOINTS = ("robot:panda0_finger_joint1", "robot:panda0_finger_joint2")
 #: Torque limits (N m) of the seven arm joints (Franka datasheet, as in actuator.xml).
 TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 ARM_BODIES = tuple(f"panda0_link{i}" for i in range(1, 8)) + ("hand",)
+FINGER_BODIES = ("panda0_leftfinger", "panda0_rightfinger")
 
 
 def franka_assets_dir() -> Path:

@@ -38,6 +38,7 @@ from revertive.sim import disturbances as dist
 from revertive.sim._assets import (
     ARM_BODIES,
     ARM_JOINTS,
+    FINGER_BODIES,
     FINGER_JOINTS,
     TCP_OFFSET,
     TOOL_BIT,
@@ -60,7 +61,7 @@ JACOBIAN_DAMPING = 1e-4
 
 
 #: The robot's bodies: arm links, hand and fingers.
-ROBOT_BODIES = (*ARM_BODIES, "panda0_leftfinger", "panda0_rightfinger")
+ROBOT_BODIES = (*ARM_BODIES, *FINGER_BODIES)
 #: Normal force (N) above which two bodies touch (`SimEnv.contacts`): the fingers' 1 mm contact
 #: margin makes contacts that carry no force.
 TOUCH_FORCE = 0.1
@@ -272,7 +273,7 @@ class SimEnv:
         self._tool_dof = int(tool_joint.dofadr[0])
         self._tool_geom = m.geom("tool").id
         self._body_ids = {m.body(i).name: i for i in range(m.nbody)}
-        finger_bodies = {m.body(n).id for n in ("panda0_leftfinger", "panda0_rightfinger")}
+        finger_bodies = {m.body(n).id for n in FINGER_BODIES}
         self._robot_bodies = set(ROBOT_BODIES)
         self.finger_geoms = {g for g in range(m.ngeom)
                              if m.geom_bodyid[g] in finger_bodies and m.geom_contype[g]}

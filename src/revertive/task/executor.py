@@ -81,7 +81,7 @@ from revertive.verdict import (
 )
 
 __all__ = ["ESCALATE_AFTER", "Executor", "Phase", "REVERT_PREFIX", "STILL_FOR", "STILL_SPEED",
-           "revert_skill_name"]
+           "STILL_TIMEOUT", "STILL_WINDOW", "revert_skill_name"]
 
 #: `Executor.still_speed` (m/s) validated with monitored reverts in the simulated campaigns
 #: (docs/introspection.md, "Revert motions"); the executor's own default is None (the paper's).
@@ -96,7 +96,9 @@ ESCALATE_AFTER = 2
 #: Seconds over which a fallen object's perceived motion is compared with `settle_speed`.
 _SETTLE_WINDOW = 0.5
 #: Seconds over which the hand's motion is compared with `still_speed` and `still_turn_rate`.
-_STILL_WINDOW = 0.1
+STILL_WINDOW = 0.1
+#: `Executor.still_timeout` (s): how long after the hold a revert waits at most for a still hand.
+STILL_TIMEOUT = 3.0
 #: What the executor asks of a policy (`revertive.task.policies.RecoveryPolicy`).
 _POLICY_HOOKS = ("name", "response", "escalates", "select_target", "on_arrival", "update")
 #: Skill settings a node may set in its task file (else the executor's `skill_params`, else defaults).
@@ -126,8 +128,9 @@ class Executor:
         The world is perceived at the end of the hold.
     still_speed, still_turn_rate, still_timeout, still_for : float or None, float, float, float
         With `still_speed` (m/s), the hold after an anomaly also lasts until the hand is still:
-        over every 0.1 s of the latest `still_for` s (at least one 0.1 s) it moved less than
-        `still_speed` and turned less than `still_turn_rate` (rad/s). After a strike the stopped
+        in every 0.1 s window ending in the latest `still_for` s (so over `still_for` + 0.1 s;
+        one window with 0) it moved less than `still_speed` and turned less than
+        `still_turn_rate` (rad/s). After a strike the stopped
         arm springs back to where it stopped; a revert started during that starts moving, from a
         pose and with a wrench no revert of the training runs had (docs/introspection.md,
         "Revert motions"). An arm swinging about its hold pose is slow for a moment at each turn:
@@ -210,7 +213,7 @@ class Executor:
         hold_after_anomaly: float = 1.0,
         still_speed: float | None = None,
         still_turn_rate: float = 0.2,
-        still_timeout: float = 3.0,
+        still_timeout: float = STILL_TIMEOUT,
         still_for: float = 0.0,
         final_settle: float = 0.5,
         monitor_reverts: bool = True,
@@ -260,6 +263,13 @@ class Executor:
         check_scalar(self.still_turn_rate, "still_turn_rate", min_val=0.0, include_min=False)
         check_scalar(self.still_timeout, "still_timeout", min_val=0.0)
         check_scalar(self.still_for, "still_for", min_val=0.0)
+        if self.still_for > 0 and self.still_speed is None:
+            raise ValidationError(f"still_for={self.still_for:g} needs a still_speed (the check "
+                                  "it prolongs)")
+        if self.still_for > 0 and self.still_for + STILL_WINDOW >= self.still_timeout:
+            raise ValidationError(f"still_for={self.still_for:g} s plus the {STILL_WINDOW:g} s "
+                                  f"window must be shorter than still_timeout="
+                                  f"{self.still_timeout:g} s, or no revert ever starts still")
         check_scalar(self.final_settle, "final_settle", min_val=0.0)
         check_scalar(self.revert_speed, "revert_speed", min_val=0.0, include_min=False)
         check_scalar(self.min_revert_duration, "min_revert_duration", min_val=0.0, include_min=False)
@@ -327,7 +337,7 @@ class Phase(Enum):
 class _Hold:
     """Between an anomaly at `t` in `node` (while `skill` ran) and the start of its recovery;
     with `Executor.still_speed`, the hand's latest (time, pose) samples, back to the newest one
-    at least a `_STILL_WINDOW` old, and since when every window has been still (None: not now)."""
+    at least a `STILL_WINDOW` old, and since when every window has been still (None: not now)."""
 
     until: float
     node: str
@@ -488,20 +498,20 @@ class _Run:
 
     def _hand_still(self, hold: _Hold, obs: Observation) -> bool:
         """Whether the hand moved and turned less than allowed between the newest pose in
-        `hold.poses` at least a `_STILL_WINDOW` old and this one, at every sample of the latest
-        `still_for` s. A pose that is not finite or has no orientation (a dropout) starts the
-        window again."""
+        `hold.poses` at least a `STILL_WINDOW` old and this one, at every sample of the latest
+        `still_for` s (windows ending there). A pose that is not finite or has no orientation (a
+        dropout) starts the window again."""
         poses = hold.poses
         if not np.all(np.isfinite(obs.pose)) or not np.linalg.norm(obs.pose[3:7]) > 0:
             poses.clear()
             hold.still_since = None
             return False
         poses.append((obs.t, obs.pose.copy()))
-        while len(poses) > 1 and obs.t - poses[1][0] >= _STILL_WINDOW - 1e-9:
+        while len(poses) > 1 and obs.t - poses[1][0] >= STILL_WINDOW - 1e-9:
             poses.popleft()
         t_ref, ref = poses[0]
         dt = obs.t - t_ref
-        still = dt >= _STILL_WINDOW - 1e-9
+        still = dt >= STILL_WINDOW - 1e-9
         if still:
             moved = float(np.linalg.norm(obs.pose[:3] - ref[:3]))
             turned = float((Rotation.from_quat(ref[3:7]).inv()
