@@ -2,24 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
+from helpers.benchmarks import load_benchmark
 from revertive.sim.env import Contact
 
 pytestmark = pytest.mark.sim
 
-_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "false_alarm_contacts.py"
-
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("false_alarm_contacts_benchmark", _PATH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("false_alarm_contacts")
 
 
 def _touch(a: str, b: str, robot: bool = True) -> Contact:

@@ -2,26 +2,20 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from helpers.benchmarks import load_benchmark
 from revertive.exceptions import ValidationError
 from revertive.io import Dataset
 from revertive.recording import Recording
 
-_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "revert_motions.py"
-
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("revert_motions_benchmark", _PATH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("revert_motions")
 
 
 def _run(rate_hz: float, n: int = 300) -> Recording:

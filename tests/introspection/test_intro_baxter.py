@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "baxter.py"
+from helpers.benchmarks import load_benchmark
 
 
 def _load():
-    spec = importlib.util.spec_from_file_location("baxter_benchmark", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("baxter")
 
 
 @pytest.fixture(scope="module")
