@@ -56,18 +56,18 @@ def classify(samples: list[tuple[float, list]]) -> str:
     found: set[str] = set()
     held: set[str] = set()
     touched: set[str] = set()
+    on_table: set[str] = set()
     for _, contacts in samples:
         pairs = {c.bodies for c in contacts}
         robot = [c for c in contacts if c.robot]
         objects = {b for c in robot for b in c.bodies if b not in (*ROBOT_BODIES, "world", "tool")}
         touched |= objects
         held |= {o for o in objects if all(tuple(sorted((o, f))) in pairs for f in FINGER_BODIES)}
+        on_table |= {b for pair in pairs if "world" in pair for b in pair}
         if any("tool" in c.bodies for c in robot):
             found.add("tool")
         if any("world" in c.bodies for c in robot):
             found.add("robot on the table")
-    on_table = {o for _, contacts in samples for c in contacts for o in c.bodies
-                if "world" in c.bodies}
     if held & on_table:
         found.add("held object on the table")
     if touched - held:

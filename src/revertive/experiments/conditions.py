@@ -83,6 +83,11 @@ def _opt(help: str, flag: str | None = None, zero_is_none: bool = False,
             "needs_monitor_reverts": needs_monitor_reverts}
 
 
+def _revert_opt(help: str) -> dict:
+    """`_opt` of a setting of the monitored reverts: 0 is off, and it needs `monitor_reverts`."""
+    return _opt(help, zero_is_none=True, needs_monitor_reverts=True)
+
+
 @dataclass(frozen=True)
 class CampaignPlan:
     """The frozen configuration of an experiment: what runs, how it is trained, how many trials.
@@ -117,36 +122,28 @@ class CampaignPlan:
     revert_frame: str = field(default="path", metadata=_opt(
         f"Position frame of the revert motions' models, with --monitor-reverts: "
         f"{' or '.join(REVERT_FRAMES)}.", needs_monitor_reverts=True))
-    revert_tare: int | None = field(default=None, metadata=_opt(
+    revert_tare: int | None = field(default=None, metadata=_revert_opt(
         "Wrench tare of the revert motions' models, with --monitor-reverts: each revert's "
-        "wrench relative to the mean of its first this many samples (0: none).",
-        zero_is_none=True, needs_monitor_reverts=True))
-    revert_allowance: int | None = field(default=REVERT_ALLOWANCE, metadata=_opt(
+        "wrench relative to the mean of its first this many samples (0: none)."))
+    revert_allowance: int | None = field(default=REVERT_ALLOWANCE, metadata=_revert_opt(
         "Start-wrench allowance of the revert motions' models, with --monitor-reverts: each "
         "revert's wrench deviation from its skill's median training wrench shrunk by the "
-        "deviation of its first this many samples (0: none).", zero_is_none=True,
-        needs_monitor_reverts=True))
-    revert_position_floor: float | None = field(default=REVERT_POSITION_FLOOR, metadata=_opt(
+        "deviation of its first this many samples (0: none)."))
+    revert_position_floor: float | None = field(default=REVERT_POSITION_FLOOR, metadata=_revert_opt(
         "Noise floor (m, a standard deviation) of the revert motions' position channels, with "
-        "--monitor-reverts: their models never believe a path tighter than this (0: none).",
-        zero_is_none=True, needs_monitor_reverts=True))
-    revert_warmup: int | None = field(default=revert_warmup_samples(SIM_RATE_HZ), metadata=_opt(
+        "--monitor-reverts: their models never believe a path tighter than this (0: none)."))
+    revert_warmup: int | None = field(default=revert_warmup_samples(SIM_RATE_HZ), metadata=_revert_opt(
         "Monitor warmup of the revert motions, with --monitor-reverts: no flag in a revert's "
-        "first this many samples but a strong one (0: the nodes' warmup).", zero_is_none=True,
-        needs_monitor_reverts=True))
-    revert_warmup_factor: float | None = field(default=REVERT_WARMUP_FACTOR, metadata=_opt(
+        "first this many samples but a strong one (0: the nodes' warmup)."))
+    revert_warmup_factor: float | None = field(default=REVERT_WARMUP_FACTOR, metadata=_revert_opt(
         "With --monitor-reverts and a revert warmup: during a revert's warmup, flag the "
-        "crossings of this many times its threshold (0: none).", zero_is_none=True,
-        needs_monitor_reverts=True))
-    still_speed: float | None = field(default=STILL_SPEED, metadata=_opt(
+        "crossings of this many times its threshold (0: none)."))
+    still_speed: float | None = field(default=STILL_SPEED, metadata=_revert_opt(
         "With --monitor-reverts: start each revert only once the hand is still, moving slower "
-        "than this (m/s) over 0.1 s after the hold (0: when the hold ends).", zero_is_none=True,
-        needs_monitor_reverts=True))
-    still_for: float | None = field(default=STILL_FOR, metadata=_opt(
+        "than this (m/s) over 0.1 s after the hold (0: when the hold ends)."))
+    still_for: float | None = field(default=STILL_FOR, metadata=_revert_opt(
         "With --monitor-reverts and a still speed: every 0.1 s window ending in the latest this "
-        "many seconds must be still before a revert starts (0: the first still window).",
-        zero_is_none=True,
-        needs_monitor_reverts=True))
+        "many seconds must be still before a revert starts (0: the first still window)."))
     escalate_after: int | None = field(default=ESCALATE_AFTER, metadata=_opt(
         "Revert one chart step further per anomaly after this many in a row in one node "
         "(0: never, the paper's behaviour).", zero_is_none=True))
@@ -229,8 +226,8 @@ class CampaignPlan:
 
     def revert_settings(self) -> dict:
         """The revert motions' tare, allowance, position floor, warmup, warmup factor, still speed
-        and still time in effect: each None when off, all None without `monitor_reverts`; the factor applies only
-        with a warmup, the still time only with a still speed."""
+        and still time in effect: each None when off, all None without `monitor_reverts`; the
+        factor applies only with a warmup, the still time only with a still speed."""
         on = self.monitor_reverts
         warmup = self.revert_warmup if on else None
         still = self.still_speed if on else None

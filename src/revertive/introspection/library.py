@@ -427,7 +427,7 @@ class SkillLibrary(BaseEstimator):
     def model_params_of(self, skill: str, model_params: dict | None = None) -> dict:
         """The model parameters `skill` is fitted with: `model_params` (default the library's)
         with its longest `skill_noise_floor` prefix's floor raised over their `noise_floor`."""
-        params = dict(self.model_params or {} if model_params is None else model_params)
+        params = dict((self.model_params or {}) if model_params is None else model_params)
         floor = _by_prefix(self.skill_noise_floor, skill, None)
         if floor is not None:
             raised = np.maximum(_noise_floor(params.get("noise_floor"), N_CHANNELS),

@@ -130,13 +130,12 @@ class Executor:
         With `still_speed` (m/s), the hold after an anomaly also lasts until the hand is still:
         in every 0.1 s window ending in the latest `still_for` s (so over `still_for` + 0.1 s;
         one window with 0) it moved less than `still_speed` and turned less than
-        `still_turn_rate` (rad/s). After a strike the stopped
-        arm springs back to where it stopped; a revert started during that starts moving, from a
-        pose and with a wrench no revert of the training runs had (docs/introspection.md,
-        "Revert motions"). An arm swinging about its hold pose is slow for a moment at each turn:
-        `still_for` > 0 waits past those. After `still_timeout` s beyond the hold the revert
-        starts anyway ("still_timeout" event). None (default): the revert starts when the hold
-        ends.
+        `still_turn_rate` (rad/s). After a strike the stopped arm springs back to where it
+        stopped; a revert started during that starts moving, from a pose and with a wrench no
+        revert of the training runs had (docs/introspection.md, "Revert motions"). An arm
+        swinging about its hold pose is slow for a moment at each turn: `still_for` > 0 waits
+        past those. After `still_timeout` s beyond the hold the revert starts anyway
+        ("still_timeout" event). None (default): the revert starts when the hold ends.
     monitor_reverts : bool
         Introspect revert motions (default; under the name "revert:<target>"). False runs them
         unmonitored, as the paper did (an "introspection_unavailable" event is logged).
